@@ -1,0 +1,65 @@
+"""The one entry point, ``onboard``.
+
+Each subcommand lives in ``onboard/commands/<name>.py`` with ``add_arguments(parser)`` and
+``run(args) -> int`` and is imported only when chosen, so ``onboard plan`` does not pay for
+MAVSDK or Zenoh start-up and a ground station without the flight stack still works.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+from collections.abc import Sequence
+
+# name -> one-line help; the module onboard.commands.<name> implements it.
+SUBCOMMANDS: dict[str, str] = {
+    "grid": "survey request -> altitude, GSD, spacings, v_blur and ordered viewpoints",
+    "plan": "planning problem -> minimum-time trajectory (PLAN.json)",
+    "sim": "run the PX4-like simulated autopilot (MAVLink over UDP)",
+    "daemon": "run the onboard daemon (Zenoh API, planner, MAVSDK offboard, MCAP recording)",
+    "submit": "send a survey request to a drone over Zenoh and follow its progress",
+    "status": "show a drone's mission status over Zenoh",
+    "abort": "abort a drone's mission over Zenoh",
+    "analyze": "post-flight report from MCAP recordings",
+    "demo": "the whole system on the embedded defaults: simulator, daemon, a survey flown",
+}
+
+
+def _module_name(name: str) -> str:
+    return f"onboard.commands.{name}"
+
+
+def build_parser(available: Sequence[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="onboard", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in available:
+        sub.add_parser(name, help=SUBCOMMANDS[name], add_help=False)
+    return parser
+
+
+def _available() -> list[str]:
+    found = []
+    for name in SUBCOMMANDS:
+        if importlib.util.find_spec(_module_name(name)) is not None:
+            found.append(name)
+    return found
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    available = _available()
+    if not argv or argv[0] not in available:
+        build_parser(available).parse_args(argv)  # prints usage / error and exits
+        return 2
+    name, rest = argv[0], argv[1:]
+    module = importlib.import_module(_module_name(name))
+    parser = argparse.ArgumentParser(prog=f"onboard {name}", description=SUBCOMMANDS[name])
+    module.add_arguments(parser)
+    args = parser.parse_args(rest)
+    return int(module.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

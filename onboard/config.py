@@ -1,0 +1,301 @@
+"""Typed daemon configuration.
+
+The documented defaults live in ``config/onboard.toml``; the struct defaults below mirror
+them (a test keeps the two equal), so an installed package without the checkout's
+``config/`` still flies the documented values. A user file is merged over the defaults key by key; anything unknown, mistyped or out
+of range is refused with the full key path, so a typo can never silently fly a default.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+from pathlib import Path
+from typing import Any, Literal
+
+import msgspec
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10 on the Jetson
+    import tomli as tomllib
+
+G = 9.81
+REPO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+DEFAULT_CONFIG_PATH = REPO_CONFIG_DIR / "onboard.toml"
+
+
+class ConfigError(ValueError):
+    """A configuration value is unusable; the message starts with the key path."""
+
+
+def _require(ok: bool, key: str, message: str) -> None:
+    if not ok:
+        raise ValueError(f"{key}: {message}")
+
+
+def _finite(*pairs: tuple[str, float]) -> None:
+    for key, value in pairs:
+        _require(math.isfinite(value), key, "must be a finite number")
+
+
+class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    pass
+
+
+class Limits(_Section):
+    u_max: float = 12.0
+    v_max: float = 10.0
+    min_thrust_up: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite(("u_max", self.u_max), ("v_max", self.v_max), ("min_thrust_up", self.min_thrust_up))
+        _require(self.u_max > G, "u_max", f"must be > {G} (the vehicle could not hover)")
+        _require(self.u_max <= 60.0, "u_max", "must be <= 60 N/kg (no multicopter has that)")
+        _require(self.v_max > 0.0, "v_max", "must be > 0 m/s")
+        _require(self.v_max <= 40.0, "v_max", "must be <= 40 m/s")
+        _require(0.0 <= self.min_thrust_up < G, "min_thrust_up", f"must be in [0, {G})")
+
+
+class Planner(_Section):
+    switching_points: int = 3
+    time_limit_s: float = 60.0
+    smoothing: bool = False
+
+    def __post_init__(self) -> None:
+        _require(1 <= self.switching_points <= 16, "switching_points", "must be in [1, 16]")
+        _finite(("time_limit_s", self.time_limit_s))
+        _require(0.0 < self.time_limit_s <= 3600.0, "time_limit_s", "must be in (0, 3600] s")
+
+
+class Survey(_Section):
+    max_area_m2: float = 4.0e6
+    overlap_front: float = 0.75
+    overlap_side: float = 0.65
+    max_blur_px: float = 1.0
+    camera: str = "dji-mavic3e-wide"
+
+    def __post_init__(self) -> None:
+        _finite(("max_area_m2", self.max_area_m2), ("max_blur_px", self.max_blur_px))
+        _require(self.max_area_m2 > 0.0, "max_area_m2", "must be > 0 m^2")
+        _require(0.0 <= self.overlap_front <= 0.95, "overlap_front", "must be in [0, 0.95]")
+        _require(0.0 <= self.overlap_side <= 0.95, "overlap_side", "must be in [0, 0.95]")
+        _require(self.max_blur_px > 0.0, "max_blur_px", "must be > 0 px")
+        _require(bool(self.camera), "camera", "must name a camera")
+
+
+class Geofence(_Section):
+    max_altitude_m: float = 120.0
+    min_altitude_m: float = 5.0
+    max_distance_m: float = 2000.0
+
+    def __post_init__(self) -> None:
+        _finite(
+            ("max_altitude_m", self.max_altitude_m),
+            ("min_altitude_m", self.min_altitude_m),
+            ("max_distance_m", self.max_distance_m),
+        )
+        _require(self.max_altitude_m > 0.0, "max_altitude_m", "must be > 0 m")
+        _require(
+            0.0 < self.min_altitude_m < self.max_altitude_m,
+            "min_altitude_m",
+            "must be > 0 m and below max_altitude_m",
+        )
+        _require(self.max_distance_m > 0.0, "max_distance_m", "must be > 0 m")
+
+
+class Vehicle(_Section):
+    connection_url: str = "udpin://127.0.0.1:14540"
+    connect_timeout_s: float = 30.0
+    health_timeout_s: float = 60.0
+    command_timeout_s: float = 10.0
+    takeoff_altitude_m: float = 10.0
+    takeoff_timeout_s: float = 40.0
+    setpoint_rate_hz: float = 50.0
+    offboard_preroll_s: float = 1.2
+    telemetry_timeout_s: float = 0.5
+    max_tracking_error_m: float = 8.0
+
+    def __post_init__(self) -> None:
+        _require(
+            re.match(r"^(udpin|udpout|udp|tcpin|tcpout|tcp|serial)://", self.connection_url)
+            is not None,
+            "connection_url",
+            "must be a MAVSDK URL (udpin://, tcpout://, serial://...)",
+        )
+        for key in (
+            "connect_timeout_s",
+            "health_timeout_s",
+            "command_timeout_s",
+            "takeoff_altitude_m",
+            "takeoff_timeout_s",
+            "setpoint_rate_hz",
+            "offboard_preroll_s",
+            "telemetry_timeout_s",
+            "max_tracking_error_m",
+        ):
+            value = getattr(self, key)
+            _require(math.isfinite(value) and value > 0.0, key, "must be a finite number > 0")
+        _require(
+            10.0 <= self.setpoint_rate_hz <= 100.0,
+            "setpoint_rate_hz",
+            "must be in [10, 100] Hz (PX4 needs > 2 Hz; MAVLink links saturate above 100)",
+        )
+        _require(
+            self.offboard_preroll_s > 1.0,
+            "offboard_preroll_s",
+            "must be > 1 s (PX4 refuses OFFBOARD without a second of setpoints)",
+        )
+        _require(self.telemetry_timeout_s <= 1.0, "telemetry_timeout_s",
+                 "must be <= 1 s (PX4 fails safe after 1 s without setpoints)")
+
+
+class Camera(_Section):
+    backend: Literal["mavlink-autopilot", "mavlink-camera", "none"] = "mavlink-autopilot"
+    component_id: int = 100
+    latency_s: float = 0.05
+    tracking_lag_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        _require(1 <= self.component_id <= 255, "component_id", "must be in [1, 255]")
+        _finite(("latency_s", self.latency_s), ("tracking_lag_s", self.tracking_lag_s))
+        _require(0.0 <= self.latency_s <= 2.0, "latency_s", "must be in [0, 2] s")
+        _require(0.0 <= self.tracking_lag_s <= 2.0, "tracking_lag_s", "must be in [0, 2] s")
+
+
+class Battery(_Section):
+    min_percent: float = 40.0
+    endurance_s: float = 1500.0
+    reserve_percent: float = 25.0
+    abort_percent: float = 20.0
+
+    def __post_init__(self) -> None:
+        for key in ("min_percent", "reserve_percent", "abort_percent"):
+            value = getattr(self, key)
+            _require(math.isfinite(value) and 0.0 <= value <= 100.0, key, "must be in [0, 100] %")
+        _finite(("endurance_s", self.endurance_s))
+        _require(self.endurance_s > 0.0, "endurance_s", "must be > 0 s")
+
+
+class Mission(_Section):
+    end_action: Literal["hold", "land", "rtl"] = "land"
+
+
+class Record(_Section):
+    directory: str = "/var/lib/onboard/recordings"
+    flush_interval_s: float = 0.5
+    chunk_size: int = 262144
+    on_error: Literal["abort", "continue"] = "continue"
+
+    def __post_init__(self) -> None:
+        _require(bool(self.directory), "directory", "must not be empty")
+        _finite(("flush_interval_s", self.flush_interval_s))
+        _require(
+            0.0 < self.flush_interval_s <= 1.0,
+            "flush_interval_s",
+            "must be in (0, 1] s (a power cut may lose at most a second)",
+        )
+        _require(4096 <= self.chunk_size <= 64 * 1024 * 1024, "chunk_size",
+                 "must be in [4096, 67108864] bytes")
+
+
+class Zenoh(_Section):
+    mode: Literal["peer", "client"] = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    multicast_scouting: bool = False
+    max_request_bytes: int = 1048576
+
+    def __post_init__(self) -> None:
+        for key in ("connect", "listen"):
+            for endpoint in getattr(self, key):
+                _require(
+                    re.match(r"^(tcp|udp|tls|quic|unixsock-stream|ws)/", endpoint) is not None,
+                    key,
+                    f"{endpoint!r} is not a Zenoh endpoint (tcp/HOST:PORT, tls/..., udp/...)",
+                )
+        _require(
+            1024 <= self.max_request_bytes <= 64 * 1024 * 1024,
+            "max_request_bytes",
+            "must be in [1024, 67108864] bytes",
+        )
+
+
+class Config(_Section):
+    vehicle_id: str = "drone1"
+    limits: Limits = Limits()
+    planner: Planner = Planner()
+    survey: Survey = Survey()
+    geofence: Geofence = Geofence()
+    vehicle: Vehicle = Vehicle()
+    camera: Camera = Camera()
+    battery: Battery = Battery()
+    mission: Mission = Mission()
+    record: Record = Record()
+    zenoh: Zenoh = Zenoh()
+
+    def __post_init__(self) -> None:
+        _require(
+            re.fullmatch(r"[A-Za-z0-9_\-]{1,64}", self.vehicle_id) is not None,
+            "vehicle_id",
+            "must be 1-64 letters, digits, '_' or '-' (it is a Zenoh key segment)",
+        )
+
+
+_AT = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
+
+
+def _format_error(error: msgspec.ValidationError) -> str:
+    """Turn msgspec's ``message - at `$.a.b``` into ``a.b.key: message``."""
+    match = _AT.match(str(error))
+    assert match is not None
+    message, path = match.group("msg"), (match.group("path") or "").lstrip(".")
+    unknown = re.match(r"Object contains unknown field `(?P<key>[^`]+)`", message)
+    if unknown:
+        key = ".".join(p for p in (path, unknown.group("key")) if p)
+        return f"{key}: unknown key"
+    inner = re.match(r"^(?P<key>[A-Za-z_][A-Za-z0-9_]*): (?P<rest>.*)$", message, re.S)
+    if inner:  # raised by a section's __post_init__, which names its own key
+        key = ".".join(p for p in (path, inner.group("key")) if p)
+        return f"{key}: {inner.group('rest')}"
+    return f"{path or '(top level)'}: {message}"
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    try:
+        return msgspec.convert(data, Config)
+    except msgspec.ValidationError as error:
+        raise ConfigError(_format_error(error)) from None
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as handle:
+            return tomllib.load(handle)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path}: not valid TOML ({error})") from None
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """The defaults, with the user file at ``path`` merged over them."""
+    base = _read_toml(DEFAULT_CONFIG_PATH) if DEFAULT_CONFIG_PATH.exists() else {}
+    if path is None:
+        return config_from_dict(base)
+    user = _read_toml(Path(path))
+    try:
+        return config_from_dict(_merge(base, user))
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None

@@ -1,0 +1,139 @@
+"""A trajectory of constant-thrust pieces, and what the flight stack asks of it.
+
+With constant thrust on each piece the velocity is linear and the position quadratic in
+time, so the knot states follow exactly from the start state; nothing is stored that could
+disagree with the pieces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, overload
+
+import numpy as np
+
+from onboard.planning.problem import GRAVITY_NED, FloatArray
+
+
+@dataclass(frozen=True)
+class TrajectorySample:
+    """Position, velocity and kinematic acceleration ``u + g`` (NED, SI)."""
+
+    position: FloatArray
+    velocity: FloatArray
+    acceleration: FloatArray
+
+
+class SampledTrajectory(Protocol):
+    """What the streamer and the camera scheduler need, whatever produced the trajectory."""
+
+    @property
+    def duration(self) -> float: ...
+
+    @property
+    def waypoint_times(self) -> FloatArray: ...
+
+    def sample(self, t: float | FloatArray) -> TrajectorySample: ...
+
+
+@dataclass(frozen=True)
+class PiecewiseThrustTrajectory:
+    """``pieces`` of duration ``dt[k]`` and specific thrust ``thrust[k]`` (without gravity).
+
+    Waypoint ``i`` is reached at the end of piece ``waypoint_piece_index[i]`` (``-1``: at the
+    start).
+    """
+
+    start_position: FloatArray
+    start_velocity: FloatArray
+    dt: FloatArray  # (M,)
+    thrust: FloatArray  # (M, 3)
+    waypoint_piece_index: tuple[int, ...]
+    gravity: FloatArray = field(default_factory=lambda: np.array(GRAVITY_NED))
+
+    def __post_init__(self) -> None:
+        dt = np.asarray(self.dt, dtype=float).reshape(-1)
+        thrust = np.asarray(self.thrust, dtype=float).reshape(-1, 3)
+        if dt.shape[0] != thrust.shape[0]:
+            raise ValueError("dt and thrust must have one row per piece")
+        if np.any(dt < 0.0):
+            raise ValueError("piece durations must be >= 0")
+        object.__setattr__(self, "dt", dt)
+        object.__setattr__(self, "thrust", thrust)
+        object.__setattr__(self, "start_position", np.asarray(self.start_position, dtype=float))
+        object.__setattr__(self, "start_velocity", np.asarray(self.start_velocity, dtype=float))
+        object.__setattr__(self, "gravity", np.asarray(self.gravity, dtype=float))
+        knot_t = np.concatenate(([0.0], np.cumsum(dt)))
+        accel = thrust + self.gravity
+        knot_v = self.start_velocity + np.concatenate(
+            (np.zeros((1, 3)), np.cumsum(accel * dt[:, None], axis=0))
+        )
+        step = knot_v[:-1] * dt[:, None] + 0.5 * accel * dt[:, None] ** 2
+        knot_r = self.start_position + np.concatenate(
+            (np.zeros((1, 3)), np.cumsum(step, axis=0))
+        )
+        object.__setattr__(self, "_knot_t", knot_t)
+        object.__setattr__(self, "_knot_v", knot_v)
+        object.__setattr__(self, "_knot_r", knot_r)
+
+    @property
+    def n_pieces(self) -> int:
+        return int(self.dt.shape[0])
+
+    @property
+    def duration(self) -> float:
+        return float(self._knot_t[-1])  # type: ignore[attr-defined]
+
+    @property
+    def knot_times(self) -> FloatArray:
+        return self._knot_t  # type: ignore[attr-defined]
+
+    @property
+    def knot_positions(self) -> FloatArray:
+        return self._knot_r  # type: ignore[attr-defined]
+
+    @property
+    def knot_velocities(self) -> FloatArray:
+        return self._knot_v  # type: ignore[attr-defined]
+
+    @property
+    def waypoint_times(self) -> FloatArray:
+        return np.array([self.knot_times[i + 1] for i in self.waypoint_piece_index])
+
+    @property
+    def waypoint_positions(self) -> FloatArray:
+        return np.array([self.knot_positions[i + 1] for i in self.waypoint_piece_index])
+
+    @property
+    def waypoint_velocities(self) -> FloatArray:
+        return np.array([self.knot_velocities[i + 1] for i in self.waypoint_piece_index])
+
+    @overload
+    def sample(self, t: float) -> TrajectorySample: ...
+    @overload
+    def sample(self, t: FloatArray) -> TrajectorySample: ...
+
+    def sample(self, t: float | FloatArray) -> TrajectorySample:
+        """State at time ``t`` (clamped to [0, duration]); vectorised over arrays of times.
+
+        Times outside the trajectory are clamped to it; from the end on the acceleration is
+        zero, so a streamer that runs past the end asks the vehicle to hold the final state.
+        """
+        scalar = np.ndim(t) == 0
+        times = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        knot_t = self.knot_times
+        k = np.clip(np.searchsorted(knot_t, times, side="right") - 1, 0, max(self.n_pieces - 1, 0))
+        if self.n_pieces == 0:
+            position = np.repeat(self.start_position[None, :], times.size, axis=0)
+            velocity = np.repeat(self.start_velocity[None, :], times.size, axis=0)
+            acceleration = np.zeros_like(position)
+        else:
+            tau = (times - knot_t[k])[:, None]
+            acceleration = self.thrust[k] + self.gravity
+            velocity = self.knot_velocities[k] + acceleration * tau
+            position = self.knot_positions[k] + self.knot_velocities[k] * tau + 0.5 * acceleration * tau**2
+            at_end = np.asarray(t, dtype=float).reshape(-1) >= self.duration
+            acceleration = np.where(at_end[:, None], 0.0, acceleration) if np.any(at_end) else acceleration
+        if scalar:
+            return TrajectorySample(position[0], velocity[0], acceleration[0])
+        return TrajectorySample(position, velocity, acceleration)
