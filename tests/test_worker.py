@@ -1,0 +1,54 @@
+"""The planner's worker process: results come back, crashes and hangs do not spread."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from onboard.worker import WorkerError, run_in_worker
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def _hang(seconds: float) -> None:
+    time.sleep(seconds)
+
+
+def _segfault() -> None:
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _raise() -> None:
+    raise ValueError("waypoints_ned: needs at least 2 distinct waypoints")
+
+
+async def test_result_comes_back() -> None:
+    assert await run_in_worker(_square, 7, time_limit_s=30.0) == 49
+
+
+async def test_time_limit_kills_the_worker() -> None:
+    started = time.monotonic()
+    with pytest.raises(WorkerError) as raised:
+        await run_in_worker(_hang, 60.0, time_limit_s=3.0)
+    assert raised.value.kind == "timeout"
+    assert "time limit of 3 s" in str(raised.value)
+    assert time.monotonic() - started < 15.0
+
+
+async def test_crash_is_reported_not_propagated() -> None:
+    with pytest.raises(WorkerError) as raised:
+        await run_in_worker(_segfault, time_limit_s=30.0)
+    assert raised.value.kind == "crashed"
+    assert "exit code -9" in str(raised.value)
+
+
+async def test_exception_is_reported_with_its_message() -> None:
+    with pytest.raises(WorkerError) as raised:
+        await run_in_worker(_raise, time_limit_s=30.0)
+    assert raised.value.kind == "raised"
+    assert "ValueError: waypoints_ned: needs at least 2 distinct waypoints" in str(raised.value)
