@@ -1,0 +1,119 @@
+"""``onboard daemon --config FILE``: the service that runs on the drone."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+
+from onboard.config import Config, ConfigError, load_config
+
+log = logging.getLogger("onboard.daemon")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", help="TOML file merged over config/onboard.toml")
+    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(
+        level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        config = load_config(args.config)
+    except ConfigError as error:
+        print(f"onboard daemon: {error}", file=sys.stderr)
+        return 2
+    return asyncio.run(serve(config))
+
+
+async def _connect(vehicle: object, notifier: object, retry_s: float = 2.0) -> None:
+    """Keep trying until the autopilot answers: on the drone it may boot after us."""
+    from onboard.vehicle.protocol import VehicleError
+
+    while True:
+        try:
+            await vehicle.connect()  # type: ignore[attr-defined]
+            return
+        except VehicleError as error:
+            log.warning("autopilot not reachable yet: %s", error)
+            notifier.status(f"waiting for the autopilot: {error}")  # type: ignore[attr-defined]
+            await asyncio.sleep(retry_s)
+
+
+async def serve(config: Config) -> int:
+    from onboard.cameras import load_camera_library
+    from onboard.comms.server import ZenohBus
+    from onboard.daemon import Daemon
+    from onboard.notify import SystemdNotifier
+    from onboard.record.writer import McapRecorder, mission_metadata
+    from onboard.supervise import supervise
+    from onboard.vehicle.link import MavsdkVehicle
+
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(signum, stop.set)
+    notifier = SystemdNotifier()
+    cameras = load_camera_library()
+    vehicle = MavsdkVehicle(
+        config.vehicle.connection_url,
+        connect_timeout_s=config.vehicle.connect_timeout_s,
+        health_timeout_s=config.vehicle.health_timeout_s,
+        command_timeout_s=config.vehicle.command_timeout_s,
+        takeoff_timeout_s=config.vehicle.takeoff_timeout_s,
+    )
+    connecting = asyncio.ensure_future(_connect(vehicle, notifier))
+    stopping = asyncio.ensure_future(stop.wait())
+    await asyncio.wait({connecting, stopping}, return_when=asyncio.FIRST_COMPLETED)
+    if stop.is_set():
+        connecting.cancel()
+        await vehicle.close()
+        return 0
+    stopping.cancel()
+
+    daemon: Daemon | None = None
+
+    def recorder(mission_id: str, metadata: dict) -> McapRecorder:
+        records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id,
+                                   extra=None)
+        records.update(metadata)
+        return McapRecorder(
+            config.record.directory, mission_id, records,
+            flush_interval_s=config.record.flush_interval_s, chunk_size=config.record.chunk_size,
+            on_error=lambda error: daemon._recording_failed(error) if daemon else None,
+            loop=loop,
+        )
+
+    bus = ZenohBus.from_config(config)
+    daemon = Daemon(config, vehicle=vehicle, bus=bus, recorder_factory=recorder, cameras=cameras)
+    bus.start(loop, daemon.on_survey, daemon.on_command)
+    daemon.publish_status("daemon up")
+    notifier.ready(f"IDLE: autopilot on {config.vehicle.connection_url}, zenoh up")
+    log.info("onboard daemon %s ready", config.vehicle_id)
+    services = asyncio.ensure_future(
+        supervise(daemon.pump_telemetry(), daemon.watchdog(notifier))
+    )
+    stopping = asyncio.ensure_future(stop.wait())
+    try:
+        await asyncio.wait({services, stopping}, return_when=asyncio.FIRST_COMPLETED)
+        if services.done() and services.exception() is not None:
+            log.error("a daemon service failed: %r; ending the mission safely", services.exception())
+        notifier.stopping("stopping: ending the mission safely, closing the recording")
+        await daemon.shutdown()
+    finally:
+        services.cancel()
+        stopping.cancel()
+        with contextlib.suppress(BaseException):
+            await services
+        bus.close()
+        with contextlib.suppress(Exception):
+            await vehicle.close()
+        notifier.close()
+    log.info("onboard daemon stopped")
+    return 0

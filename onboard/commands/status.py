@@ -1,0 +1,31 @@
+"""``onboard status``: a drone's mission status."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from onboard.commands._ground import add_ground_arguments, describe, endpoints
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_ground_arguments(parser)
+    parser.add_argument("--json", action="store_true", help="print the Status message as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    import msgspec
+
+    from onboard.comms.client import ClientError, GroundClient
+
+    try:
+        with GroundClient(endpoints(args), vehicle_id=args.vehicle, timeout_s=args.timeout) as client:
+            status = client.status()
+    except ClientError as error:
+        print(f"onboard status: {error}", file=sys.stderr)
+        return 1
+    if status is None:
+        print("onboard status: the daemon answered without a status", file=sys.stderr)
+        return 1
+    print(msgspec.json.encode(status).decode() if args.json else describe(status))
+    return 0

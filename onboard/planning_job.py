@@ -1,0 +1,41 @@
+"""The job the daemon runs in its planner worker process: viewpoints -> PLAN.json.
+
+Plain data in, plain data out (the PLAN.json contract), so it crosses the process boundary
+by pickle without dragging numpy views, CasADi objects or solver state along.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PlanningJob:
+    waypoints_ned: list[list[float]]
+    start_position_ned: list[float]
+    u_max: float
+    v_max: float
+    v_blur: float | None
+    switching_points: int
+    min_thrust_up: float
+    time_limit_s: float
+
+
+def run_planning_job(job: PlanningJob) -> dict[str, Any]:
+    """Plan, verify and encode; raises only if no verified trajectory exists."""
+    from onboard.planning.pipeline import plan
+    from onboard.planning.planfile import plan_to_json
+    from onboard.planning.problem import make_problem
+
+    problem = make_problem(
+        job.waypoints_ned,
+        u_max=job.u_max,
+        v_max=job.v_max,
+        v_blur=job.v_blur,
+        switching_points=job.switching_points,
+        start_position=job.start_position_ned,
+        min_thrust_up=job.min_thrust_up,
+    )
+    result = plan(problem, time_limit_s=job.time_limit_s)
+    return plan_to_json(result)

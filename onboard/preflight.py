@@ -1,0 +1,107 @@
+"""Preflight: every check that must pass before anything arms (DESIGN.md, "Flying").
+
+Pure: the daemon gathers the facts (health, battery, TRIG_MODE, the plan's samples) and this
+module decides, so each rule is tested on its own and the list of failures is complete, not
+just the first.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from onboard.config import Config
+
+
+@dataclass(frozen=True)
+class PreflightFacts:
+    connected: bool
+    local_position_ok: bool
+    global_position_ok: bool
+    home_position_ok: bool
+    armable: bool
+    armed: bool
+    in_air: bool
+    battery_percent: float
+    planned_flight_s: float  # take-off + survey + end action
+    path_ned: NDArray[np.float64]  # (M, 3) positions sampled along the plan, about home
+    trig_mode: int | None  # None: not read (camera backend does not need it)
+    other_mission_active: bool
+
+
+@dataclass(frozen=True)
+class PreflightResult:
+    failures: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    def summary(self) -> str:
+        return "; ".join(self.failures) if self.failures else "all checks passed"
+
+
+def battery_needed_percent(config: Config, planned_flight_s: float) -> float:
+    """Charge the planned flight consumes at the configured endurance, plus the reserve."""
+    return 100.0 * planned_flight_s / config.battery.endurance_s + config.battery.reserve_percent
+
+
+def check_preflight(config: Config, facts: PreflightFacts) -> PreflightResult:
+    failures: list[str] = []
+    if not facts.connected:
+        failures.append("vehicle not connected")
+    for ok, what in (
+        (facts.local_position_ok, "local position"),
+        (facts.global_position_ok, "global position"),
+        (facts.home_position_ok, "home position"),
+    ):
+        if not ok:
+            failures.append(f"{what} not OK")
+    if not facts.armable:
+        failures.append("autopilot reports not armable")
+    if facts.armed or facts.in_air:
+        failures.append("vehicle already armed or in the air: a survey starts on the ground")
+    battery = facts.battery_percent
+    if not math.isfinite(battery):
+        failures.append("battery level unknown")
+    else:
+        if battery < config.battery.min_percent:
+            failures.append(
+                f"battery {battery:.0f} % below battery.min_percent = "
+                f"{config.battery.min_percent:g} %"
+            )
+        needed = battery_needed_percent(config, facts.planned_flight_s)
+        if battery < needed:
+            failures.append(
+                f"battery {battery:.0f} % cannot fly the planned {facts.planned_flight_s:.0f} s "
+                f"plus the {config.battery.reserve_percent:g} % reserve ({needed:.0f} % needed)"
+            )
+    path = np.asarray(facts.path_ned, dtype=float).reshape(-1, 3)
+    if path.size == 0 or not np.all(np.isfinite(path)):
+        failures.append("plan has no finite path to check against the geofence")
+    else:
+        altitude = -path[:, 2]
+        if altitude.max() > config.geofence.max_altitude_m + 1e-6:
+            failures.append(
+                f"plan climbs to {altitude.max():.1f} m, above geofence.max_altitude_m = "
+                f"{config.geofence.max_altitude_m:g} m"
+            )
+        distance = np.hypot(path[:, 0], path[:, 1])
+        if distance.max() > config.geofence.max_distance_m + 1e-6:
+            failures.append(
+                f"plan reaches {distance.max():.0f} m from home, beyond "
+                f"geofence.max_distance_m = {config.geofence.max_distance_m:g} m"
+            )
+    if config.camera.backend == "mavlink-autopilot":
+        if facts.trig_mode is None:
+            failures.append("TRIG_MODE could not be read from the autopilot")
+        elif facts.trig_mode == 0:
+            failures.append(
+                "TRIG_MODE = 0: PX4 ignores every camera trigger (set TRIG_MODE >= 1 and reboot)"
+            )
+    if facts.other_mission_active:
+        failures.append("another mission is active")
+    return PreflightResult(tuple(failures))
