@@ -6,16 +6,22 @@ logic; ``forbid_unknown_fields`` turns a typo into a refusal instead of a silent
 
 from __future__ import annotations
 
-from typing import Literal
+import math
+import re
+import secrets
+import time
+from typing import Literal, TypeVar
 
 import msgspec
+
+T = TypeVar("T")
 
 
 class _Message(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, omit_defaults=False):
     pass
 
 
-class CameraSpec(_Message):
+class CameraSpec(_Message, kw_only=True):
     """A camera given in full in a request, by sensor geometry or by field of view.
 
     Either ``sensor_width_mm``, ``sensor_height_mm`` and ``focal_length_mm``, or
@@ -33,14 +39,14 @@ class CameraSpec(_Message):
     shutter_s: float | None = None
 
 
-class RequestLimits(_Message):
+class RequestLimits(_Message, kw_only=True):
     """Per-mission overrides of the configured vehicle limits (never above them)."""
 
     u_max: float | None = None
     v_max: float | None = None
 
 
-class SurveyRequest(_Message):
+class SurveyRequest(_Message, kw_only=True):
     """What a ground station asks the drone to survey.
 
     The area is either WGS-84 (``area``: ``[[lat, lon], ...]`` degrees, about ``home`` or
@@ -65,3 +71,481 @@ class SurveyRequest(_Message):
     end_action: Literal["hold", "land", "rtl"] | None = None
     start: bool = False
     name: str | None = None
+
+
+# --------------------------------------------------------------------------------------
+# Everything below is added by the comms/record room. Outbound messages (replies, status,
+# telemetry, records) use ``_Outbound``: a newer daemon may add fields, and an older ground
+# station must still read them, so unknown fields are ignored when decoding those.
+# --------------------------------------------------------------------------------------
+
+Vec3 = tuple[float, float, float]
+
+ErrorCode = Literal[
+    "malformed",  # not UTF-8, not JSON, or not the shape of the message
+    "invalid",  # well-formed but a value is out of range or inconsistent
+    "too_large",  # payload above config.zenoh.max_request_bytes, or too many vertices
+    "busy",  # too many queries at once; try again later
+    "unknown_command",  # a command the daemon does not know
+    "not_ready",  # the command does not fit the mission state (e.g. start while IDLE)
+    "geofence",  # the survey leaves the configured geofence or altitude band
+    "timeout",  # the daemon did not answer in its bounded handler time
+    "internal",  # a bug: the handler raised; the mission state is unchanged
+    "unauthorized",  # refused by access control
+]
+ERROR_CODES: tuple[str, ...] = ErrorCode.__args__  # type: ignore[attr-defined]
+
+MAX_POLYGON_VERTICES = 10_000
+"""A survey area is a field boundary, not a point cloud: 10 000 vertices is far above any
+real boundary and keeps a hostile request from costing the planner minutes."""
+
+
+class _Outbound(msgspec.Struct, kw_only=True, omit_defaults=False):
+    pass
+
+
+class ErrorInfo(_Outbound, kw_only=True):
+    """Why something was refused: ``field`` is the path into the request (``area[3][1]``,
+    ``limits.u_max``) or None when the payload as a whole is at fault."""
+
+    code: ErrorCode
+    field: str | None = None
+    message: str
+
+
+class RequestError(ValueError):
+    """A request (or command) the daemon refuses; carries what the reply needs."""
+
+    def __init__(self, code: ErrorCode, field: str | None, message: str) -> None:
+        super().__init__(f"{field}: {message}" if field else message)
+        self.code: ErrorCode = code
+        self.field = field
+        self.message = message
+
+    def info(self) -> ErrorInfo:
+        return ErrorInfo(code=self.code, field=self.field, message=self.message)
+
+
+class SurveyReply(_Outbound, kw_only=True, omit_defaults=True):
+    """The immediate answer to a survey query; progress follows on ``status``."""
+
+    accepted: bool
+    mission_id: str | None = None
+    error: ErrorInfo | None = None
+
+    @classmethod
+    def ok(cls, mission_id: str) -> SurveyReply:
+        return cls(accepted=True, mission_id=mission_id)
+
+    @classmethod
+    def refused(cls, code: ErrorCode, message: str, field: str | None = None) -> SurveyReply:
+        return cls(accepted=False, error=ErrorInfo(code=code, field=field, message=message))
+
+
+CommandName = Literal["start", "abort", "status", "plan"]
+COMMAND_NAMES: tuple[str, ...] = CommandName.__args__  # type: ignore[attr-defined]
+
+
+class Command(_Message, kw_only=True):
+    """``{"command": "start"|"abort"|"status"|"plan", "mission_id"?: ...}``.
+
+    ``mission_id``, when given, must name the current mission, so a stale ground station
+    cannot start or abort a mission it did not see.
+    """
+
+    command: CommandName
+    mission_id: str | None = None
+
+
+class Status(_Outbound, kw_only=True):
+    """The mission as the ground station sees it; published on every change and at 1 Hz.
+
+    ``state`` is the daemon's state machine state (IDLE, PLANNING, READY, PREFLIGHT, ARMING,
+    TAKEOFF, SURVEY, FINISHING, ABORTING, REJECTED); ``viewpoint`` is the index of the next
+    viewpoint to photograph (0..viewpoints), ``progress`` the fraction of the survey flown.
+    ``time`` is UNIX time, seconds.
+    """
+
+    vehicle_id: str
+    state: str
+    mission_id: str | None = None
+    progress: float = 0.0
+    viewpoint: int = 0
+    viewpoints: int = 0
+    eta_s: float | None = None
+    last_error: str | None = None
+    recording: str | None = None
+    message: str | None = None
+    time: float
+
+
+class Telemetry(_Outbound, kw_only=True):
+    """What the ground station shows of the aircraft, at 5 Hz; NED about home, SI units."""
+
+    time: float
+    position_ned: Vec3 | None = None
+    velocity_ned: Vec3 | None = None
+    latitude_deg: float | None = None
+    longitude_deg: float | None = None
+    absolute_altitude_m: float | None = None
+    battery_percent: float | None = None
+    flight_mode: str | None = None
+    armed: bool | None = None
+    in_air: bool | None = None
+
+
+EventKind = Literal["trigger", "transition", "warning", "error", "info"]
+
+
+class Event(_Outbound, kw_only=True):
+    """Something that happened once: a camera trigger, a state transition, a warning."""
+
+    time: float
+    kind: EventKind
+    message: str
+    mission_id: str | None = None
+    data: dict[str, str | float | int | bool | None] | None = None
+
+
+class PlanPiece(_Outbound, kw_only=True):
+    """One constant-thrust piece: duration ``dt`` (s) and specific thrust without gravity."""
+
+    dt: float
+    thrust: Vec3
+
+
+class PlanRecord(_Outbound, kw_only=True):
+    """A trajectory as flown: pieces from the start state (the knots follow from them).
+
+    Waypoint ``i`` is reached at the end of piece ``waypoint_piece_index[i]``.
+    """
+
+    mission_id: str | None = None
+    start_position: Vec3
+    start_velocity: Vec3
+    gravity: Vec3 = (0.0, 0.0, 9.81)
+    pieces: list[PlanPiece]
+    waypoint_piece_index: list[int]
+    waypoint_times: list[float] = []
+    duration_s: float
+    method: str | None = None
+    solve_time_s: float | None = None
+    u_max: float | None = None
+    v_max: float | None = None
+    v_blur: float | None = None
+    notes: list[str] = []
+
+
+class CommandReply(_Outbound, kw_only=True, omit_defaults=True):
+    """The answer to a command: ``ok`` or an error; ``status`` and ``plan`` for those
+    commands (``plan`` is None before anything is planned)."""
+
+    ok: bool
+    command: str
+    mission_id: str | None = None
+    error: ErrorInfo | None = None
+    status: Status | None = None
+    plan: PlanRecord | None = None
+
+    @classmethod
+    def refused(
+        cls, command: str, code: ErrorCode, message: str, field: str | None = None
+    ) -> CommandReply:
+        return cls(
+            ok=False, command=command, error=ErrorInfo(code=code, field=field, message=message)
+        )
+
+
+# ---- records (MCAP channels; see onboard/record/channels.py for the topic table) -------
+
+
+class ViewpointRecord(_Outbound, kw_only=True):
+    index: int
+    position_ned: Vec3
+    max_speed: float | None = None
+
+
+class ViewpointsRecord(_Outbound, kw_only=True):
+    """The ordered viewpoints the survey room made of the area (NED about home)."""
+
+    mission_id: str | None = None
+    viewpoints: list[ViewpointRecord]
+    altitude_m: float | None = None
+    gsd_m: float | None = None
+    v_blur: float | None = None
+    camera: str | None = None
+    home_lat_deg: float | None = None
+    home_lon_deg: float | None = None
+    home_alt_m: float | None = None
+
+
+class SetpointRecord(_Outbound, kw_only=True):
+    """Every setpoint sent: ``t`` on the trajectory (s), NED position/velocity and the
+    kinematic acceleration u + g; ``send_time`` UNIX s; ``late_s`` behind its deadline."""
+
+    t: float
+    position_ned: Vec3
+    velocity_ned: Vec3
+    acceleration_ned: Vec3
+    send_time: float
+    late_s: float | None = None
+
+
+class PositionVelocityNedRecord(_Outbound, kw_only=True):
+    time: float
+    position_ned: Vec3
+    velocity_ned: Vec3
+
+
+class AttitudeRecord(_Outbound, kw_only=True):
+    """Body FRD to local NED; quaternion (w, x, y, z), Euler angles in degrees."""
+
+    time: float
+    quaternion_wxyz: tuple[float, float, float, float] | None = None
+    roll_deg: float | None = None
+    pitch_deg: float | None = None
+    yaw_deg: float | None = None
+
+
+class BatteryRecord(_Outbound, kw_only=True):
+    time: float
+    remaining_percent: float | None = None
+    voltage_v: float | None = None
+
+
+class FlightModeRecord(_Outbound, kw_only=True):
+    time: float
+    flight_mode: str
+    armed: bool | None = None
+    in_air: bool | None = None
+
+
+class TriggerRecord(_Outbound, kw_only=True):
+    """A camera trigger at viewpoint ``viewpoint``: planned and actual trajectory time (s),
+    the measured position and speed at that instant, and UNIX send time."""
+
+    viewpoint: int
+    planned_time: float
+    actual_time: float
+    send_time: float
+    position_ned: Vec3 | None = None
+    velocity_ned: Vec3 | None = None
+    speed: float | None = None
+    planned_position_ned: Vec3 | None = None
+    backend: str | None = None
+    ok: bool = True
+    error: str | None = None
+
+
+class CameraFeedback(_Outbound, kw_only=True):
+    """CAMERA_TRIGGER from the autopilot: its sequence number and its own time stamp."""
+
+    time: float
+    seq: int
+    time_usec: int | None = None
+    viewpoint: int | None = None
+
+
+class StateTransition(_Outbound, kw_only=True):
+    time: float
+    from_state: str
+    to_state: str
+    reason: str
+    mission_id: str | None = None
+
+
+# ---- decoding requests ------------------------------------------------------------------
+
+_AT = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
+_UNKNOWN = re.compile(r"Object contains unknown field `(?P<key>[^`]+)`")
+_MISSING = re.compile(r"Object missing required field `(?P<key>[^`]+)`")
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _from_validation_error(error: msgspec.ValidationError) -> RequestError:
+    """msgspec says ``Expected `float`, got `str` - at `$.area[1][0]```; the reply wants
+    the field path on its own."""
+    match = _AT.match(str(error))
+    message = match.group("msg") if match else str(error)
+    path = (match.group("path") or "").lstrip(".") if match else ""
+    unknown = _UNKNOWN.match(message)
+    if unknown:
+        return RequestError("malformed", _join(path, unknown.group("key")), "unknown field")
+    missing = _MISSING.match(message)
+    if missing:
+        return RequestError(
+            "malformed", _join(path, missing.group("key")), "required field missing"
+        )
+    if message.startswith("Number out of range"):
+        return RequestError("invalid", path or None, "number out of range")
+    return RequestError("malformed", path or None, message)
+
+
+def _decode_json(payload: bytes | bytearray | memoryview, max_bytes: int, type_: type[T]) -> T:
+    if len(payload) > max_bytes:
+        raise RequestError(
+            "too_large", None, f"payload is {len(payload)} bytes; at most {max_bytes} accepted"
+        )
+    data = bytes(payload)
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise RequestError("malformed", None, f"not UTF-8 (byte {error.start})") from None
+    try:
+        return msgspec.json.decode(data, type=type_)
+    except msgspec.ValidationError as error:
+        raise _from_validation_error(error) from None
+    except msgspec.DecodeError as error:
+        raise RequestError("malformed", None, f"not JSON: {error}") from None
+
+
+def _check_finite(value: object, path: str) -> None:
+    """JSON has no NaN, but an overflowing literal or a non-JSON producer can smuggle one
+    in; a NaN limit or vertex would poison every comparison downstream."""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise RequestError("invalid", path or None, "must be a finite number")
+    elif isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            _check_finite(item, f"{path}[{i}]")
+    elif isinstance(value, msgspec.Struct):
+        for name in value.__struct_fields__:
+            _check_finite(getattr(value, name), _join(path, name))
+
+
+def _require(ok: bool, field: str, message: str, code: ErrorCode = "invalid") -> None:
+    if not ok:
+        raise RequestError(code, field, message)
+
+
+def _check_polygon(points: list[tuple[float, float]], field: str, *, wgs84: bool) -> None:
+    _require(
+        len(points) <= MAX_POLYGON_VERTICES,
+        field,
+        f"{len(points)} vertices; at most {MAX_POLYGON_VERTICES} accepted",
+        "too_large",
+    )
+    _require(len(points) >= 3, field, "a polygon needs at least 3 vertices")
+    if wgs84:
+        for i, (lat, lon) in enumerate(points):
+            _require(-90.0 <= lat <= 90.0, f"{field}[{i}][0]", "latitude must be in [-90, 90] deg")
+            _require(
+                -180.0 <= lon <= 180.0, f"{field}[{i}][1]", "longitude must be in [-180, 180] deg"
+            )
+
+
+def _check_camera(camera: CameraSpec, field: str) -> None:
+    _require(camera.image_width_px > 0, f"{field}.image_width_px", "must be > 0 px")
+    _require(camera.image_height_px > 0, f"{field}.image_height_px", "must be > 0 px")
+    geometry = (camera.sensor_width_mm, camera.sensor_height_mm, camera.focal_length_mm)
+    fov = (camera.hfov_deg, camera.vfov_deg)
+    has_geometry = all(v is not None for v in geometry)
+    has_fov = all(v is not None for v in fov)
+    _require(
+        has_geometry or has_fov,
+        field,
+        "give sensor_width_mm, sensor_height_mm and focal_length_mm, or hfov_deg and vfov_deg",
+    )
+    for key in ("sensor_width_mm", "sensor_height_mm", "focal_length_mm", "shutter_s"):
+        value = getattr(camera, key)
+        _require(value is None or value > 0.0, f"{field}.{key}", "must be > 0")
+    for key in ("hfov_deg", "vfov_deg"):
+        value = getattr(camera, key)
+        _require(value is None or 0.0 < value < 180.0, f"{field}.{key}", "must be in (0, 180) deg")
+
+
+def validate_request(request: SurveyRequest) -> None:
+    """Field checks that need no geometry: shape, ranges, one-of choices. The survey room
+    and the daemon check what needs the map (area size, geofence)."""
+    _check_finite(request, "")
+    _require(
+        (request.area is None) != (request.area_ned is None),
+        "area",
+        "give exactly one of area (WGS-84 [[lat, lon], ...]) or area_ned ([[n, e], ...] m)",
+    )
+    if request.area is not None:
+        _check_polygon(request.area, "area", wgs84=True)
+        _require(request.holes_ned is None, "holes_ned", "holes_ned goes with area_ned; use holes")
+    if request.area_ned is not None:
+        _check_polygon(request.area_ned, "area_ned", wgs84=False)
+        _require(request.holes is None, "holes", "holes goes with area; use holes_ned")
+    for key in ("holes", "holes_ned"):
+        holes = getattr(request, key)
+        if holes is None:
+            continue
+        total = sum(len(hole) for hole in holes)
+        _require(
+            total <= MAX_POLYGON_VERTICES,
+            key,
+            f"{total} vertices in all; at most {MAX_POLYGON_VERTICES} accepted",
+            "too_large",
+        )
+        for i, hole in enumerate(holes):
+            _check_polygon(hole, f"{key}[{i}]", wgs84=key == "holes")
+    if request.home is not None:
+        lat, lon, _alt = request.home
+        _require(-90.0 <= lat <= 90.0, "home[0]", "latitude must be in [-90, 90] deg")
+        _require(-180.0 <= lon <= 180.0, "home[1]", "longitude must be in [-180, 180] deg")
+    _require(
+        (request.gsd_m is None) != (request.altitude_m is None),
+        "gsd_m",
+        "give exactly one of gsd_m (m/px) or altitude_m (m above take-off)",
+    )
+    _require(request.gsd_m is None or request.gsd_m > 0.0, "gsd_m", "must be > 0 m/px")
+    _require(request.altitude_m is None or request.altitude_m > 0.0, "altitude_m", "must be > 0 m")
+    for key in ("overlap_front", "overlap_side"):
+        value = getattr(request, key)
+        _require(value is None or 0.0 <= value <= 0.95, key, "must be in [0, 0.95]")
+    _require(
+        request.max_blur_px is None or request.max_blur_px > 0.0, "max_blur_px", "must be > 0 px"
+    )
+    _require(request.shutter_s is None or request.shutter_s > 0.0, "shutter_s", "must be > 0 s")
+    if isinstance(request.camera, str):
+        _require(bool(request.camera.strip()), "camera", "must name a camera")
+    elif isinstance(request.camera, CameraSpec):
+        _check_camera(request.camera, "camera")
+    if request.limits is not None:
+        for key in ("u_max", "v_max"):
+            value = getattr(request.limits, key)
+            _require(value is None or value > 0.0, f"limits.{key}", "must be > 0")
+    if request.name is not None:
+        _require(len(request.name) <= 200, "name", "at most 200 characters")
+
+
+def decode_request(
+    payload: bytes | bytearray | memoryview, max_bytes: int = 1_048_576
+) -> SurveyRequest:
+    """A survey query's payload as a checked SurveyRequest, or RequestError naming the field."""
+    request = _decode_json(payload, max_bytes, SurveyRequest)
+    validate_request(request)
+    return request
+
+
+class _AnyCommand(_Message, kw_only=True):
+    command: str
+    mission_id: str | None = None
+
+
+def decode_command(payload: bytes | bytearray | memoryview, max_bytes: int = 65_536) -> Command:
+    """A command query's payload; an unknown command name gets its own code."""
+    raw = _decode_json(payload, max_bytes, _AnyCommand)
+    if raw.command not in COMMAND_NAMES:
+        raise RequestError(
+            "unknown_command",
+            "command",
+            f"unknown command {raw.command[:40]!r}; one of {', '.join(COMMAND_NAMES)}",
+        )
+    return Command(command=raw.command, mission_id=raw.mission_id)  # type: ignore[arg-type]
+
+
+def new_mission_id(now: float | None = None) -> str:
+    """Sortable, unique, and safe as a file name and a Zenoh key segment."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(time.time() if now is None else now))
+    return f"{stamp}-{secrets.token_hex(3)}"
+
+
+def encode(message: msgspec.Struct) -> bytes:
+    return msgspec.json.encode(message)

@@ -1,0 +1,437 @@
+"""The daemon's side of Zenoh: queryables for survey and command, publishers, liveliness.
+
+Zenoh runs query callbacks on its own threads; the mission logic lives on the asyncio loop.
+Each query is therefore checked on the Zenoh thread (rate, size, command shape: cheap, and
+answered there so a flood never reaches the loop), then handed to the loop with
+``call_soon_threadsafe``. Every query is finished exactly once, whatever happens: the
+handler's reply, an error reply when it raises or overruns its time, or a shutdown reply on
+``close()``. A caller is never left waiting for Zenoh's 10 s timeout.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any, Literal, Protocol
+
+import msgspec
+import zenoh
+
+from onboard.comms.keys import Keys
+from onboard.comms.messages import (
+    Command,
+    CommandReply,
+    ErrorCode,
+    Event,
+    RequestError,
+    Status,
+    SurveyReply,
+    Telemetry,
+    decode_command,
+)
+
+log = logging.getLogger(__name__)
+_SHUTDOWN = "the daemon is shutting down"
+
+SurveyHandler = Callable[[bytes], Awaitable[SurveyReply]]
+CommandHandler = Callable[[Command], Awaitable[CommandReply]]
+_Kind = Literal["survey", "command"]
+
+
+class Bus(Protocol):
+    """What the daemon needs of the ground link; a scripted fake implements it in tests."""
+
+    def start(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        on_survey: SurveyHandler,
+        on_command: CommandHandler,
+    ) -> None: ...
+
+    def publish_status(self, status: Status) -> None: ...
+
+    def publish_telemetry(self, telemetry: Telemetry) -> None: ...
+
+    def publish_event(self, event: Event) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class _TokenBucket:
+    """Queries per second admitted; the rest are answered ``busy`` on the Zenoh thread."""
+
+    def __init__(self, rate_hz: float, burst: int, clock: Callable[[], float]) -> None:
+        self._rate = rate_hz
+        self._burst = float(burst)
+        self._tokens = float(burst)
+        self._clock = clock
+        self._last = clock()
+
+    def take(self) -> bool:
+        now = self._clock()
+        self._tokens = min(self._burst, self._tokens + (now - self._last) * self._rate)
+        self._last = now
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        return False
+
+
+class _PendingQuery:
+    """A query that must be finished exactly once, from whichever thread gets there first."""
+
+    def __init__(self, query: zenoh.Query, key: str, kind: _Kind) -> None:
+        self._query = query
+        self._key = key
+        self.kind: _Kind = kind
+        self.command = ""  # known once the command payload is decoded
+        self._lock = threading.Lock()
+        self._done = False
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    def finish(self, payload: bytes) -> bool:
+        with self._lock:
+            if self._done:
+                return False
+            self._done = True
+            try:
+                self._query.reply(self._key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+            except Exception:  # the querier may be gone (timed out, session closed)
+                log.warning("could not reply on %s", self._key, exc_info=True)
+            finally:
+                with contextlib.suppress(Exception):
+                    self._query.drop()
+            return True
+
+
+def _refusal(
+    kind: _Kind, command: str, code: ErrorCode, message: str, field: str | None = None
+) -> bytes:
+    if kind == "survey":
+        return msgspec.json.encode(SurveyReply.refused(code, message, field))
+    return msgspec.json.encode(CommandReply.refused(command, code, message, field))
+
+
+class ZenohBus:
+    """``Bus`` over a real Zenoh session.
+
+    ``handler_timeout_s`` bounds each handler: past it the caller gets ``timeout`` and the
+    handler is cancelled, so handlers must apply their state change after their last await.
+    At most ``max_in_flight`` queries are handled at once and at most ``max_query_rate_hz``
+    admitted per second (bursts of ``query_burst``); the others are answered ``busy``
+    straight from the Zenoh thread without touching the event loop.
+    """
+
+    def __init__(
+        self,
+        vehicle_id: str,
+        config: zenoh.Config | None = None,
+        *,
+        session: zenoh.Session | None = None,
+        max_request_bytes: int = 1_048_576,
+        handler_timeout_s: float = 2.0,
+        max_in_flight: int = 4,
+        max_query_rate_hz: float = 20.0,
+        query_burst: int = 10,
+        status_period_s: float = 1.0,
+        telemetry_rate_hz: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
+        if (config is None) == (session is None):
+            raise ValueError("give exactly one of config (to open a session) or session")
+        self.keys = Keys(vehicle_id)
+        self._config = config
+        self._session = session
+        self._owns_session = session is None
+        self._max_request_bytes = max_request_bytes
+        self._handler_timeout_s = handler_timeout_s
+        self._max_in_flight = max_in_flight
+        self._status_period_s = status_period_s
+        self._telemetry_period_s = 1.0 / telemetry_rate_hz if telemetry_rate_hz > 0 else 0.0
+        self._clock = clock
+        self._wall_clock = wall_clock
+        self._bucket = _TokenBucket(max_query_rate_hz, query_burst, clock)
+        self._lock = threading.Lock()
+        self._pending: set[_PendingQuery] = set()
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._on_survey: SurveyHandler | None = None
+        self._on_command: CommandHandler | None = None
+        self._entities: list[Any] = []
+        self._status_pub: zenoh.Publisher | None = None
+        self._telemetry_pub: zenoh.Publisher | None = None
+        self._events_pub: zenoh.Publisher | None = None
+        self._token: zenoh.LivelinessToken | None = None
+        self._last_status: Status | None = None
+        self._heartbeat: asyncio.TimerHandle | None = None
+        self._last_telemetry_at = -float("inf")
+        self._closed = False
+        self.stats = {"busy": 0, "too_large": 0, "timeout": 0, "internal": 0, "answered": 0}
+
+    @classmethod
+    def from_config(cls, config: Any, **options: Any) -> ZenohBus:
+        """From an ``onboard.config.Config``: vehicle id, ``[zenoh]`` settings, size cap."""
+        from onboard.comms.zenoh_config import daemon_config
+
+        return cls(
+            config.vehicle_id,
+            daemon_config(config.zenoh),
+            max_request_bytes=config.zenoh.max_request_bytes,
+            **options,
+        )
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("the bus is not started")
+        return self._session
+
+    # ---- lifecycle -------------------------------------------------------------------
+
+    def start(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        on_survey: SurveyHandler,
+        on_command: CommandHandler,
+    ) -> None:
+        """Open the session (if not given one) and declare everything; returns at once."""
+        if self._loop is not None:
+            raise RuntimeError("the bus is already started")
+        self._loop = loop
+        self._on_survey = on_survey
+        self._on_command = on_command
+        if self._session is None:
+            assert self._config is not None
+            self._session = zenoh.open(self._config)
+        session = self._session
+        drop = zenoh.CongestionControl.DROP  # never block the caller on a slow link
+        self._status_pub = session.declare_publisher(
+            self.keys.status,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            congestion_control=drop,
+            priority=zenoh.Priority.DATA_HIGH,
+        )
+        self._telemetry_pub = session.declare_publisher(
+            self.keys.telemetry,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            congestion_control=drop,
+            express=True,
+        )
+        self._events_pub = session.declare_publisher(
+            self.keys.events,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            congestion_control=drop,
+        )
+        self._entities = [
+            session.declare_queryable(
+                self.keys.survey, lambda q: self._on_query("survey", q), complete=True
+            ),
+            session.declare_queryable(
+                self.keys.command, lambda q: self._on_query("command", q), complete=True
+            ),
+        ]
+        self._token = session.liveliness().declare_token(self.keys.alive)
+        if self._status_period_s > 0:
+            self._heartbeat = loop.call_later(self._status_period_s, self._beat)
+
+    def close(self) -> None:
+        """Stop answering, finish every query still open, withdraw the liveliness token.
+
+        Safe to call twice and from any thread; a query in a handler gets ``not_ready``.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            pending = list(self._pending)
+        if self._heartbeat is not None:
+            self._heartbeat.cancel()
+        for entity in self._entities:
+            with contextlib.suppress(Exception):
+                entity.undeclare()
+        for query in pending:
+            query.finish(_refusal(query.kind, query.command, "not_ready", _SHUTDOWN))
+        for task in list(self._tasks):
+            task.cancel()
+        for entity in (self._token, self._status_pub, self._telemetry_pub, self._events_pub):
+            if entity is not None:
+                with contextlib.suppress(Exception):
+                    entity.undeclare()
+        if self._owns_session and self._session is not None:
+            with contextlib.suppress(Exception):
+                self._session.close()
+
+    # ---- publishing (event loop thread; never blocks) --------------------------------
+
+    def publish_status(self, status: Status) -> None:
+        self._last_status = status
+        self._put(self._status_pub, status)
+
+    def publish_telemetry(self, telemetry: Telemetry) -> None:
+        """Throttled to ``telemetry_rate_hz``: call it as often as telemetry arrives."""
+        now = self._clock()
+        if now - self._last_telemetry_at < self._telemetry_period_s * 0.95:
+            return
+        self._last_telemetry_at = now
+        self._put(self._telemetry_pub, telemetry)
+
+    def publish_event(self, event: Event) -> None:
+        self._put(self._events_pub, event)
+
+    def _put(self, publisher: zenoh.Publisher | None, message: msgspec.Struct) -> None:
+        if publisher is None or self._closed:
+            return
+        try:
+            publisher.put(msgspec.json.encode(message))
+        except Exception:  # a dead link must not take the mission with it
+            log.warning("publish on %s failed", publisher.key_expr, exc_info=True)
+
+    def _beat(self) -> None:
+        """Republish the last status (time refreshed) so a quiet mission still shows 1 Hz."""
+        if self._closed or self._loop is None:
+            return
+        if self._last_status is not None:
+            self._put(
+                self._status_pub,
+                msgspec.structs.replace(self._last_status, time=self._wall_clock()),
+            )
+        self._heartbeat = self._loop.call_later(self._status_period_s, self._beat)
+
+    # ---- queries ---------------------------------------------------------------------
+
+    def _on_query(self, kind: _Kind, query: zenoh.Query) -> None:
+        """Zenoh thread: admit or refuse, then hand over to the loop. Never raises."""
+        key = self.keys.survey if kind == "survey" else self.keys.command
+        pending = _PendingQuery(query, key, kind)
+        try:
+            self._admit(kind, query, pending)
+        except Exception as error:  # a bug here must still answer the caller
+            log.exception("query on %s failed before its handler", key)
+            self.stats["internal"] += 1
+            pending.finish(_refusal(kind, pending.command, "internal", f"internal error: {error}"))
+
+    def _admit(self, kind: _Kind, query: zenoh.Query, pending: _PendingQuery) -> None:
+        payload = query.payload
+        size = len(payload) if payload is not None else 0
+        command: Command | None = None
+        with self._lock:
+            closed = self._closed
+            busy = not closed and (
+                len(self._pending) >= self._max_in_flight or not self._bucket.take()
+            )
+        if closed or self._loop is None:
+            pending.finish(_refusal(kind, "", "not_ready", "the daemon is not serving"))
+            return
+        if busy:
+            self.stats["busy"] += 1
+            pending.finish(_refusal(kind, "", "busy", "too many queries; try again shortly"))
+            return
+        limit = (
+            self._max_request_bytes if kind == "survey" else min(self._max_request_bytes, 65_536)
+        )
+        if size > limit:
+            self.stats["too_large"] += 1
+            pending.finish(
+                _refusal(
+                    kind, "", "too_large", f"payload is {size} bytes; at most {limit} accepted"
+                )
+            )
+            return
+        data = payload.to_bytes() if payload is not None else b""
+        if kind == "command":
+            try:
+                command = self._command_from(query, data)
+            except RequestError as error:
+                pending.finish(_refusal(kind, "", error.code, error.message, error.field))
+                return
+            pending.command = command.command
+        with self._lock:
+            if self._closed:
+                pending.finish(_refusal(kind, "", "not_ready", _SHUTDOWN))
+                return
+            self._pending.add(pending)
+        try:
+            self._loop.call_soon_threadsafe(self._dispatch, kind, pending, data, command)
+        except RuntimeError:  # the loop is closed
+            with self._lock:
+                self._pending.discard(pending)
+            pending.finish(_refusal(kind, "", "not_ready", "the daemon is not serving"))
+
+    @staticmethod
+    def _command_from(query: zenoh.Query, data: bytes) -> Command:
+        """The JSON payload, or ``?command=status`` in the selector for quick CLI use."""
+        if data.strip():
+            return decode_command(data)
+        parameters = query.parameters
+        name = parameters.get("command") if parameters is not None else None
+        if not name:
+            raise RequestError("malformed", "command", "no payload and no ?command= parameter")
+        body: dict[str, str] = {"command": name}
+        mission_id = parameters.get("mission_id")
+        if mission_id:
+            body["mission_id"] = mission_id
+        return decode_command(msgspec.json.encode(body))
+
+    def _dispatch(
+        self, kind: _Kind, pending: _PendingQuery, data: bytes, command: Command | None
+    ) -> None:
+        """Loop thread: run the handler as a task (tracked, so close() can cancel it)."""
+        if self._closed:
+            self._release(pending)
+            pending.finish(_refusal(kind, pending.command, "not_ready", _SHUTDOWN))
+            return
+        task = asyncio.ensure_future(self._serve(kind, pending, data, command))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _serve(
+        self, kind: _Kind, pending: _PendingQuery, data: bytes, command: Command | None
+    ) -> None:
+        name = command.command if command is not None else ""
+        reply: bytes
+        try:
+            if kind == "survey":
+                assert self._on_survey is not None
+                result: msgspec.Struct = await asyncio.wait_for(
+                    self._on_survey(data), self._handler_timeout_s
+                )
+                if not isinstance(result, SurveyReply):
+                    raise TypeError(f"survey handler returned {type(result).__name__}")
+            else:
+                assert self._on_command is not None and command is not None
+                result = await asyncio.wait_for(self._on_command(command), self._handler_timeout_s)
+                if not isinstance(result, CommandReply):
+                    raise TypeError(f"command handler returned {type(result).__name__}")
+            reply = msgspec.json.encode(result)
+            self.stats["answered"] += 1
+        except asyncio.TimeoutError:
+            self.stats["timeout"] += 1
+            reply = _refusal(
+                kind, name, "timeout", f"no answer within {self._handler_timeout_s:g} s"
+            )
+        except RequestError as error:
+            reply = _refusal(kind, name, error.code, error.message, error.field)
+        except asyncio.CancelledError:
+            pending.finish(_refusal(kind, name, "not_ready", _SHUTDOWN))
+            self._release(pending)
+            raise
+        except Exception as error:
+            self.stats["internal"] += 1
+            log.exception("%s handler raised", kind)
+            reply = _refusal(
+                kind, name, "internal", f"internal error: {type(error).__name__}: {error}"
+            )
+        pending.finish(reply)
+        self._release(pending)
+
+    def _release(self, pending: _PendingQuery) -> None:
+        with self._lock:
+            self._pending.discard(pending)
