@@ -1,0 +1,287 @@
+"""``onboard grid REQUEST.json``: what a survey request will photograph, before flying it.
+
+Prints the derived altitude, GSD, footprint, spacings, sweep angle, v_blur and the ordered
+viewpoints, exactly as the daemon would compute them (same ``tasking`` code, same config).
+Bad input exits 2 with one line on stderr naming the field.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from onboard.survey.errors import SurveyError
+
+EXIT_BAD_INPUT = 2
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("request", type=Path, help="SurveyRequest JSON file")
+    parser.add_argument(
+        "--config", type=Path, default=None, help="config TOML merged over config/onboard.toml"
+    )
+    parser.add_argument(
+        "--cameras",
+        type=Path,
+        default=None,
+        help="camera library TOML (default: config/cameras.toml)",
+    )
+    parser.add_argument(
+        "--home",
+        default=None,
+        metavar="LAT,LON,ALT",
+        help="vehicle home for a WGS-84 area (default: the request's home)",
+    )
+    parser.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="OUT.png",
+        help="draw the area, footprints and flying order",
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="print one JSON object instead of the table"
+    )
+
+
+def _parse_home(text: str) -> tuple[float, float, float]:
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+    except ValueError:
+        raise SurveyError("home", f"--home must be LAT,LON,ALT, got {text!r}") from None
+    return lat, lon, alt
+
+
+def _fraction_text(seconds: float | None) -> str:
+    if seconds is None:
+        return "unknown"
+    return f"1/{1.0 / seconds:.0f} s" if seconds < 1.0 else f"{seconds:g} s"
+
+
+def _summary(task: Any) -> dict[str, Any]:
+    grid, camera, limits = task.grid, task.camera, task.limits
+    return {
+        "camera": camera.name,
+        "altitude_m": grid.altitude_m,
+        "gsd_m": grid.gsd_m,
+        "footprint_m": {
+            "width": grid.footprint_m[0],
+            "height": grid.footprint_m[1],
+            "across": grid.footprint_across_m,
+            "along": grid.footprint_along_m,
+        },
+        "overlap_front": grid.overlap_front,
+        "overlap_side": grid.overlap_side,
+        "lane_spacing_m": grid.lane_spacing_m,
+        "trigger_spacing_m": grid.trigger_spacing_m,
+        "sweep_angle_deg": grid.sweep_angle_deg,
+        "camera_yaw_deg": grid.camera_yaw_deg,
+        "landscape": grid.landscape,
+        "shutter_s": grid.shutter_s,
+        "max_blur_px": grid.max_blur_px,
+        "v_blur": grid.v_blur,
+        "u_max": limits.u_max,
+        "v_max": limits.v_max,
+        "area_m2": grid.area.area,
+        "n_lanes": grid.n_lanes,
+        "n_viewpoints": grid.n_viewpoints,
+        "home": list(task.home) if task.home is not None else None,
+        "viewpoints": [
+            {"lane": int(lane), "n": float(p[0]), "e": float(p[1]), "d": float(p[2])}
+            for p, lane in zip(grid.viewpoints, grid.lane_index, strict=True)
+        ],
+    }
+
+
+def _quiet_print(text: str) -> None:
+    """Print, but let ``onboard grid ... | head`` end quietly: the reader has what it wanted."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - no traceback at interpreter exit
+
+
+def _table(task: Any, name: str | None) -> str:
+    grid, camera, limits = task.grid, task.camera, task.limits
+    v_blur = (
+        (
+            f"{grid.v_blur:.2f} m/s ({grid.max_blur_px:g} px blur at "
+            f"{_fraction_text(grid.shutter_s)})"
+        )
+        if grid.v_blur is not None
+        else ("none (no shutter time known)")
+    )
+    lines = [
+        f"survey:          {name or '(unnamed)'}",
+        f"camera:          {camera.describe()}",
+        f"altitude:        {grid.altitude_m:.2f} m above take-off",
+        f"GSD:             {grid.gsd_m * 100:.3f} cm/px",
+        f"footprint:       {grid.footprint_across_m:.2f} m across x {grid.footprint_along_m:.2f} m "
+        f"along the lane ({'landscape' if grid.landscape else 'portrait'})",
+        f"lane spacing:    {grid.lane_spacing_m:.2f} m (side overlap {grid.overlap_side:.0%})",
+        f"trigger spacing: {grid.trigger_spacing_m:.2f} m at most (front overlap "
+        f"{grid.overlap_front:.0%})",
+        f"sweep angle:     {grid.sweep_angle_deg:.2f} deg (lane heading from north); "
+        f"camera yaw {grid.camera_yaw_deg:.2f} deg",
+        f"v_blur:          {v_blur}",
+        f"limits:          u_max {limits.u_max:g} N/kg, v_max {limits.v_max:g} m/s",
+        f"area:            {grid.area.area:.1f} m^2",
+        f"lanes:           {grid.n_lanes}",
+        f"viewpoints:      {grid.n_viewpoints}",
+        "",
+        f"{'#':>5} {'lane':>4} {'north_m':>10} {'east_m':>10} {'down_m':>8}",
+    ]
+    lines += [
+        f"{i:>5} {int(lane):>4} {p[0]:>10.2f} {p[1]:>10.2f} {p[2]:>8.2f}"
+        for i, (p, lane) in enumerate(zip(grid.viewpoints, grid.lane_index, strict=True))
+    ]
+    return "\n".join(lines)
+
+
+def plot_grid(grid: Any, path: Path, title: str) -> None:
+    """Map view (east right, north up): area, every footprint, the flying order."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon as PolygonPatch
+
+    fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
+    shell = list(grid.area.exterior.coords)
+    ax.add_patch(
+        PolygonPatch(
+            [(e, n) for n, e in shell],
+            closed=True,
+            facecolor="#cde8c6",
+            edgecolor="#2c7a1f",
+            linewidth=2.0,
+            label="survey area",
+            zorder=1,
+        )
+    )
+    for k, hole in enumerate(grid.area.interiors):
+        ax.add_patch(
+            PolygonPatch(
+                [(e, n) for n, e in hole.coords],
+                closed=True,
+                facecolor="white",
+                edgecolor="#2c7a1f",
+                linewidth=1.5,
+                hatch="//",
+                label="hole" if k == 0 else None,
+                zorder=2,
+            )
+        )
+    alpha = 0.6 if grid.n_viewpoints <= 60 else 0.25  # many footprints: keep the area visible
+    for k, footprint in enumerate(grid.footprint_polygons()):
+        ax.add_patch(
+            PolygonPatch(
+                [(e, n) for n, e in footprint.exterior.coords],
+                closed=True,
+                fill=False,
+                edgecolor="#3b6fb6",
+                alpha=alpha,
+                linewidth=0.6,
+                label="image footprint" if k == 0 else None,
+                zorder=3,
+            )
+        )
+    vp = grid.viewpoints
+    ax.plot(vp[:, 1], vp[:, 0], "-", color="#d95f02", linewidth=1.2, label="flying order", zorder=4)
+    ax.scatter(
+        vp[:, 1],
+        vp[:, 0],
+        c=range(len(vp)),
+        cmap="viridis",
+        s=14,
+        zorder=5,
+        label="viewpoints (colour: order)",
+    )
+    ax.plot(
+        vp[0, 1],
+        vp[0, 0],
+        marker="o",
+        markersize=10,
+        markerfacecolor="none",
+        markeredgecolor="green",
+        markeredgewidth=2,
+        linestyle="none",
+        label="first",
+        zorder=6,
+    )
+    ax.plot(
+        vp[-1, 1],
+        vp[-1, 0],
+        marker="s",
+        markersize=10,
+        markerfacecolor="none",
+        markeredgecolor="red",
+        markeredgewidth=2,
+        linestyle="none",
+        label="last",
+        zorder=6,
+    )
+    ax.plot(
+        0.0, 0.0, marker="^", markersize=10, color="black", linestyle="none", label="home", zorder=6
+    )
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.grid(True, linewidth=0.3)
+    ax.set_title(title)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from onboard.cameras import load_camera_library
+    from onboard.config import ConfigError, load_config
+    from onboard.tasking import decode_request, task_for_request
+
+    try:
+        data = args.request.read_bytes()
+    except OSError as error:
+        print(f"request: cannot read {args.request}: {error.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        config = load_config(args.config)
+        cameras = load_camera_library(args.cameras)
+    except ConfigError as error:
+        print(f"config: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        home = _parse_home(args.home) if args.home is not None else None
+        request = decode_request(data)
+        task = task_for_request(request, config, cameras, home)
+    except SurveyError as error:
+        print(f"{error.field}: {error.message}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    if args.json:
+        _quiet_print(json.dumps(_summary(task), indent=2))
+    else:
+        _quiet_print(_table(task, request.name))
+    if args.plot is not None:
+        grid = task.grid
+        lanes = f"{grid.n_lanes} lane{'s' if grid.n_lanes != 1 else ''}"
+        title = (
+            f"{request.name or args.request.name}: {grid.n_viewpoints} viewpoints, {lanes}\n"
+            f"GSD {grid.gsd_m * 100:.2f} cm/px at {grid.altitude_m:.1f} m, overlap "
+            f"{grid.overlap_front:.0%} front / {grid.overlap_side:.0%} side, "
+            f"sweep {grid.sweep_angle_deg:.1f} deg"
+        )
+        try:
+            plot_grid(grid, args.plot, title)
+        except OSError as error:
+            print(f"plot: cannot write {args.plot}: {error.strerror}", file=sys.stderr)
+            return 1
+        if not args.json:
+            _quiet_print(f"\nplot written to {args.plot}")
+    return 0

@@ -1,0 +1,16 @@
+"""The one error type of the survey room.
+
+Every refusal names the request field it is about (``overlap_front``, ``area_ned``,
+``camera.focal_length_mm``), so the ground station can point the pilot at the exact input.
+"""
+
+from __future__ import annotations
+
+
+class SurveyError(ValueError):
+    """A survey input is unusable; ``field`` is its name as in the ``SurveyRequest``."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message

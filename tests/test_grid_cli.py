@@ -1,0 +1,121 @@
+"""``onboard grid``: the printed figures, the JSON, the plot, and clean refusals."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from onboard.cli import main
+
+REPO = Path(__file__).resolve().parent.parent
+EXAMPLES = REPO / "examples"
+
+
+def test_survey_demo_table(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["grid", str(EXAMPLES / "survey_demo.json")]) == 0
+    out = capsys.readouterr().out
+    # 2 cm/px with the Mavic 3E: H = 0.02 * 12.29 * 5280 / 17.3 = 75.02 m; v_blur = 20 m/s
+    assert "altitude:        75.02 m" in out
+    assert "GSD:             2.000 cm/px" in out
+    assert "v_blur:          20.00 m/s" in out
+    assert "lane spacing:" in out and "trigger spacing:" in out and "sweep angle:" in out
+    rows = [line for line in out.splitlines() if line.strip() and line.split()[0].isdigit()]
+    n_viewpoints = int(
+        next(line for line in out.splitlines() if line.startswith("viewpoints:")).split()[1]
+    )
+    assert len(rows) == n_viewpoints > 0
+    assert all(float(row.split()[4]) == pytest.approx(-75.02, abs=0.01) for row in rows)
+
+
+def test_paper_flight_json_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    plot = tmp_path / "paper.png"
+    assert main(["grid", str(EXAMPLES / "paper_flight.json"), "--json", "--plot", str(plot)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["camera"] == "gopro-hero8-wide"
+    assert summary["altitude_m"] == 10.0
+    # 40 m x 30 m, footprint 18.98 x 14.23 m at 50 %/50 %: 3 lanes of 5 images
+    assert summary["n_lanes"] == 3 and summary["n_viewpoints"] == 15
+    assert summary["u_max"] == 10.5
+    assert len(summary["viewpoints"]) == 15
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert plot.stat().st_size > 20_000
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ('{"area_ned": [[0,0],[10,0],[10,10]], "gsd_m": "two"}', "gsd_m"),
+        (
+            '{"area_ned": [[0,0],[10,0],[10,10]], "gsd_m": 0.01, "overlap_side": 0.99}',
+            "overlap_side",
+        ),
+        ('{"area_ned": [[0,0],[10,10],[10,0],[0,10]], "gsd_m": 0.01}', "area_ned"),
+        ('{"area_ned": [[0,0],[10,0],[10,10]], "gsd_m": 0.05}', "gsd_m"),
+        ('{"area_ned": [[0,0],[10,0],[10,10]], "gsd_m": 0.01, "camera": "nope"}', "camera"),
+        ('{"area_ned": [[0,0],[10,0],[10,10]], "altitude_m": 30, "shutter_s": -1}', "shutter_s"),
+        ('{"area_ned": [[0,0],[10,0],[10,10]], "gsd_m": 0.01, "colour": "red"}', "colour"),
+    ],
+)
+def test_bad_request_exits_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], body: str, field: str
+) -> None:
+    request = tmp_path / "request.json"
+    request.write_text(body)
+    plot = tmp_path / "never.png"
+    assert main(["grid", str(request), "--plot", str(plot)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{field}: "), captured.err
+    assert not plot.exists()
+
+
+def test_missing_file_and_bad_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["grid", str(tmp_path / "absent.json")]) == 2
+    assert capsys.readouterr().err.startswith("request: cannot read")
+    config = tmp_path / "bad.toml"
+    config.write_text("[survey]\noverlap_front = 2.0\n")
+    assert main(["grid", str(EXAMPLES / "paper_flight.json"), "--config", str(config)]) == 2
+    assert "overlap_front" in capsys.readouterr().err
+
+
+def test_wgs84_request_with_home_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    request = tmp_path / "wgs.json"
+    request.write_text(
+        json.dumps(
+            {
+                "area": [
+                    [47.3980, 8.5450],
+                    [47.3986, 8.5450],
+                    [47.3986, 8.5460],
+                    [47.3980, 8.5460],
+                ],
+                "camera": "gopro-hero8-wide",
+                "altitude_m": 20.0,
+            }
+        )
+    )
+    assert main(["grid", str(request)]) == 2
+    assert capsys.readouterr().err.startswith("home: ")
+    assert main(["grid", str(request), "--home", "47.397742,8.545594,488", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    # the area is 29 to 95 m north and 45 m west to 31 m east of home: 66.7 m x 75.4 m
+    assert summary["area_m2"] == pytest.approx(66.7 * 75.4, rel=0.02)
+    assert summary["home"] == [47.397742, 8.545594, 488.0]
+
+
+def test_entry_point_subprocess(tmp_path: Path) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "onboard.cli", "grid", str(EXAMPLES / "paper_flight.json")],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=60,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "viewpoints:      15" in result.stdout
