@@ -18,17 +18,18 @@ EXAMPLES = REPO / "examples"
 def test_survey_demo_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["grid", str(EXAMPLES / "survey_demo.json")]) == 0
     out = capsys.readouterr().out
-    # 2 cm/px with the Mavic 3E: H = 0.02 * 12.29 * 5280 / 17.3 = 75.02 m; v_blur = 20 m/s
-    assert "altitude:        75.02 m" in out
-    assert "GSD:             2.000 cm/px" in out
-    assert "v_blur:          20.00 m/s" in out
+    # 1 cm/px with the Mavic 3E: H = 0.01 * 12.29 * 5280 / 17.3 = 37.51 m;
+    # v_blur = rho * GSD / T_s = 0.5 px * 0.01 m/px / 0.001 s = 5 m/s
+    assert "altitude:        37.51 m" in out
+    assert "GSD:             1.000 cm/px" in out
+    assert "v_blur:          5.00 m/s" in out
     assert "lane spacing:" in out and "trigger spacing:" in out and "sweep angle:" in out
     rows = [line for line in out.splitlines() if line.strip() and line.split()[0].isdigit()]
     n_viewpoints = int(
         next(line for line in out.splitlines() if line.startswith("viewpoints:")).split()[1]
     )
     assert len(rows) == n_viewpoints > 0
-    assert all(float(row.split()[4]) == pytest.approx(-75.02, abs=0.01) for row in rows)
+    assert all(float(row.split()[4]) == pytest.approx(-37.51, abs=0.01) for row in rows)
 
 
 def test_paper_flight_json_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
