@@ -1,0 +1,130 @@
+"""``onboard plan PROBLEM.json --out PLAN.json``: the planner as a command-line tool.
+
+Bad input exits with code 2 and one line on stderr naming the field; a plan that cannot be
+verified is never written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from onboard.planning.pipeline import METHODS, Plan, PlanningFailed, plan
+from onboard.planning.planfile import plan_to_json, problem_from_json
+from onboard.planning.problem import ProblemError
+from onboard.planning.trajectory import SampledTrajectory
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("problem", type=Path, help="PROBLEM.json (waypoints and limits)")
+    parser.add_argument("--out", type=Path, required=True, help="where to write PLAN.json")
+    parser.add_argument("--plot", type=Path, default=None, help="also draw the plan (PNG)")
+    parser.add_argument("--method", choices=METHODS, default="nlp",
+                        help="nlp (default), socp (warm start only) or bangbang (baseline)")
+    parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                        help="wall-clock limit; the best verified fallback is returned")
+    parser.add_argument("--smooth", action="store_true",
+                        help="also fit the paper's 4th-order polynomials and report their thrust")
+
+
+def _fail(message: str) -> int:
+    print(f"onboard plan: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _plot(result: Plan, path: Path, smoothed: SampledTrajectory | None) -> None:
+    """Path (north-east), speed and thrust against time, waypoint instants marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    traj = result.trajectory
+    times = np.linspace(0.0, traj.duration, max(200, int(traj.duration * 50)))
+    s = traj.sample(times)
+    fig, (ax_path, ax_speed, ax_thrust) = plt.subplots(3, 1, figsize=(8, 11))
+    ax_path.plot(s.position[:, 1], s.position[:, 0], lw=1.2, label=result.method)
+    wp = result.problem.waypoints
+    ax_path.plot(wp[:, 1], wp[:, 0], "o", ms=3, label="viewpoints")
+    if smoothed is not None:
+        ss = smoothed.sample(times)
+        ax_path.plot(ss.position[:, 1], ss.position[:, 0], "--", lw=1.0, label="smoothed")
+    ax_path.set_xlabel("east (m)")
+    ax_path.set_ylabel("north (m)")
+    ax_path.set_aspect("equal", adjustable="datalim")
+    ax_path.legend(loc="best")
+    ax_path.set_title(f"{result.method}: {traj.duration:.2f} s ({result.status})")
+    speed = np.linalg.norm(s.velocity, axis=1)
+    ax_speed.plot(times, speed, label="|v|")
+    for axis, name in enumerate("NED"):
+        ax_speed.plot(times, s.velocity[:, axis], lw=0.8, label=f"v_{name}")
+    ax_speed.axhline(result.problem.v_max, color="k", ls=":", lw=0.8)
+    if result.problem.v_blur is not None:
+        ax_speed.axhline(result.problem.v_blur, color="r", ls=":", lw=0.8, label="v_blur")
+    ax_speed.plot(traj.waypoint_times, np.linalg.norm(traj.waypoint_velocities, axis=1), "k.")
+    ax_speed.set_ylabel("m/s")
+    ax_speed.legend(loc="best", fontsize=7)
+    thrust = np.linalg.norm(s.acceleration - result.problem.gravity, axis=1)
+    ax_thrust.plot(times[:-1], thrust[:-1], label="|u|")
+    ax_thrust.axhline(result.problem.u_max, color="k", ls=":", lw=0.8, label="u_max")
+    ax_thrust.set_ylim(0.0, 1.1 * max(result.problem.u_max, float(np.max(thrust[:-1]))))
+    ax_thrust.set_xlabel("time (s)")
+    ax_thrust.set_ylabel("N/kg")
+    ax_thrust.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.time_limit is not None and not args.time_limit > 0.0:
+        return _fail("--time-limit: must be > 0 seconds")
+    try:
+        raw = args.problem.read_bytes()
+    except OSError as exc:
+        return _fail(f"problem: cannot read {args.problem}: {exc.strerror}")
+    try:
+        problem = problem_from_json(raw)
+    except ProblemError as exc:
+        return _fail(str(exc))
+    try:
+        result = plan(problem, method=args.method, time_limit_s=args.time_limit)
+    except PlanningFailed as exc:
+        print(f"onboard plan: no verified trajectory: {exc}", file=sys.stderr)
+        return 1
+    except ImportError as exc:  # the bang-singular-bang baseline lives in another module
+        return _fail(f"--method: {args.method} unavailable ({exc})")
+    document = plan_to_json(result)
+    smoothed = None
+    if args.smooth:
+        from onboard.planning.smoothing import smooth_and_verify
+
+        smoothed, report = smooth_and_verify(problem, result.trajectory)
+        document["smoothing"] = {"verification": report.to_json(),
+                                 "thrust_needed_ratio": report.max_thrust_ratio}
+    _write_atomic(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
+    if args.plot is not None:
+        _plot(result, args.plot, smoothed)
+    print(f"{result.method} ({result.status}): {result.duration_s:.3f} s through "
+          f"{problem.n_waypoints} waypoints, computed in {result.timings_s['total']:.3f} s; "
+          f"verified: {'yes' if result.verification.ok else 'NO'}")
+    for note in problem.notes:
+        print(f"note: {note}")
+    return 0

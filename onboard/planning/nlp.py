@@ -1,0 +1,237 @@
+"""Free-step NLP (CasADi + IPOPT/MUMPS, exact sparse Hessian), multiple shooting.
+
+Decision variables are the piece durations ``dt_k``, thrusts ``u_k`` and the knot
+velocities ``v_k``; positions are not variables because a leg's end position is a sum over
+its own pieces. Piece ``k`` couples only to its neighbours, so the KKT matrix is banded and
+an IPOPT iteration costs O(N). The expressions are built as whole-matrix SX operations and
+everything that varies between problems of one shape (waypoints, start and end state,
+limits) enters through bounds and parameters, so a compiled solver is reused for every
+problem with the same number of legs and pieces.
+
+The thrust set is either the sphere ``|u| = u_max`` (the paper, Pontryagin's boundary
+control) or the ball ``|u| <= u_max`` (needed where ``v_max`` binds: a cruise piece holds
+``u = -g``, inside the ball).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from onboard.planning.legs import LegLayout
+from onboard.planning.problem import FloatArray, PlanningProblem
+
+ThrustSet = Literal["sphere", "ball"]
+
+# Bounds the NLP sees are pulled in by this much (relative) so IPOPT's tolerance and the
+# re-shoot's corrections stay inside the verifier's limits.
+MARGIN = 1e-7
+
+_CACHE_SIZE = 8
+REGULARISATION = 0.0
+THRUST_REGULARISATION = 0.0
+IPOPT_OVERRIDES: dict[str, object] = {}  # for experiments and benchmarks; empty in flight
+_solvers: OrderedDict[tuple, tuple[ca.Function, _Deadline]] = OrderedDict()
+
+
+@dataclass(frozen=True)
+class NlpResult:
+    dt: FloatArray
+    thrust: FloatArray
+    knot_velocities: FloatArray
+    success: bool
+    return_status: str
+    iterations: int
+    solve_time_s: float
+    build_time_s: float
+    duration_s: float
+
+
+class _Deadline(ca.Callback):
+    """IPOPT's iteration callback: stop when the caller's wall-clock deadline has passed.
+
+    IPOPT's own ``max_wall_time`` is fixed when the solver is built; this keeps one cached
+    solver per problem shape while every call gets its own time limit.
+    """
+
+    def __init__(self, nx: int, ng: int, np_: int) -> None:
+        ca.Callback.__init__(self)
+        self._dims = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1, "p": np_,
+                      "lam_p": np_}
+        self.at: float | None = None
+        self.construct("deadline", {})
+
+    def set(self, at: float | None) -> None:
+        self.at = at
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)
+
+    def eval(self, arg: list) -> list:
+        return [1 if self.at is not None and time.perf_counter() > self.at else 0]
+
+
+def _key(layout: LegLayout, thrust_set: ThrustSet, has_blur: bool) -> tuple:
+    # sphere and ball differ only in the thrust constraint's lower bound: one solver serves both
+    return (layout.n_legs, layout.pieces_per_leg, has_blur)
+
+
+def _build(layout: LegLayout, thrust_set: ThrustSet,
+           has_blur: bool) -> tuple[ca.Function, _Deadline]:
+    m = layout.n_pieces
+    n_legs = layout.n_legs
+    dt = ca.SX.sym("dt", m)
+    u = ca.SX.sym("u", 3, m)
+    v = ca.SX.sym("v", 3, m + 1)
+    # p = [u_max, v_blur, g (3), time scale]
+    p = ca.SX.sym("p", 6)
+    u_max, v_blur, g, t_ref = p[0], p[1], p[2:5], p[5]
+    h = ca.repmat(dt.T, 3, 1)
+    acc = u + ca.repmat(g, 1, m)
+    defect = v[:, 1:] - v[:, :-1] - acc * h
+    step = v[:, :-1] * h + 0.5 * acc * h * h
+    # leg sums as one sparse matrix product: piece k belongs to leg k // pieces_per_leg
+    leg_sum = ca.DM(ca.Sparsity.triplet(m, n_legs, list(range(m)),
+                                        [int(x) for x in layout.leg_of_piece]), 1.0)
+    displacement = ca.mtimes(step, leg_sum)
+    thrust = (ca.sum1(u * u) / (u_max * u_max) - 1.0).T
+    constraints = [ca.vec(defect), ca.vec(displacement), thrust]
+    if has_blur:
+        knots = list(layout.speed_bounded_knots)
+        vw = v[:, knots]
+        constraints.append((ca.sum1(vw * vw) / (v_blur * v_blur) - 1.0).T)
+    x = ca.vertcat(dt, ca.vec(u), ca.vec(v))
+    g_all = ca.vertcat(*constraints)
+    # A tiny penalty on uneven piece lengths removes the flat directions (two pieces with equal
+    # thrust can trade time freely) that otherwise leave IPOPT wandering near the optimum.
+    spread = ca.sumsqr(dt * (m / t_ref)) / m
+    effort = ca.sumsqr(u / u_max) / m
+    f = ca.sum1(dt) / t_ref + REGULARISATION * spread + THRUST_REGULARISATION * effort
+    nlp = {"x": x, "p": p, "f": f, "g": g_all}
+    deadline = _Deadline(x.numel(), g_all.numel(), p.numel())
+    options = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.linear_solver": "mumps",
+        # 1e-6 on the scaled problem is microseconds on a survey; the re-shoot removes the
+        # remaining constraint violation exactly, so a tighter tolerance only buys IPOPT's
+        # slow tail in the flat directions of zero-length pieces
+        "ipopt.tol": 1e-6,
+        "ipopt.constr_viol_tol": 1e-6,
+        "ipopt.acceptable_tol": 1e-4,
+        "ipopt.acceptable_constr_viol_tol": 1e-5,
+        "ipopt.acceptable_iter": 15,
+        "ipopt.max_iter": 1000,
+        "ipopt.mu_strategy": "adaptive",
+        # keep IPOPT close to the SOCP warm start instead of pushing it to the central path:
+        # measured 24-58 iterations instead of 46-168 on 200-800 viewpoint lawnmowers
+        "ipopt.mu_init": 1e-4,
+        "ipopt.bound_push": 1e-6,
+        "ipopt.bound_frac": 1e-6,
+        "ipopt.bound_relax_factor": 0.0,
+        "ipopt.honor_original_bounds": "yes",
+        "iteration_callback": deadline,
+    }
+    options.update(IPOPT_OVERRIDES)
+    return ca.nlpsol("minimum_time", "ipopt", nlp, options), deadline
+
+
+def _solver(layout: LegLayout, thrust_set: ThrustSet,
+            has_blur: bool) -> tuple[ca.Function, _Deadline, float]:
+    key = _key(layout, thrust_set, has_blur)
+    if key in _solvers:
+        _solvers.move_to_end(key)
+        return (*_solvers[key], 0.0)
+    started = time.perf_counter()
+    _solvers[key] = _build(layout, thrust_set, has_blur)
+    while len(_solvers) > _CACHE_SIZE:
+        _solvers.popitem(last=False)
+    return (*_solvers[key], time.perf_counter() - started)
+
+
+def solve_nlp(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    *,
+    dt: FloatArray,
+    thrust: FloatArray,
+    knot_velocities: FloatArray,
+    thrust_set: ThrustSet = "ball",
+    time_limit_s: float | None = None,
+) -> NlpResult:
+    """Minimise total time from the warm start (dt, thrust, knot velocities)."""
+    m = layout.n_pieces
+    has_blur = problem.v_blur is not None and bool(layout.speed_bounded_knots)
+    solver, deadline, build_time = _solver(layout, thrust_set, has_blur)
+    u_max = problem.u_max * (1.0 - MARGIN)
+    v_max = problem.v_max * (1.0 - MARGIN)
+    v_blur = problem.v_blur * (1.0 - MARGIN) if problem.v_blur is not None else 1.0
+    t_ref = max(float(np.sum(dt)), 1e-3)
+
+    inf = np.inf
+    lb_dt, ub_dt = np.zeros(m), np.full(m, inf)
+    lb_u = np.full((m, 3), -inf)
+    ub_u = np.full((m, 3), inf)
+    if problem.min_thrust_up > 0.0:
+        ub_u[:, 2] = -problem.min_thrust_up * (1.0 + MARGIN)
+    lb_v = np.full((m + 1, 3), -v_max)
+    ub_v = np.full((m + 1, 3), v_max)
+    lb_v[0] = ub_v[0] = problem.v0
+    lb_v[-1] = ub_v[-1] = problem.v_end
+    lbx = np.concatenate([lb_dt, lb_u.ravel(), lb_v.ravel()])
+    ubx = np.concatenate([ub_dt, ub_u.ravel(), ub_v.ravel()])
+
+    n_wp = len(layout.speed_bounded_knots) if has_blur else 0
+    disp = layout.leg_displacements.ravel()
+    lower_thrust = 0.0 if thrust_set == "sphere" else -inf
+    lbg = np.concatenate([np.zeros(3 * m), disp, np.full(m, lower_thrust), np.full(n_wp, -inf)])
+    ubg = np.concatenate([np.zeros(3 * m), disp, np.zeros(m), np.zeros(n_wp)])
+
+    u0 = np.asarray(thrust, dtype=float).reshape(m, 3)
+    if thrust_set == "sphere":
+        norm = np.linalg.norm(u0, axis=1, keepdims=True)
+        u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * u_max, u0)
+    v_init = np.clip(np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3), -v_max, v_max)
+    x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
+    x0 = np.clip(x0, lbx, ubx)
+    params = np.concatenate([[u_max, v_blur], problem.gravity, [t_ref]])
+
+    started = time.perf_counter()
+    deadline.set(None if time_limit_s is None else started + time_limit_s)
+    try:
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=params)
+    finally:
+        deadline.set(None)
+    elapsed = time.perf_counter() - started
+    stats = solver.stats()
+    x = np.asarray(sol["x"], dtype=float).ravel()
+    out_dt = np.maximum(x[:m], 0.0)
+    out_u = x[m:4 * m].reshape(m, 3)
+    out_v = x[4 * m:].reshape(m + 1, 3)
+    status = str(stats.get("return_status", "unknown"))
+    if status == "User_Requested_Stop":
+        status = "Maximum_WallTime_Exceeded"
+    success = status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+    return NlpResult(dt=out_dt, thrust=out_u, knot_velocities=out_v, success=success,
+                     return_status=status, iterations=int(stats.get("iter_count", 0)),
+                     solve_time_s=elapsed, build_time_s=build_time,
+                     duration_s=float(np.sum(out_dt)))
+

@@ -1,0 +1,255 @@
+"""``plan(problem) -> Plan``: SOCP warm start, NLP, fallbacks, and the verifier's word.
+
+Order of attempts (each one re-shot exactly and verified; the first verified NLP wins):
+
+1. ``nlp-ball``: free steps, ``|u| <= u_max``. Measured against the 16-pieces-per-leg limit
+   it is within 1e-5 on lawnmowers where ``v_max`` binds, where the paper's sphere
+   ``|u| = u_max`` is 0.2-0.9 % slower (a cruise piece needs ``u = -g``, inside the ball);
+   wherever the sphere is optimal, the ball's optimum lies on it anyway.
+2. ``nlp-sphere``: the paper's ``|u| = u_max``, a different landscape for IPOPT.
+3. ``nlp-ball-K{2K+1}``: every piece split in two (an exact warm start), more freedom.
+4. the SOCP trajectory (feasible, slower), then stop-and-go (closed form, always feasible).
+
+A trajectory that fails verification never leaves this module.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from onboard.planning.legs import LegLayout, make_layout
+from onboard.planning.nlp import NlpResult, ThrustSet, solve_nlp
+from onboard.planning.problem import FloatArray, PlanningProblem
+from onboard.planning.shooting import reshoot
+from onboard.planning.socp import SocpFailed, SocpResult, polish, solve_socp
+from onboard.planning.stopgo import stop_and_go
+from onboard.planning.trajectory import PiecewiseThrustTrajectory
+from onboard.planning.verify import VerificationReport, verify
+
+Method = Literal["nlp", "socp", "bangbang"]
+METHODS: tuple[str, ...] = ("nlp", "socp", "bangbang")
+
+
+class PlanningFailed(RuntimeError):
+    """No verified trajectory exists at all (not even the closed-form fallback)."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A verified trajectory and the story of how it was found."""
+
+    trajectory: PiecewiseThrustTrajectory
+    method: str  # "nlp-ball", "nlp-sphere", "nlp-ball-K7", "socp", "bangbang", "stop-and-go"
+    status: str  # "optimal", "fallback", "time_limit"
+    reason: str
+    notes: tuple[str, ...]
+    timings_s: dict[str, float]
+    ipopt_iterations: int
+    verification: VerificationReport
+    problem: PlanningProblem = field(repr=False)
+
+    @property
+    def duration_s(self) -> float:
+        return self.trajectory.duration
+
+
+@dataclass
+class _Attempts:
+    """Mutable bookkeeping while plan() works through its options."""
+
+    started: float
+    deadline: float | None
+    failures: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=lambda: {"socp": 0.0, "nlp": 0.0})
+    iterations: int = 0
+    timed_out: bool = False
+
+    def remaining(self) -> float | None:
+        if self.deadline is None:
+            return None
+        return self.deadline - time.perf_counter()
+
+    def out_of_time(self) -> bool:
+        left = self.remaining()
+        return left is not None and left <= 0.0
+
+
+def _trajectory(problem: PlanningProblem, layout: LegLayout, dt: FloatArray, thrust: FloatArray,
+                knot_velocities: FloatArray) -> PiecewiseThrustTrajectory:
+    per = layout.pieces_per_leg
+    leg_end_v = np.asarray(knot_velocities)[per::per]
+    u = reshoot(problem, layout, dt, thrust, leg_end_v)
+    return PiecewiseThrustTrajectory(problem.r0, problem.v0, np.asarray(dt, dtype=float), u,
+                                     layout.waypoint_piece_index, problem.gravity)
+
+
+def _finish_nlp(problem: PlanningProblem, layout: LegLayout, result: NlpResult,
+                attempts: _Attempts, notes: list[str]
+                ) -> tuple[PiecewiseThrustTrajectory, VerificationReport]:
+    """Re-shoot IPOPT's pieces and verify; if that fails, polish onto the constraint set.
+
+    The polish (one convex solve with the NLP's relative piece lengths) absorbs whatever
+    IPOPT's tolerance left over, at the price of a Clarabel solve, so it runs only when the
+    direct re-shoot does not verify.
+    """
+    trajectory = _trajectory(problem, layout, result.dt, result.thrust, result.knot_velocities)
+    report = verify(problem, trajectory)
+    if report.ok:
+        return trajectory, report
+    t0 = time.perf_counter()
+    try:
+        polished = polish(problem, layout, result.dt, time_limit_s=attempts.remaining())
+    except SocpFailed as exc:
+        notes.append(f"re-shoot failed verification and the polish failed too ({exc})")
+        return trajectory, report
+    finally:
+        attempts.timings["polish"] = attempts.timings.get("polish", 0.0) + (
+            time.perf_counter() - t0)
+    polished_traj = _trajectory(problem, layout, polished.dt, polished.thrust,
+                                polished.knot_velocities)
+    polished_report = verify(problem, polished_traj)
+    if polished_report.ok:
+        notes.append(f"polished onto the constraint set (scale {polished.scale:.7f})")
+        return polished_traj, polished_report
+    return trajectory, report
+
+
+def _split(layout: LegLayout, problem: PlanningProblem, socp: SocpResult
+           ) -> tuple[LegLayout, FloatArray, FloatArray, FloatArray]:
+    """Every piece halved: the same motion with twice the pieces (K -> 2K + 1)."""
+    finer = make_layout(problem, 2 * layout.pieces_per_leg - 1)
+    dt = np.repeat(socp.dt / 2.0, 2)
+    thrust = np.repeat(socp.thrust, 2, axis=0)
+    acc = thrust + problem.gravity
+    velocities = np.vstack([problem.v0, problem.v0 + np.cumsum(acc * dt[:, None], axis=0)])
+    return finer, dt, thrust, velocities
+
+
+def _fallback(problem: PlanningProblem, attempts: _Attempts, socp_traj:
+              tuple[PiecewiseThrustTrajectory, VerificationReport] | None,
+              notes: list[str]) -> tuple[str, PiecewiseThrustTrajectory, VerificationReport]:
+    if socp_traj is not None:
+        return "socp", socp_traj[0], socp_traj[1]
+    trajectory = stop_and_go(problem)
+    report = verify(problem, trajectory)
+    if not report.ok:
+        raise PlanningFailed("no verified trajectory: " + "; ".join(
+            [*attempts.failures, *("stop-and-go: " + f for f in report.failures)]))
+    return "stop-and-go", trajectory, report
+
+
+def plan(
+    problem: PlanningProblem,
+    *,
+    method: Method = "nlp",
+    time_limit_s: float | None = None,
+) -> Plan:
+    """The fastest verified trajectory the chosen method finds within ``time_limit_s``."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if time_limit_s is not None and not time_limit_s > 0.0:
+        raise ValueError("time_limit_s must be > 0 (or None)")
+    started = time.perf_counter()
+    attempts = _Attempts(started, None if time_limit_s is None else started + time_limit_s)
+    notes = list(problem.notes)
+
+    def finish(name: str, trajectory: PiecewiseThrustTrajectory, report: VerificationReport,
+               status: str, reason: str) -> Plan:
+        attempts.timings["total"] = time.perf_counter() - started
+        return Plan(trajectory=trajectory, method=name, status=status, reason=reason,
+                    notes=tuple(notes), timings_s=dict(attempts.timings),
+                    ipopt_iterations=attempts.iterations, verification=report, problem=problem)
+
+    if method == "bangbang":
+        from onboard.planning.baselines import bang_singular_bang
+
+        t0 = time.perf_counter()
+        trajectory = bang_singular_bang(problem)
+        attempts.timings["bangbang"] = time.perf_counter() - t0
+        report = verify(problem, trajectory)
+        if report.ok:
+            return finish("bangbang", trajectory, report, "optimal",
+                          "bang-singular-bang baseline (thrust box), as requested")
+        attempts.failures.append("bangbang: " + "; ".join(report.failures))
+        name, trajectory, report = _fallback(problem, attempts, None, notes)
+        return finish(name, trajectory, report, "fallback", "; ".join(attempts.failures))
+
+    # 1. the SOCP warm start
+    socp: SocpResult | None = None
+    socp_traj: tuple[PiecewiseThrustTrajectory, VerificationReport] | None = None
+    t0 = time.perf_counter()
+    try:
+        socp = solve_socp(problem, time_limit_s=attempts.remaining())
+        trajectory = _trajectory(problem, socp.layout, socp.dt, socp.thrust,
+                                 socp.knot_velocities)
+        report = verify(problem, trajectory)
+        if report.ok:
+            socp_traj = (trajectory, report)
+        else:
+            attempts.failures.append("socp: verification failed: " + "; ".join(report.failures))
+    except SocpFailed as exc:
+        attempts.failures.append(f"socp: {exc}")
+        attempts.timed_out = attempts.out_of_time()
+    attempts.timings["socp"] = time.perf_counter() - t0
+    if socp is not None:
+        notes.append(f"socp: {socp.mode}, {socp.solves} Clarabel solve(s), scale {socp.scale:.4g}")
+
+    if method == "socp" and socp_traj is not None:
+        return finish("socp", socp_traj[0], socp_traj[1], "optimal",
+                      "fixed-step SOCP, as requested")
+
+    # 2. the NLP chain
+    if method == "nlp" and socp is not None:
+        layout = socp.layout
+        chain: list[tuple[str, ThrustSet, bool]] = [
+            ("nlp-ball", "ball", False),
+            ("nlp-sphere", "sphere", False),
+            (f"nlp-ball-K{2 * layout.pieces_per_leg - 1}", "ball", True),
+        ]
+        t0 = time.perf_counter()
+        for name, thrust_set, finer in chain:
+            if attempts.out_of_time():
+                attempts.timed_out = True
+                break
+            if finer:
+                lay, dt, thrust, vel = _split(layout, problem, socp)
+            else:
+                lay, dt, thrust, vel = layout, socp.dt, socp.thrust, socp.knot_velocities
+            result = solve_nlp(problem, lay, dt=dt, thrust=thrust, knot_velocities=vel,
+                               thrust_set=thrust_set, time_limit_s=attempts.remaining())
+            attempts.iterations += result.iterations
+            if not result.success:
+                attempts.failures.append(f"{name}: IPOPT {result.return_status}")
+                if result.return_status == "Maximum_WallTime_Exceeded":
+                    attempts.timed_out = True
+                    break
+                continue
+            trajectory, report = _finish_nlp(problem, lay, result, attempts, notes)
+            if not report.ok:
+                attempts.failures.append(f"{name}: verification failed: "
+                                         + "; ".join(report.failures))
+                continue
+            if socp_traj is not None and (
+                trajectory.duration > socp_traj[0].duration * (1.0 + 1e-6)
+            ):
+                attempts.failures.append(
+                    f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's "
+                    f"{socp_traj[0].duration:.3f} s")
+                continue
+            attempts.timings["nlp"] = time.perf_counter() - t0
+            reason = "; ".join(attempts.failures) if attempts.failures else (
+                "free-step NLP solved from the SOCP warm start")
+            notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
+            return finish(name, trajectory, report, "optimal", reason)
+        attempts.timings["nlp"] = time.perf_counter() - t0
+
+    name, trajectory, report = _fallback(problem, attempts, socp_traj, notes)
+    status = "time_limit" if attempts.timed_out else "fallback"
+    reason = "; ".join(attempts.failures) or "no NLP attempted"
+    if attempts.timed_out:
+        reason = f"time limit {time_limit_s} s reached; {reason}"
+    return finish(name, trajectory, report, status, reason)

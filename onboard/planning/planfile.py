@@ -1,0 +1,169 @@
+"""PROBLEM.json and PLAN.json: the planner's contract with every other tool.
+
+Decoding is strict: an unknown field, a wrong type or a non-finite number is refused with a
+:class:`ProblemError` naming the field, because a typo in a flight plan must never fall
+back to a default silently.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from onboard.planning.problem import PlanningProblem, ProblemError, make_problem
+from onboard.planning.trajectory import PiecewiseThrustTrajectory
+
+if TYPE_CHECKING:
+    from onboard.planning.pipeline import Plan
+
+PROBLEM_FIELDS = ("waypoints_ned", "u_max", "v_max", "v_blur", "switching_points", "start",
+                  "end_velocity_ned", "min_thrust_up", "gravity_ned")
+START_FIELDS = ("position_ned", "velocity_ned")
+
+
+def _load(data: bytes | str | dict[str, Any], what: str) -> dict[str, Any]:
+    if isinstance(data, (bytes, bytearray, str)):
+        try:
+            data = json.loads(data)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ProblemError(what, f"not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ProblemError(what, "must be a JSON object")
+    return data
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _triple(value: object, field: str) -> list[float]:
+    if not isinstance(value, list) or len(value) != 3 or not all(_is_number(c) for c in value):
+        raise ProblemError(field, "must be a list of 3 numbers")
+    if not all(math.isfinite(float(c)) for c in value):
+        raise ProblemError(field, "must be finite (no NaN or inf)")
+    return [float(c) for c in value]
+
+
+def _number(data: dict[str, Any], field: str) -> float:
+    value = data[field]
+    if not _is_number(value):
+        raise ProblemError(field, "must be a number")
+    return float(value)
+
+
+def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
+    """Decode and validate PROBLEM.json."""
+    obj = _load(data, "problem")
+    for key in obj:
+        if key not in PROBLEM_FIELDS:
+            raise ProblemError(key, f"unknown field (known: {', '.join(PROBLEM_FIELDS)})")
+    for key in ("waypoints_ned", "u_max", "v_max"):
+        if key not in obj:
+            raise ProblemError(key, "is required")
+    waypoints = obj["waypoints_ned"]
+    if not isinstance(waypoints, list):
+        raise ProblemError("waypoints_ned", "must be a list of [n, e, d] triples")
+    points = [_triple(w, f"waypoints_ned[{i}]") for i, w in enumerate(waypoints)]
+    if len(points) < 2:
+        raise ProblemError("waypoints_ned", "needs at least 2 waypoints")
+    kwargs: dict[str, Any] = {"u_max": _number(obj, "u_max"), "v_max": _number(obj, "v_max")}
+    if obj.get("v_blur") is not None:
+        kwargs["v_blur"] = _number(obj, "v_blur")
+    if "switching_points" in obj:
+        k = obj["switching_points"]
+        if isinstance(k, bool) or not isinstance(k, int):
+            raise ProblemError("switching_points", "must be an integer")
+        kwargs["switching_points"] = k
+    if "min_thrust_up" in obj:
+        kwargs["min_thrust_up"] = _number(obj, "min_thrust_up")
+    if "gravity_ned" in obj:
+        kwargs["gravity"] = _triple(obj["gravity_ned"], "gravity_ned")
+    if "end_velocity_ned" in obj and obj["end_velocity_ned"] is not None:
+        kwargs["end_velocity"] = _triple(obj["end_velocity_ned"], "end_velocity_ned")
+    start = obj.get("start")
+    if start is not None:
+        if not isinstance(start, dict):
+            raise ProblemError("start", "must be an object with position_ned, velocity_ned")
+        for key in start:
+            if key not in START_FIELDS:
+                raise ProblemError(f"start.{key}", "unknown field")
+        if start.get("position_ned") is not None:
+            kwargs["start_position"] = _triple(start["position_ned"], "start.position_ned")
+        if start.get("velocity_ned") is not None:
+            kwargs["start_velocity"] = _triple(start["velocity_ned"], "start.velocity_ned")
+    return make_problem(points, **kwargs)
+
+
+def problem_to_json(problem: PlanningProblem) -> dict[str, Any]:
+    """The PROBLEM.json that decodes back to ``problem`` (after its merges)."""
+    return {
+        "waypoints_ned": problem.waypoints.tolist(),
+        "u_max": problem.u_max,
+        "v_max": problem.v_max,
+        "v_blur": problem.v_blur,
+        "switching_points": problem.switching_points,
+        "start": {"position_ned": problem.r0.tolist(), "velocity_ned": problem.v0.tolist()},
+        "end_velocity_ned": problem.v_end.tolist(),
+        "min_thrust_up": problem.min_thrust_up,
+        "gravity_ned": problem.gravity.tolist(),
+    }
+
+
+def plan_to_json(plan: Plan) -> dict[str, Any]:
+    """PLAN.json: the contract fields plus reason, notes, waypoints and IPOPT iterations."""
+    traj = plan.trajectory
+    return {
+        "duration_s": traj.duration,
+        "method": plan.method,
+        "status": plan.status,
+        "reason": plan.reason,
+        "notes": list(plan.notes),
+        "gravity_ned": traj.gravity.tolist(),
+        "start": {"position_ned": traj.start_position.tolist(),
+                  "velocity_ned": traj.start_velocity.tolist()},
+        "pieces": [{"dt": float(h), "thrust_ned": u.tolist()}
+                   for h, u in zip(traj.dt, traj.thrust, strict=True)],
+        "waypoint_piece_index": list(traj.waypoint_piece_index),
+        "waypoint_times_s": traj.waypoint_times.tolist(),
+        "waypoints_ned": plan.problem.waypoints.tolist(),
+        "timings_s": {k: float(v) for k, v in plan.timings_s.items()},
+        "ipopt_iterations": plan.ipopt_iterations,
+        "verification": plan.verification.to_json(),
+        "problem": problem_to_json(plan.problem),
+    }
+
+
+def trajectory_from_plan_json(data: bytes | str | dict[str, Any]) -> PiecewiseThrustTrajectory:
+    """The flyable trajectory of a PLAN.json (the inverse of :func:`plan_to_json`)."""
+    obj = _load(data, "plan")
+    for key in ("start", "pieces", "waypoint_piece_index"):
+        if key not in obj:
+            raise ProblemError(key, "is required")
+    start = obj["start"]
+    if not isinstance(start, dict):
+        raise ProblemError("start", "must be an object")
+    position = _triple(start.get("position_ned"), "start.position_ned")
+    velocity = _triple(start.get("velocity_ned"), "start.velocity_ned")
+    gravity = _triple(obj.get("gravity_ned", [0.0, 0.0, 9.81]), "gravity_ned")
+    pieces = obj["pieces"]
+    if not isinstance(pieces, list):
+        raise ProblemError("pieces", "must be a list")
+    dt = np.empty(len(pieces))
+    thrust = np.empty((len(pieces), 3))
+    for i, piece in enumerate(pieces):
+        if not isinstance(piece, dict) or "dt" not in piece or not _is_number(piece["dt"]):
+            raise ProblemError(f"pieces[{i}].dt", "must be a number")
+        dt[i] = float(piece["dt"])
+        if not (math.isfinite(dt[i]) and dt[i] >= 0.0):
+            raise ProblemError(f"pieces[{i}].dt", "must be finite and >= 0")
+        thrust[i] = _triple(piece.get("thrust_ned"), f"pieces[{i}].thrust_ned")
+    index = obj["waypoint_piece_index"]
+    if not isinstance(index, list) or not all(
+        isinstance(i, int) and not isinstance(i, bool) and -1 <= i < len(pieces) for i in index
+    ):
+        raise ProblemError("waypoint_piece_index", "must be a list of piece indices (>= -1)")
+    return PiecewiseThrustTrajectory(np.array(position), np.array(velocity), dt, thrust,
+                                     tuple(index), np.array(gravity))

@@ -1,0 +1,320 @@
+"""Fixed-step convex warm start (Clarabel, direct sparse API).
+
+Each leg ``l`` gets pieces of equal length ``s * tau_l`` where ``tau_l`` is the leg's time
+estimate over its piece count and ``s`` one global time scale. In the time-scaled variables
+``v' = s v`` and ``a' = s^2 (u + g)`` the knot dynamics are linear, and with ``lambda = s^2``
+and ``sigma <= sqrt(lambda)``
+
+    ||a' - lambda g|| <= lambda u_max           (thrust cone, exact)
+    |v'_axis| <= sigma v_max,  ||v'_wp|| <= sigma v_blur
+    sigma^2 <= lambda                            (one rotated cone)
+
+are all convex, so the smallest feasible ``s`` comes out of ONE SOCP (minimise lambda)
+instead of a bisection of 15-25 solves. Decoding with ``s = sqrt(lambda)`` gives a
+trajectory that satisfies every bound exactly. Only a non-zero start or end velocity
+(``v'_0 = s v_0`` is not convex in lambda) needs the classic bisection on ``s``, done with
+the same matrices and ``lambda, sigma`` fixed.
+
+Position knots are not variables: a leg's end position is a linear sum over its pieces, so
+the problem keeps one state (v') per knot and stays banded.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+from onboard.planning.legs import LegLayout, leg_time_estimates, make_layout
+from onboard.planning.problem import FloatArray, PlanningProblem
+
+_SOLVED = {"Solved", "AlmostSolved"}
+_INFEASIBLE = {"PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible",
+               "AlmostDualInfeasible"}
+
+
+class SocpFailed(RuntimeError):
+    """No feasible fixed-step solution was found (or the time limit ran out)."""
+
+
+@dataclass(frozen=True)
+class SocpResult:
+    """The decoded warm start: piece durations, thrusts and knot velocities."""
+
+    layout: LegLayout
+    dt: FloatArray  # (M,)
+    thrust: FloatArray  # (M, 3), without gravity
+    knot_velocities: FloatArray  # (M + 1, 3)
+    scale: float  # s: piece length = s * tau
+    solves: int
+    mode: str  # "scaled" (one solve) or "bisection"
+    solve_time_s: float
+
+
+class _Builder:
+    """Sparse rows of ``A x + s = b`` grouped by cone, in the order Clarabel receives them."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+        self.vals: list[np.ndarray] = []
+        self.b: list[np.ndarray] = []
+        self.n_rows = 0
+
+    def add(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray,
+            n_new: int) -> None:
+        """Add ``n_new`` rows of the slack expression ``s = b + G x`` (so ``A = -G``).
+
+        ``rows`` are local (0..n_new-1) and ``vals`` the entries of ``G``; an equality
+        ``G x = rhs`` is therefore added with ``b = -rhs``.
+        """
+        self.rows.append(np.asarray(rows, dtype=np.int64) + self.n_rows)
+        self.cols.append(np.asarray(cols, dtype=np.int64))
+        self.vals.append(-np.asarray(vals, dtype=float))
+        self.b.append(np.broadcast_to(np.asarray(b, dtype=float), (n_new,)).copy())
+        self.n_rows += n_new
+
+    def matrix(self, n_cols: int) -> tuple[sp.csc_matrix, np.ndarray]:
+        a = sp.csc_matrix(
+            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
+            shape=(self.n_rows, n_cols),
+        )
+        return a, np.concatenate(self.b)
+
+
+@dataclass(frozen=True)
+class _Program:
+    p: sp.csc_matrix
+    q: np.ndarray
+    a: sp.csc_matrix
+    b: np.ndarray
+    cones: list
+    n_vars: int
+
+
+def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
+           fixed_scale: float | None) -> _Program:
+    m = layout.n_pieces
+    n_knots = m + 1
+    lam, sig = 0, 1
+    v0_col = 2
+    a0_col = 2 + 3 * n_knots
+    n_vars = a0_col + 3 * m
+    k = np.arange(m)
+    axes = np.arange(3)
+    vcol = v0_col + 3 * np.arange(n_knots)[:, None] + axes  # (n_knots, 3)
+    acol = a0_col + 3 * k[:, None] + axes  # (m, 3)
+    g = problem.gravity
+    cones: list = []
+
+    zero = _Builder()
+    # velocity dynamics: v'_{k+1} - v'_k - tau_k a'_k = 0
+    rows = np.arange(3 * m).reshape(m, 3)
+    zero.add(np.concatenate([rows.ravel()] * 3),
+             np.concatenate([vcol[1:].ravel(), vcol[:-1].ravel(), acol.ravel()]),
+             np.concatenate([np.ones(3 * m), -np.ones(3 * m), -np.repeat(tau, 3)]),
+             np.zeros(3 * m), 3 * m)
+    # leg displacement: sum_k tau_k v'_k + tau_k^2/2 a'_k = w_{l+1} - w_l
+    leg = layout.leg_of_piece
+    rows = 3 * leg[:, None] + axes  # (m, 3)
+    zero.add(np.concatenate([rows.ravel(), rows.ravel()]),
+             np.concatenate([vcol[:-1].ravel(), acol.ravel()]),
+             np.concatenate([np.repeat(tau, 3), np.repeat(0.5 * tau * tau, 3)]),
+             -layout.leg_displacements.ravel(), 3 * layout.n_legs)
+    # start and end velocity: v'_0 = s v0, v'_M = s v_end
+    s_fix = 0.0 if fixed_scale is None else fixed_scale
+    zero.add(np.arange(6), np.concatenate([vcol[0], vcol[-1]]), np.ones(6),
+             -s_fix * np.concatenate([problem.v0, problem.v_end]), 6)
+    if fixed_scale is not None:
+        zero.add(np.arange(2), np.array([lam, sig]), np.ones(2),
+                 -np.array([fixed_scale**2, fixed_scale]), 2)
+    cones.append(clarabel.ZeroConeT(zero.n_rows))
+
+    nonneg = _Builder()
+    inner = vcol[1:-1].ravel()
+    n_in = inner.size
+    if n_in:
+        # sigma v_max - v' >= 0 and sigma v_max + v' >= 0
+        r = np.arange(n_in)
+        nonneg.add(np.concatenate([r, r, r + n_in, r + n_in]),
+                   np.concatenate([np.full(n_in, sig), inner, np.full(n_in, sig), inner]),
+                   np.concatenate([np.full(n_in, problem.v_max), -np.ones(n_in),
+                                   np.full(n_in, problem.v_max), np.ones(n_in)]),
+                   np.zeros(2 * n_in), 2 * n_in)
+    if problem.min_thrust_up > 0.0:
+        # a'_z <= lambda (g_z - m):  lambda (g_z - m) - a'_z >= 0
+        nonneg.add(np.concatenate([k, k]), np.concatenate([np.full(m, lam), acol[:, 2]]),
+                   np.concatenate([np.full(m, g[2] - problem.min_thrust_up), -np.ones(m)]),
+                   np.zeros(m), m)
+    if nonneg.n_rows:
+        cones.append(clarabel.NonnegativeConeT(nonneg.n_rows))
+
+    soc = _Builder()
+    # thrust: (lambda u_max, a' - lambda g) in SOC(4), one per piece
+    base = 4 * k
+    soc.add(np.concatenate([base, base + 1, base + 2, base + 3, base + 1, base + 2, base + 3]),
+            np.concatenate([np.full(m, lam), acol[:, 0], acol[:, 1], acol[:, 2],
+                            np.full(m, lam), np.full(m, lam), np.full(m, lam)]),
+            np.concatenate([np.full(m, problem.u_max), np.ones(3 * m),
+                            np.full(m, -g[0]), np.full(m, -g[1]), np.full(m, -g[2])]),
+            np.zeros(4 * m), 4 * m)
+    cones.extend(clarabel.SecondOrderConeT(4) for _ in range(m))
+    wp_knots = np.asarray(layout.speed_bounded_knots, dtype=np.int64)
+    if problem.v_blur is not None and wp_knots.size:
+        n_wp = wp_knots.size
+        base = 4 * np.arange(n_wp)
+        soc.add(np.concatenate([base, base + 1, base + 2, base + 3]),
+                np.concatenate([np.full(n_wp, sig), vcol[wp_knots, 0], vcol[wp_knots, 1],
+                                vcol[wp_knots, 2]]),
+                np.concatenate([np.full(n_wp, problem.v_blur), np.ones(3 * n_wp)]),
+                np.zeros(4 * n_wp), 4 * n_wp)
+        cones.extend(clarabel.SecondOrderConeT(4) for _ in range(n_wp))
+    if fixed_scale is None:
+        # sigma^2 <= lambda  <=>  ||(2 sigma, lambda - 1)|| <= lambda + 1
+        soc.add(np.array([0, 1, 2]), np.array([lam, sig, lam]), np.array([1.0, 2.0, 1.0]),
+                np.array([1.0, 0.0, -1.0]), 3)
+        cones.append(clarabel.SecondOrderConeT(3))
+
+    parts = [zero.matrix(n_vars)]
+    if nonneg.n_rows:
+        parts.append(nonneg.matrix(n_vars))
+    parts.append(soc.matrix(n_vars))
+    a = sp.vstack([x[0] for x in parts], format="csc")
+    b = np.concatenate([x[1] for x in parts])
+    q = np.zeros(n_vars)
+    if fixed_scale is None:
+        q[lam] = 1.0
+    return _Program(p=sp.csc_matrix((n_vars, n_vars)), q=q, a=a, b=b, cones=cones,
+                    n_vars=n_vars)
+
+
+def _solve(program: _Program, time_limit_s: float | None) -> tuple[str, np.ndarray]:
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.max_iter = 200
+    if time_limit_s is not None:
+        settings.time_limit = max(time_limit_s, 1e-3)
+    solver = clarabel.DefaultSolver(program.p, program.q, program.a, program.b, program.cones,
+                                    settings)
+    solution = solver.solve()
+    return str(solution.status), np.asarray(solution.x, dtype=float)
+
+
+def _decode(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray, x: np.ndarray,
+            scale: float, lam: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    m = layout.n_pieces
+    v_scaled = x[2:2 + 3 * (m + 1)].reshape(m + 1, 3)
+    a_scaled = x[2 + 3 * (m + 1):].reshape(m, 3)
+    dt = scale * tau
+    thrust = a_scaled / lam - problem.gravity
+    velocities = v_scaled / scale
+    return dt, thrust, velocities
+
+
+def polish(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    dt: FloatArray,
+    *,
+    time_limit_s: float | None = None,
+) -> SocpResult:
+    """The exactly feasible trajectory with the NLP's relative piece lengths.
+
+    IPOPT stops at a tolerance; re-solving the convex problem with ``tau = dt_nlp`` moves the
+    solution onto the constraint set (the scale comes out within a hair of 1), so IPOPT need
+    not chase the last digits of feasibility through its slow tail.
+    """
+    tau = np.maximum(np.asarray(dt, dtype=float), 0.0)
+    return solve_socp(problem, layout=layout, tau=tau, time_limit_s=time_limit_s,
+                      bisection_rtol=2e-3, first_scale=1.0 + 1e-6)
+
+
+def solve_socp(
+    problem: PlanningProblem,
+    *,
+    switching_points: int | None = None,
+    time_limit_s: float | None = None,
+    bisection_rtol: float = 0.01,
+    layout: LegLayout | None = None,
+    tau: FloatArray | None = None,
+    first_scale: float = 1.0,
+) -> SocpResult:
+    """The smallest-scale fixed-step trajectory; raises :class:`SocpFailed` if none is found.
+
+    ``tau`` (piece lengths at scale 1) defaults to the per-leg time estimates spread evenly
+    over each leg's pieces.
+    """
+    started = time.perf_counter()
+    deadline = None if time_limit_s is None else started + time_limit_s
+    if layout is None:
+        layout = make_layout(problem, switching_points)
+    if tau is None:
+        tau = np.repeat(leg_time_estimates(problem, layout) / layout.pieces_per_leg,
+                        layout.pieces_per_leg)
+
+    def remaining() -> float | None:
+        if deadline is None:
+            return None
+        left = deadline - time.perf_counter()
+        if left <= 0.0:
+            raise SocpFailed("time limit reached in the SOCP")
+        return left
+
+    at_rest = not np.any(problem.v0) and not np.any(problem.v_end)
+    if at_rest:
+        status, x = _solve(_build(problem, layout, tau, None), remaining())
+        if status not in _SOLVED:
+            raise SocpFailed(f"Clarabel: {status}")
+        lam = float(x[0])
+        scale = math.sqrt(lam)
+        dt, thrust, vel = _decode(problem, layout, tau, x, scale, lam)
+        return SocpResult(layout, dt, thrust, vel, scale, 1, "scaled",
+                          time.perf_counter() - started)
+
+    solves = 0
+
+    def feasible(scale: float) -> np.ndarray | None:
+        nonlocal solves
+        solves += 1
+        status, x = _solve(_build(problem, layout, tau, scale), remaining())
+        if status in _SOLVED:
+            return x
+        if status in _INFEASIBLE or status in {"MaxIterations", "InsufficientProgress",
+                                                "NumericalError"}:
+            return None
+        raise SocpFailed(f"Clarabel: {status}")
+
+    hi, x_hi = first_scale, feasible(first_scale)
+    lo = first_scale
+    growth = 2.0 if first_scale == 1.0 else 1.0 + 1e-3
+    if x_hi is None:
+        while x_hi is None:
+            lo = hi
+            hi *= growth
+            growth = min(growth * growth, 2.0)
+            if hi > 1e4:
+                raise SocpFailed("no feasible time scale up to 1e4 x the estimate")
+            x_hi = feasible(hi)
+    else:
+        lo = hi
+        shrink = 0.6 if first_scale == 1.0 else 1.0 - 1e-3
+        while lo > 1e-3:
+            lo *= shrink
+            x_lo = feasible(lo)
+            if x_lo is None:
+                break
+            hi, x_hi = lo, x_lo
+    while hi - lo > bisection_rtol * hi:
+        mid = 0.5 * (lo + hi)
+        x_mid = feasible(mid)
+        if x_mid is None:
+            lo = mid
+        else:
+            hi, x_hi = mid, x_mid
+    dt, thrust, vel = _decode(problem, layout, tau, x_hi, hi, hi * hi)
+    return SocpResult(layout, dt, thrust, vel, hi, solves, "bisection",
+                      time.perf_counter() - started)

@@ -1,0 +1,69 @@
+"""Stop-and-go: rest-to-rest straight lines between waypoints, in closed form.
+
+Slow, but it needs no solver and is feasible for every valid problem, so the planner always
+has a verified trajectory to return when the solvers fail or the time limit runs out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from onboard.planning.legs import axis_acceleration, make_layout
+from onboard.planning.problem import FloatArray, PlanningProblem
+from onboard.planning.trajectory import PiecewiseThrustTrajectory
+
+
+def _rest_to_rest(problem: PlanningProblem, start: FloatArray, end: FloatArray
+                  ) -> list[tuple[float, FloatArray]]:
+    g = problem.gravity
+    delta = end - start
+    length = float(np.linalg.norm(delta))
+    if length < 1e-12:
+        return []
+    unit = delta / length
+    a = axis_acceleration(problem, unit)
+    cruise_speed = problem.v_max / float(np.max(np.abs(unit)))
+    if math.sqrt(a * length) <= cruise_speed:
+        t = math.sqrt(length / a)
+        return [(t, a * unit - g), (t, -a * unit - g)]
+    t_ramp = cruise_speed / a
+    t_cruise = (length - cruise_speed * cruise_speed / a) / cruise_speed
+    return [(t_ramp, a * unit - g), (t_cruise, -g.copy()), (t_ramp, -a * unit - g)]
+
+
+def stop_and_go(problem: PlanningProblem) -> PiecewiseThrustTrajectory:
+    """Brake to rest, then fly each leg rest to rest; reach the end velocity on the last."""
+    g = problem.gravity
+    layout = make_layout(problem, 0)
+    points = layout.path_points
+    pieces: list[tuple[float, FloatArray]] = []
+    index: list[int] = [-1] if layout.starts_on_first_waypoint else []
+    position = problem.r0.astype(float).copy()
+    speed0 = float(np.linalg.norm(problem.v0))
+    if speed0 > 0.0:
+        unit = problem.v0 / speed0
+        a = axis_acceleration(problem, unit)
+        pieces.append((speed0 / a, -a * unit - g))
+        position = position + unit * speed0 * speed0 / (2.0 * a)
+    speed_end = float(np.linalg.norm(problem.v_end))
+    for leg in range(layout.n_legs):
+        target = points[leg + 1]
+        last = leg == layout.n_legs - 1
+        before = len(pieces)
+        if last and speed_end > 0.0:
+            unit = problem.v_end / speed_end
+            a = axis_acceleration(problem, unit)
+            pre = target - unit * speed_end * speed_end / (2.0 * a)
+            pieces.extend(_rest_to_rest(problem, position, pre))
+            pieces.append((speed_end / a, a * unit - g))
+        else:
+            pieces.extend(_rest_to_rest(problem, position, target))
+        if len(pieces) == before:  # already there: a zero-length piece marks the waypoint
+            pieces.append((0.0, -g.copy()))
+        position = target.copy()
+        index.append(len(pieces) - 1)
+    dt = np.array([p[0] for p in pieces])
+    thrust = np.array([p[1] for p in pieces]).reshape(-1, 3)
+    return PiecewiseThrustTrajectory(problem.r0, problem.v0, dt, thrust, tuple(index), g)

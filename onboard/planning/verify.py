@@ -1,0 +1,211 @@
+"""The independent check every trajectory passes before it may fly.
+
+It re-integrates the pieces from the problem's own start state with a plain loop of its
+own, so a bug in an optimiser's knot states, in the trajectory class or in a re-shoot cannot
+hide: what is checked is what the streamer will sample. Velocity is linear on a
+constant-thrust piece, so the velocity box checked at the knots holds at every instant.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from onboard.planning.problem import PlanningProblem
+from onboard.planning.trajectory import PiecewiseThrustTrajectory, SampledTrajectory
+
+THRUST_RTOL = 1e-6  # |u| <= u_max (1 + THRUST_RTOL)
+SPEED_RTOL = 1e-6  # axis speeds and waypoint speeds, relative
+END_VELOCITY_TOL = 1e-3  # m/s
+START_TOL = 1e-6  # m, m/s: the trajectory must start where the problem says
+
+
+@dataclass(frozen=True)
+class VerificationReport:
+    """What the re-simulation found; ``ok`` only if ``failures`` is empty."""
+
+    ok: bool
+    failures: tuple[str, ...]
+    max_waypoint_error_m: float
+    max_thrust_ratio: float  # max |u| / u_max
+    max_axis_speed: float  # m/s, any axis, any time
+    max_waypoint_speed: float  # m/s, over the waypoints
+    end_velocity_error: float  # m/s
+    min_thrust_up: float  # N/kg, min of -u_z (for the rotors-never-idle bound)
+    duration_s: float
+    n_pieces: int
+    position_tol_m: float
+
+    def to_json(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["failures"] = list(self.failures)
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in data.items()}
+
+
+def _limits_failures(
+    problem: PlanningProblem,
+    *,
+    wp_error: float,
+    thrust_ratio: float,
+    axis_speed: float,
+    wp_speed: float,
+    end_error: float,
+    min_up: float,
+    position_tol_m: float,
+) -> list[str]:
+    failures: list[str] = []
+    if not wp_error <= position_tol_m:
+        failures.append(f"waypoint missed by {wp_error:.4g} m (tolerance {position_tol_m} m)")
+    if not thrust_ratio <= 1.0 + THRUST_RTOL:
+        failures.append(f"thrust {thrust_ratio:.7g} x u_max exceeds u_max = {problem.u_max}")
+    if not axis_speed <= problem.v_max * (1.0 + SPEED_RTOL):
+        failures.append(f"axis speed {axis_speed:.7g} m/s exceeds v_max = {problem.v_max}")
+    if problem.v_blur is not None and not wp_speed <= problem.v_blur * (1.0 + SPEED_RTOL):
+        failures.append(f"waypoint speed {wp_speed:.7g} m/s exceeds v_blur = {problem.v_blur}")
+    if not end_error <= END_VELOCITY_TOL:
+        failures.append(f"end velocity off by {end_error:.4g} m/s")
+    if problem.min_thrust_up > 0.0 and not min_up >= problem.min_thrust_up * (1.0 - THRUST_RTOL):
+        failures.append(
+            f"upward thrust {min_up:.6g} N/kg below min_thrust_up = {problem.min_thrust_up}"
+        )
+    return failures
+
+
+def verify(
+    problem: PlanningProblem,
+    trajectory: PiecewiseThrustTrajectory,
+    *,
+    position_tol_m: float = 0.01,
+) -> VerificationReport:
+    """Re-simulate ``trajectory``'s pieces from ``problem.r0, problem.v0`` and check all limits."""
+    failures: list[str] = []
+    dt = np.asarray(trajectory.dt, dtype=float).reshape(-1)
+    thrust = np.asarray(trajectory.thrust, dtype=float).reshape(-1, 3)
+    n = int(dt.shape[0])
+    index = tuple(int(i) for i in trajectory.waypoint_piece_index)
+    nan = float("nan")
+
+    def report(**values: float) -> VerificationReport:
+        return VerificationReport(ok=not failures, failures=tuple(failures),
+                                  n_pieces=n, position_tol_m=position_tol_m, **values)
+
+    if not (np.all(np.isfinite(dt)) and np.all(np.isfinite(thrust))):
+        failures.append("non-finite piece duration or thrust")
+    elif np.any(dt < 0.0):
+        failures.append("negative piece duration")
+    if thrust.shape[0] != n:
+        failures.append("dt and thrust have different numbers of pieces")
+    if len(index) != problem.n_waypoints:
+        failures.append(f"{len(index)} waypoint indices for {problem.n_waypoints} waypoints")
+    elif any(b <= a for a, b in itertools.pairwise(index)) or (
+        index and (index[0] < -1 or index[-1] >= n)
+    ):
+        failures.append("waypoint_piece_index must increase strictly within the pieces")
+    if failures:
+        return report(max_waypoint_error_m=nan, max_thrust_ratio=nan, max_axis_speed=nan,
+                      max_waypoint_speed=nan, end_velocity_error=nan, min_thrust_up=nan,
+                      duration_s=nan)
+    if np.linalg.norm(np.asarray(trajectory.start_position) - problem.r0) > START_TOL:
+        failures.append("trajectory does not start at the problem's start position")
+    if np.linalg.norm(np.asarray(trajectory.start_velocity) - problem.v0) > START_TOL:
+        failures.append("trajectory does not start with the problem's start velocity")
+    if np.linalg.norm(np.asarray(trajectory.gravity) - problem.gravity) > 1e-9:
+        failures.append("trajectory integrates a different gravity than the problem")
+
+    # the independent integration: one piece at a time, from the problem's start state
+    gx, gy, gz = (float(c) for c in problem.gravity)
+    rx, ry, rz = (float(c) for c in problem.r0)
+    vx, vy, vz = (float(c) for c in problem.v0)
+    knot_r = np.empty((n + 1, 3))
+    knot_v = np.empty((n + 1, 3))
+    knot_r[0] = (rx, ry, rz)
+    knot_v[0] = (vx, vy, vz)
+    for k in range(n):
+        h = float(dt[k])
+        ax = float(thrust[k, 0]) + gx
+        ay = float(thrust[k, 1]) + gy
+        az = float(thrust[k, 2]) + gz
+        rx += vx * h + 0.5 * ax * h * h
+        ry += vy * h + 0.5 * ay * h * h
+        rz += vz * h + 0.5 * az * h * h
+        vx += ax * h
+        vy += ay * h
+        vz += az * h
+        knot_r[k + 1] = (rx, ry, rz)
+        knot_v[k + 1] = (vx, vy, vz)
+
+    wp_knots = np.asarray(index) + 1
+    wp_error = float(np.max(np.linalg.norm(knot_r[wp_knots] - problem.waypoints, axis=1)))
+    wp_speeds = np.linalg.norm(knot_v[wp_knots], axis=1)
+    thrust_ratio = float(np.max(np.linalg.norm(thrust, axis=1)) / problem.u_max) if n else 0.0
+    axis_speed = float(np.max(np.abs(knot_v)))
+    end_error = float(np.linalg.norm(knot_v[-1] - problem.v_end))
+    min_up = float(np.min(-thrust[:, 2])) if n else float("inf")
+    failures.extend(
+        _limits_failures(problem, wp_error=wp_error, thrust_ratio=thrust_ratio,
+                         axis_speed=axis_speed, wp_speed=float(np.max(wp_speeds)),
+                         end_error=end_error, min_up=min_up, position_tol_m=position_tol_m)
+    )
+    return report(max_waypoint_error_m=wp_error, max_thrust_ratio=thrust_ratio,
+                  max_axis_speed=axis_speed, max_waypoint_speed=float(np.max(wp_speeds)),
+                  end_velocity_error=end_error, min_thrust_up=min_up,
+                  duration_s=float(np.sum(dt)))
+
+
+def verify_sampled(
+    problem: PlanningProblem,
+    trajectory: SampledTrajectory,
+    *,
+    dt: float = 0.005,
+    position_tol_m: float = 0.01,
+) -> VerificationReport:
+    """Check a trajectory known only through ``sample(t)`` (e.g. the smoothed polynomials).
+
+    The thrust it needs is ``|a - g|`` of the sampled kinematic acceleration; smoothing does
+    not keep it within ``u_max``, and this report is where that shows. Speeds between samples
+    are not bounded, so ``dt`` should be small against the trajectory's time scales.
+    """
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError("dt must be a finite number > 0")
+    duration = float(trajectory.duration)
+    wp_times = np.asarray(trajectory.waypoint_times, dtype=float)
+    failures: list[str] = []
+    n_samples = max(2, math.ceil(duration / dt) + 1)
+    times = np.unique(np.concatenate([np.linspace(0.0, duration, n_samples), wp_times]))
+    # just inside the end: from the end on, samples hold (acceleration 0, not u + g)
+    times = times[times < duration] if duration > 0.0 else times
+    times = np.append(times, max(duration - 1e-9, 0.0))
+    sample = trajectory.sample(times)
+    start = trajectory.sample(0.0)
+    if np.linalg.norm(start.position - problem.r0) > position_tol_m:
+        failures.append("trajectory does not start at the problem's start position")
+    if len(wp_times) != problem.n_waypoints:
+        failures.append(f"{len(wp_times)} waypoint times for {problem.n_waypoints} waypoints")
+        wp_error = float("nan")
+        wp_speed = float("nan")
+    else:
+        at_wp = trajectory.sample(np.minimum(wp_times, max(duration - 1e-12, 0.0)))
+        wp_error = float(np.max(np.linalg.norm(at_wp.position - problem.waypoints, axis=1)))
+        wp_speed = float(np.max(np.linalg.norm(at_wp.velocity, axis=1)))
+    needed = np.linalg.norm(sample.acceleration - problem.gravity, axis=1)
+    thrust_ratio = float(np.max(needed) / problem.u_max)
+    axis_speed = float(np.max(np.abs(sample.velocity)))
+    end = trajectory.sample(duration)
+    end_error = float(np.linalg.norm(end.velocity - problem.v_end))
+    min_up = float(np.min(-(sample.acceleration[:, 2] - problem.gravity[2])))
+    failures.extend(
+        _limits_failures(problem, wp_error=wp_error, thrust_ratio=thrust_ratio,
+                         axis_speed=axis_speed, wp_speed=wp_speed, end_error=end_error,
+                         min_up=min_up, position_tol_m=position_tol_m)
+    )
+    return VerificationReport(
+        ok=not failures, failures=tuple(failures), max_waypoint_error_m=wp_error,
+        max_thrust_ratio=thrust_ratio, max_axis_speed=axis_speed, max_waypoint_speed=wp_speed,
+        end_velocity_error=end_error, min_thrust_up=min_up, duration_s=duration,
+        n_pieces=int(times.size), position_tol_m=position_tol_m,
+    )

@@ -1,0 +1,167 @@
+"""plan(): the chain of attempts, its fallbacks, and that nothing unverified gets out."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from planner_cases import lawnmower, paper_grid
+
+from onboard.planning import pipeline
+from onboard.planning.nlp import NlpResult
+from onboard.planning.pipeline import PlanningFailed, plan
+from onboard.planning.problem import make_problem
+from onboard.planning.socp import SocpFailed
+from onboard.planning.trajectory import PiecewiseThrustTrajectory
+
+
+def test_paper_grid():
+    result = plan(paper_grid())
+    assert result.method == "nlp-ball" and result.status == "optimal"
+    assert result.verification.ok
+    assert 15.0 < result.duration_s < 17.0  # paper: 16.3 s (NLP), 17.5 s (bang-bang)
+    socp = plan(paper_grid(), method="socp")
+    assert socp.method == "socp" and socp.verification.ok
+    assert result.duration_s < socp.duration_s
+    assert set(result.timings_s) >= {"socp", "nlp", "total"}
+    assert result.ipopt_iterations > 0
+    assert len(result.trajectory.waypoint_times) == 12
+
+
+def test_beats_bang_singular_bang_when_the_baseline_exists():
+    pytest.importorskip("onboard.planning.baselines")
+    ours = plan(paper_grid())
+    baseline = plan(paper_grid(), method="bangbang")
+    assert baseline.verification.ok
+    assert ours.duration_s < baseline.duration_s
+
+
+def test_duplicates_are_merged_and_said():
+    points = [[0, 0, -10], [10, 0, -10], [10, 0, -10], [10, 10, -10]]
+    problem = make_problem(points, u_max=12.0, v_max=10.0)
+    result = plan(problem)
+    assert problem.n_waypoints == 3
+    assert any("duplicates" in n for n in result.notes)
+    assert result.verification.ok
+
+
+def test_moving_start_off_the_first_waypoint():
+    problem = make_problem([[0, 0, -10], [20, 0, -10], [20, 20, -12]], u_max=12.0, v_max=8.0,
+                           v_blur=3.0, start_position=[-10, -5, -8],
+                           start_velocity=[2.0, 1.0, 0.0], end_velocity=[0.0, 1.0, 0.0])
+    result = plan(problem)
+    assert result.verification.ok and result.method.startswith("nlp")
+    assert np.allclose(result.trajectory.sample(result.duration_s - 1e-9).velocity,
+                       [0.0, 1.0, 0.0], atol=1e-3)
+
+
+def test_time_limit_returns_a_verified_fallback():
+    problem = lawnmower(4, 6, 20.0, 20.0, u_max=12.0, v_max=10.0, v_blur=4.0)
+    result = plan(problem, time_limit_s=1e-4)
+    assert result.status == "time_limit"
+    assert result.verification.ok
+    assert "time limit" in result.reason
+
+
+def test_a_lying_nlp_never_leaves_plan(monkeypatch):
+    """An NLP that claims success with a bad trajectory is caught by the verifier."""
+    real = pipeline.solve_nlp
+
+    def liar(*args, **kwargs):
+        honest = real(*args, **kwargs)
+        return dataclasses.replace(honest, dt=honest.dt * 0.5, success=True)
+
+    def no_polish(*args, **kwargs):
+        raise SocpFailed("disabled by the test")
+
+    monkeypatch.setattr(pipeline, "solve_nlp", liar)
+    monkeypatch.setattr(pipeline, "polish", no_polish)
+    result = plan(paper_grid())
+    assert result.method == "socp" and result.status == "fallback"
+    assert result.verification.ok
+    assert "verification failed" in result.reason
+
+
+def test_ipopt_failure_moves_down_the_chain(monkeypatch):
+    real = pipeline.solve_nlp
+
+    def ball_fails(problem, layout, **kwargs):
+        honest = real(problem, layout, **kwargs)
+        if kwargs["thrust_set"] == "ball" and layout.pieces_per_leg == 4:
+            return dataclasses.replace(honest, success=False,
+                                       return_status="Restoration_Failed")
+        return honest
+
+    monkeypatch.setattr(pipeline, "solve_nlp", ball_fails)
+    result = plan(paper_grid())
+    assert result.method == "nlp-sphere"
+    assert "nlp-ball: IPOPT Restoration_Failed" in result.reason
+
+
+def test_more_switching_points_when_both_thrust_sets_fail(monkeypatch):
+    real = pipeline.solve_nlp
+
+    def coarse_fails(problem, layout, **kwargs):
+        honest = real(problem, layout, **kwargs)
+        if layout.pieces_per_leg == 4:
+            return dataclasses.replace(honest, success=False, return_status="Maximum_Iterations_Exceeded")
+        return honest
+
+    monkeypatch.setattr(pipeline, "solve_nlp", coarse_fails)
+    result = plan(paper_grid())
+    assert result.method == "nlp-ball-K7"
+    assert result.trajectory.n_pieces == 11 * 8
+    assert result.verification.ok
+
+
+def test_stop_and_go_when_the_socp_fails(monkeypatch):
+    def broken(*args, **kwargs):
+        raise SocpFailed("Clarabel: NumericalError")
+
+    monkeypatch.setattr(pipeline, "solve_socp", broken)
+    result = plan(paper_grid())
+    assert result.method == "stop-and-go" and result.status == "fallback"
+    assert result.verification.ok
+
+
+def test_planning_failed_only_when_nothing_verifies(monkeypatch):
+    def broken(*args, **kwargs):
+        raise SocpFailed("Clarabel: NumericalError")
+
+    def bad_stop_and_go(problem):
+        return PiecewiseThrustTrajectory(problem.r0, problem.v0, np.array([1.0]),
+                                         np.array([[0.0, 0.0, -9.81]]), (-1, 0))
+
+    monkeypatch.setattr(pipeline, "solve_socp", broken)
+    monkeypatch.setattr(pipeline, "stop_and_go", bad_stop_and_go)
+    with pytest.raises(PlanningFailed, match="no verified trajectory"):
+        plan(paper_grid())
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="method"):
+        plan(paper_grid(), method="fastest")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="time_limit_s"):
+        plan(paper_grid(), time_limit_s=0.0)
+
+
+def test_nlp_result_fields_are_what_the_pipeline_reads():
+    names = {f.name for f in dataclasses.fields(NlpResult)}
+    assert {"dt", "thrust", "knot_velocities", "success", "return_status"} <= names
+
+
+def test_polish_repairs_an_nlp_answer_the_re_shoot_cannot(monkeypatch):
+    """Pieces 0.03 % too short miss the limits; the convex polish rescales them onto the set."""
+    real = pipeline.solve_nlp
+
+    def short(*args, **kwargs):
+        honest = real(*args, **kwargs)
+        return dataclasses.replace(honest, dt=honest.dt * (1 - 3e-4))
+
+    monkeypatch.setattr(pipeline, "solve_nlp", short)
+    problem = lawnmower(3, 4, 20.0, 30.0, u_max=14.0, v_max=10.0, v_blur=5.0)
+    result = plan(problem)
+    assert result.method == "nlp-ball" and result.verification.ok
+    assert any("polished" in n for n in result.notes)
+    assert "polish" in result.timings_s

@@ -1,0 +1,144 @@
+"""``onboard plan``: the PROBLEM.json -> PLAN.json contract and its error lines."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from planner_cases import paper_grid_points
+
+from onboard.cli import main
+from onboard.planning.planfile import problem_from_json, trajectory_from_plan_json
+from onboard.planning.problem import ProblemError
+
+GRID = {"waypoints_ned": paper_grid_points().tolist(), "u_max": 12.0, "v_max": 10.0,
+        "v_blur": None, "switching_points": 3}
+CONTRACT = {"duration_s", "method", "status", "gravity_ned", "start", "pieces",
+            "waypoint_piece_index", "waypoint_times_s", "timings_s", "verification"}
+
+
+def _write(tmp_path, obj, name="problem.json"):
+    path = tmp_path / name
+    path.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    return path
+
+
+def test_plan_json_contract(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, GRID)), "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert set(data) >= CONTRACT
+    assert data["method"] == "nlp-ball" and data["status"] == "optimal"
+    assert data["verification"]["ok"] is True
+    assert data["gravity_ned"] == [0.0, 0.0, 9.81]
+    assert set(data["timings_s"]) >= {"socp", "nlp", "total"}
+    assert data["waypoint_piece_index"][0] == -1
+    assert len(data["waypoint_times_s"]) == 12
+    assert math.isclose(sum(p["dt"] for p in data["pieces"]), data["duration_s"], rel_tol=1e-12)
+    # waypoint i is reached at the end of piece waypoint_piece_index[i]
+    traj = trajectory_from_plan_json(out.read_bytes())
+    ends = np.cumsum([p["dt"] for p in data["pieces"]])
+    times = [0.0 if i < 0 else ends[i] for i in data["waypoint_piece_index"]]
+    assert np.allclose(times, data["waypoint_times_s"])
+    assert np.allclose(traj.sample(np.array(times)).position, GRID["waypoints_ned"], atol=0.01)
+    assert "nlp-ball" in capsys.readouterr().out
+
+
+def test_plot_smooth_and_method(tmp_path):
+    out = tmp_path / "plan.json"
+    png = tmp_path / "plan.png"
+    rc = main(["plan", str(_write(tmp_path, GRID)), "--out", str(out), "--plot", str(png),
+               "--method", "socp", "--smooth"])
+    assert rc == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    data = json.loads(out.read_text())
+    assert data["method"] == "socp"
+    assert data["smoothing"]["thrust_needed_ratio"] > 0.5
+
+
+def test_optional_fields_and_merged_duplicates(tmp_path, capsys):
+    problem = {"waypoints_ned": [[0, 0, -10], [0, 0, -10], [20, 0, -10], [20, 10, -10]],
+               "u_max": 12.0, "v_max": 8.0, "v_blur": 4.0,
+               "start": {"position_ned": [-5, 0, -10], "velocity_ned": [1, 0, 0]},
+               "end_velocity_ned": [0, 0, 0]}
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["start"]["velocity_ned"] == [1.0, 0.0, 0.0]
+    assert len(data["waypoint_times_s"]) == 3
+    assert data["waypoint_piece_index"][0] >= 0  # the start is not on the first waypoint
+    assert any("merged" in n for n in data["notes"])
+    assert "merged" in capsys.readouterr().out
+
+
+BAD = [
+    ({**GRID, "u_max": 9.0}, "u_max"),
+    ({**GRID, "u_max": 9.81}, "u_max"),
+    ({**GRID, "v_max": 0.0}, "v_max"),
+    ({**GRID, "v_blur": 0.0}, "v_blur"),
+    ({**GRID, "v_blur": -2.0}, "v_blur"),
+    ({**GRID, "u_max": "12"}, "u_max"),
+    ({**GRID, "switching_points": 2.5}, "switching_points"),
+    ({**GRID, "waypoints_ned": [[0, 0, 0]]}, "waypoints_ned"),
+    ({**GRID, "waypoints_ned": [[0, 0, 0], [0, 0, 0]]}, "waypoints_ned"),
+    ({**GRID, "waypoints_ned": [[0, 0, 0], [1, "2", 3]]}, "waypoints_ned[1]"),
+    ({**GRID, "waypoints_ned": [[0, 0, 0], [1, 2]]}, "waypoints_ned[1]"),
+    ({**GRID, "start": {"velocity_ned": [11.0, 0.0, 0.0]}}, "start.velocity_ned"),
+    ({**GRID, "start": {"speed": 1}}, "start.speed"),
+    ({**GRID, "end_velocity_ned": [0, 0, 20]}, "end_velocity_ned"),
+    ({**GRID, "vmax": 10}, "vmax"),
+    ({k: v for k, v in GRID.items() if k != "u_max"}, "u_max"),
+]
+
+
+@pytest.mark.parametrize(("problem", "field"), BAD, ids=[f for _, f in BAD])
+def test_bad_input_names_the_field(tmp_path, capsys, problem, field):
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"error: {field}:" in err[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("text", ['{"waypoints_ned": [[0,0,NaN],[1,1,1]], "u_max": 12, "v_max": 5}',
+                                  '{"waypoints_ned": [[0,0,0],[1,1,1]], "u_max": Infinity, "v_max": 5}',
+                                  '{"waypoints_ned": [[0,0,0],[1,1,1]], "u_max": 12, "v_max": 5, "v_blur": NaN}'])
+def test_nan_and_inf_are_refused(tmp_path, capsys, text):
+    assert main(["plan", str(_write(tmp_path, text)), "--out", str(tmp_path / "p.json")]) == 2
+    assert "finite" in capsys.readouterr().err
+
+
+def test_unreadable_and_invalid_files(tmp_path, capsys):
+    assert main(["plan", str(tmp_path / "missing.json"), "--out", str(tmp_path / "p.json")]) == 2
+    assert "problem: cannot read" in capsys.readouterr().err
+    assert main(["plan", str(_write(tmp_path, "{not json")), "--out", str(tmp_path / "p.json")]) == 2
+    assert "problem: not valid JSON" in capsys.readouterr().err
+    assert main(["plan", str(_write(tmp_path, "[1, 2]")), "--out", str(tmp_path / "p.json")]) == 2
+
+
+def test_problem_from_json_accepts_bytes_and_dicts():
+    assert problem_from_json(json.dumps(GRID).encode()).n_waypoints == 12
+    assert problem_from_json(GRID).u_max == 12.0
+    with pytest.raises(ProblemError) as info:
+        problem_from_json({**GRID, "extra": 1})
+    assert info.value.field == "extra"
+
+
+def test_trajectory_from_plan_json_refuses_broken_plans():
+    with pytest.raises(ProblemError, match=r"pieces\[0\].dt"):
+        trajectory_from_plan_json({"start": {"position_ned": [0, 0, 0], "velocity_ned": [0, 0, 0]},
+                                   "pieces": [{"dt": -1.0, "thrust_ned": [0, 0, -9.81]}],
+                                   "waypoint_piece_index": [-1, 0]})
+
+
+def test_the_installed_entry_point(tmp_path):
+    out = tmp_path / "plan.json"
+    proc = subprocess.run([sys.executable, "-m", "onboard.cli", "plan",
+                           str(_write(tmp_path, GRID)), "--out", str(out)],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(out.read_text())["verification"]["ok"] is True

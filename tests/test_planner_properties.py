@@ -1,0 +1,54 @@
+"""Property tests: every plan the planner returns passes the verifier."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from planner_cases import lawnmower
+
+from onboard.planning.pipeline import plan
+from onboard.planning.problem import make_problem
+from onboard.planning.verify import verify
+
+
+@settings(max_examples=12)
+@given(
+    lanes=st.integers(2, 4),
+    per_lane=st.integers(2, 4),
+    lane_spacing=st.floats(5.0, 40.0),
+    point_spacing=st.floats(5.0, 60.0),
+    u_max=st.floats(10.0, 16.0),
+    v_max=st.floats(2.0, 14.0),
+    v_blur=st.one_of(st.none(), st.floats(1.0, 10.0)),
+    k=st.integers(1, 3),
+)
+def test_random_lawnmowers(lanes, per_lane, lane_spacing, point_spacing, u_max, v_max, v_blur, k):
+    problem = lawnmower(lanes, per_lane, lane_spacing, point_spacing, u_max=u_max, v_max=v_max,
+                        v_blur=v_blur, switching_points=k)
+    result = plan(problem)
+    assert result.verification.ok, (result.method, result.verification.failures)
+    assert verify(problem, result.trajectory).ok  # and again, independently of the Plan
+
+
+coordinate = st.floats(-60.0, 60.0)
+
+
+@settings(max_examples=12)
+@given(
+    points=st.lists(st.tuples(coordinate, coordinate, st.floats(-40.0, 0.0)), min_size=2,
+                    max_size=6),
+    start_velocity=st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.floats(-1.0, 1.0)),
+    v_blur=st.one_of(st.none(), st.floats(3.5, 8.0)),
+    off_start=st.booleans(),
+)
+def test_random_3d_waypoints(points, start_velocity, v_blur, off_start):
+    arr = np.array(points)
+    if np.max(np.linalg.norm(np.diff(arr, axis=0), axis=1)) < 1.0:
+        arr[-1] += 5.0
+    start = arr[0] + np.array([3.0, -2.0, 1.0]) if off_start else None
+    problem = make_problem(arr, u_max=13.0, v_max=9.0, v_blur=v_blur, start_position=start,
+                           start_velocity=start_velocity if off_start else None)
+    result = plan(problem)
+    assert result.verification.ok, (result.method, result.verification.failures)
+    assert verify(problem, result.trajectory).ok
