@@ -1,1 +1,23 @@
+"""A PX4 v1.16 SITL look-alike (SIH quadrotor) speaking MAVLink 2 over UDP, for tests and
+the demo: ``SimulatedAutopilot(SimParams(...), local_port=0, target=("127.0.0.1", port))``.
+"""
 
+from onboard.sim.autopilot import (
+    CommandRecord,
+    SetpointRecord,
+    SimSnapshot,
+    SimulatedAutopilot,
+    TriggerRecord,
+)
+from onboard.sim.params import PX4_PARAMETERS, TUNED_GAINS, SimParams
+
+__all__ = [
+    "PX4_PARAMETERS",
+    "TUNED_GAINS",
+    "CommandRecord",
+    "SetpointRecord",
+    "SimParams",
+    "SimSnapshot",
+    "SimulatedAutopilot",
+    "TriggerRecord",
+]

@@ -1,0 +1,118 @@
+"""``onboard sim``: run the PX4-like simulated autopilot until SIGINT/SIGTERM.
+
+Real time only (the product's timing is what is being tested). Prints one ``ready`` line
+with the ports once the first heartbeat is out, so a parent process can wait for it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from types import FrameType
+
+from onboard.sim.autopilot import SimulatedAutopilot
+from onboard.sim.control import ControlServer
+from onboard.sim.params import SimParams, parse_param_assignment
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    try:
+        value = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"port {port!r} is not an integer") from None
+    if not 0 < value < 65536:
+        raise argparse.ArgumentTypeError(f"port {value} is outside 1..65535")
+    return host, value
+
+
+def _param(text: str) -> tuple[str, float]:
+    try:
+        return parse_param_assignment(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--target",
+        type=_host_port,
+        default=("127.0.0.1", 14540),
+        help="where MAVSDK listens (udpin), HOST:PORT (default 127.0.0.1:14540)",
+    )
+    parser.add_argument(
+        "--local-port", type=int, default=14580, help="UDP port the autopilot sends from"
+    )
+    parser.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="PX4 parameter in force from boot (repeatable), e.g. TRIG_MODE=1",
+    )
+    parser.add_argument(
+        "--control-port",
+        type=int,
+        default=None,
+        help="loopback UDP port for JSON fault-injection requests (0 = pick one)",
+    )
+    parser.add_argument("--home", type=str, default=None, help="home LAT,LON,ALT_M")
+
+
+def run(args: argparse.Namespace) -> int:
+    params = SimParams()
+    if args.home:
+        try:
+            lat, lon, alt = (float(x) for x in args.home.split(","))
+            params = SimParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
+        except ValueError as exc:
+            print(f"onboard sim: --home: {exc}", file=sys.stderr)
+            return 2
+    if not 0 <= args.local_port < 65536:
+        print(f"onboard sim: --local-port {args.local_port} outside 0..65535", file=sys.stderr)
+        return 2
+    try:
+        sim = SimulatedAutopilot(
+            params,
+            local_port=args.local_port,
+            target=args.target,
+            boot_params=dict(args.param),
+        )
+    except OSError as exc:
+        print(f"onboard sim: cannot bind UDP {args.local_port}: {exc}", file=sys.stderr)
+        return 1
+    control: ControlServer | None = None
+    if args.control_port is not None:
+        control = ControlServer(sim, port=args.control_port).start()
+
+    done = threading.Event()
+
+    def _on_signal(_signum: int, _frame: FrameType | None) -> None:
+        done.set()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    sim.start()
+    ready = {
+        "ready": True,
+        "local_port": sim.local_port,
+        "target": f"{sim.target[0]}:{sim.target[1]}",
+        "mavsdk_url": sim.mavsdk_url,
+        "control_port": control.port if control else None,
+        "boot_params": dict(args.param),
+    }
+    print(json.dumps(ready), flush=True)
+    try:
+        while not done.wait(0.5):
+            pass
+    finally:
+        if control is not None:
+            control.stop()
+        sim.stop()
+    return 0
