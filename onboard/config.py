@@ -8,6 +8,7 @@ of range is refused with the full key path, so a typo can never silently fly a d
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import re
 import sys
@@ -38,6 +39,48 @@ def _require(ok: bool, key: str, message: str) -> None:
 def _finite(*pairs: tuple[str, float]) -> None:
     for key, value in pairs:
         _require(math.isfinite(value), key, "must be a finite number")
+
+
+def _is_loopback_host(host: str | None) -> bool:
+    """True only for an address that cannot be reached from another machine.
+
+    Names other than ``localhost`` are not resolved (the answer could change after start),
+    so they count as remote; an empty host (``udp://:14540``) means every interface.
+    """
+    if not host:
+        return False
+    host = host.strip("[]")
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+_MAVSDK_NETWORK_URL = re.compile(r"^(?:udpin|udpout|udp|tcpin|tcpout|tcp)://(?P<host>\[[^\]]*\]|[^:/]*)")
+
+
+def mavlink_url_is_local(url: str) -> bool:
+    """A MAVSDK URL on a serial port or on loopback: no other machine can speak MAVLink to it."""
+    if url.startswith("serial://"):
+        return True
+    match = _MAVSDK_NETWORK_URL.match(url)
+    return match is not None and _is_loopback_host(match.group("host"))
+
+
+def zenoh_endpoint_is_local(endpoint: str) -> bool:
+    """A Zenoh endpoint (``tcp/HOST:PORT[?metadata][#config]``) reachable only from this machine."""
+    protocol, _, address = endpoint.partition("/")
+    if protocol == "unixsock-stream":
+        return True
+    address = re.split(r"[?#]", address, maxsplit=1)[0]
+    host = address.rsplit(":", 1)[0] if ":" in address else address
+    return _is_loopback_host(host)
+
+
+# A Zenoh usrpwd user name as it appears in the dictionary and the ACL subjects.
+USERNAME = re.compile(r"[A-Za-z0-9_.@\-]{1,64}")
 
 
 class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -116,6 +159,7 @@ class Vehicle(_Section):
     offboard_preroll_s: float = 1.2
     telemetry_timeout_s: float = 0.5
     max_tracking_error_m: float = 8.0
+    allow_remote_mavlink: bool = False
 
     def __post_init__(self) -> None:
         _require(
@@ -123,6 +167,15 @@ class Vehicle(_Section):
             is not None,
             "connection_url",
             "must be a MAVSDK URL (udpin://, tcpout://, serial://...)",
+        )
+        # Whoever can send MAVLink to this URL can command the aircraft: off the machine only
+        # when someone said so in the config.
+        _require(
+            self.allow_remote_mavlink or mavlink_url_is_local(self.connection_url),
+            "connection_url",
+            f"{self.connection_url!r} is reachable from other machines (not loopback or a "
+            "serial port); use udpin://127.0.0.1:PORT or serial://..., or set "
+            "vehicle.allow_remote_mavlink = true",
         )
         for key in (
             "connect_timeout_s",
@@ -180,6 +233,7 @@ class Battery(_Section):
 
 class Mission(_Section):
     end_action: Literal["hold", "land", "rtl"] = "land"
+    shutdown_action: Literal["hold", "land", "rtl"] = "hold"
 
 
 class Record(_Section):
@@ -206,6 +260,12 @@ class Zenoh(_Section):
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     multicast_scouting: bool = False
     max_request_bytes: int = 1048576
+    access_control: bool = False
+    dictionary_file: str = "/etc/onboard/zenoh-users.txt"
+    credentials_file: str = ""
+    operators: tuple[str, ...] = ()
+    observers: tuple[str, ...] = ("*",)
+    allow_unauthenticated_remote: bool = False
 
     def __post_init__(self) -> None:
         for key in ("connect", "listen"):
@@ -220,6 +280,45 @@ class Zenoh(_Section):
             "max_request_bytes",
             "must be in [1024, 67108864] bytes",
         )
+        for key in ("dictionary_file", "credentials_file"):
+            path = getattr(self, key)
+            _require(
+                path == "" or Path(path).is_absolute(),
+                key,
+                f"{path!r} must be an absolute path (e.g. under /etc/onboard/)",
+            )
+        for key in ("operators", "observers"):
+            names = getattr(self, key)
+            for name in names:
+                _require(
+                    USERNAME.fullmatch(name) is not None or (key == "observers" and name == "*"),
+                    key,
+                    f"{name!r} is not a user name (1-64 letters, digits, '_', '.', '@', '-')"
+                    + ("; list operators by name, '*' is for observers" if name == "*" else ""),
+                )
+            _require(len(set(names)) == len(names), key, "lists a user twice")
+        _require(
+            "*" not in self.observers or len(self.observers) == 1,
+            "observers",
+            "'*' (every authenticated user) must be the only entry",
+        )
+        if self.access_control:
+            _require(bool(self.dictionary_file), "dictionary_file",
+                     "must name the file of authorised users when access_control is on")
+            _require(bool(self.operators), "operators",
+                     "must name at least one user when access_control is on (nobody could fly)")
+        else:
+            # Anyone who can reach an open session can fly the drone: only on loopback, or
+            # when someone wrote down that they meant it.
+            remote = [e for e in (*self.listen, *self.connect) if not zenoh_endpoint_is_local(e)]
+            _require(
+                self.allow_unauthenticated_remote or not (remote or self.multicast_scouting),
+                "access_control",
+                "is off but the session is reachable from other machines ("
+                + (", ".join(remote) if remote else "multicast scouting")
+                + "); turn access_control on, or set "
+                "zenoh.allow_unauthenticated_remote = true",
+            )
 
 
 class Config(_Section):

@@ -202,7 +202,9 @@ class Daemon:
             Event(time=self.wall_clock(), kind=kind, message=message, mission_id=mission_id,
                   data=data or None)  # type: ignore[arg-type]
         )
-        log.log(logging.WARNING if kind in ("warning", "error") else logging.INFO, "%s", message)
+        level = "warning" if kind == "warning" else "error" if kind == "error" else "info"
+        log.log(logging.getLevelName(level.upper()), "%s", message)
+        self._record("/log", foxglove.log(time.time_ns(), level, message, name="onboard.daemon"))
 
     def _record(self, topic: str, message: msgspec.Struct) -> None:
         mission = self.mission
@@ -766,6 +768,8 @@ class Daemon:
         """SIGTERM: the mission ends safely (hold, end action), the recording is closed."""
         task = self._mission_task
         if task is not None and not task.done():
+            assert self.mission is not None
+            self.mission.end_action = self.config.mission.shutdown_action
             self.abort("daemon stopping (SIGTERM)")
             with contextlib.suppress(asyncio.TimeoutError, asyncio.CancelledError):
                 await asyncio.wait_for(asyncio.shield(task), timeout=SHUTDOWN_GRACE_S)

@@ -15,6 +15,9 @@ from numpy.typing import NDArray
 
 from onboard.config import Config
 
+# The camera rule (TRIG_MODE = 0 silently drops every picture) is the camera backend's own
+# preflight (onboard/vehicle/camera.py); its verdict arrives here as ``camera_problem``.
+
 
 @dataclass(frozen=True)
 class PreflightFacts:
@@ -28,7 +31,7 @@ class PreflightFacts:
     battery_percent: float
     planned_flight_s: float  # take-off + survey + end action
     path_ned: NDArray[np.float64]  # (M, 3) positions sampled along the plan, about home
-    trig_mode: int | None  # None: not read (camera backend does not need it)
+    camera_problem: str | None  # the camera backend's own preflight verdict (TRIG_MODE...)
     other_mission_active: bool
 
 
@@ -95,13 +98,8 @@ def check_preflight(config: Config, facts: PreflightFacts) -> PreflightResult:
                 f"plan reaches {distance.max():.0f} m from home, beyond "
                 f"geofence.max_distance_m = {config.geofence.max_distance_m:g} m"
             )
-    if config.camera.backend == "mavlink-autopilot":
-        if facts.trig_mode is None:
-            failures.append("TRIG_MODE could not be read from the autopilot")
-        elif facts.trig_mode == 0:
-            failures.append(
-                "TRIG_MODE = 0: PX4 ignores every camera trigger (set TRIG_MODE >= 1 and reboot)"
-            )
+    if facts.camera_problem:
+        failures.append(facts.camera_problem)
     if facts.other_mission_active:
         failures.append("another mission is active")
     return PreflightResult(tuple(failures))
