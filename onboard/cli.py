@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, str] = {
     "status": "show a drone's mission status over Zenoh",
     "abort": "abort a drone's mission over Zenoh",
     "analyze": "post-flight report from MCAP recordings",
+    "credentials": "manage the Zenoh users allowed to talk to the daemon (access control)",
     "demo": "the whole system on the embedded defaults: simulator, daemon, a survey flown",
 }
 

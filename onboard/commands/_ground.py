@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from onboard.comms.messages import Status
+
+if TYPE_CHECKING:
+    from onboard.comms.client import GroundClient
 
 #: States after which a mission is over (the daemon is back to IDLE).
 FINAL_STATES = frozenset({"IDLE"})
@@ -22,6 +27,25 @@ def add_ground_arguments(parser: argparse.ArgumentParser) -> None:
         help="Zenoh endpoint of the drone or a router (repeatable; default tcp/127.0.0.1:7447)",
     )
     parser.add_argument("--timeout", type=float, default=5.0, help="query timeout, seconds")
+    parser.add_argument(
+        "--credentials",
+        default=os.environ.get("ONBOARD_CREDENTIALS"),
+        help="user:password file for a drone with access control on (or $ONBOARD_CREDENTIALS)",
+    )
+
+
+def open_client(args: argparse.Namespace) -> GroundClient:
+    """A ground session to the drone named by the common arguments.
+
+    Raises ``ClientError`` (unreachable, refused) or ``ConfigError`` (credentials file).
+    """
+    from onboard.comms.client import GroundClient
+    from onboard.comms.zenoh_config import Credentials
+
+    credentials = Credentials.from_file(args.credentials) if args.credentials else None
+    return GroundClient(
+        endpoints(args), vehicle_id=args.vehicle, timeout_s=args.timeout, credentials=credentials
+    )
 
 
 def endpoints(args: argparse.Namespace) -> list[str]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from onboard.commands._ground import add_ground_arguments, endpoints
+from onboard.commands._ground import add_ground_arguments, open_client
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,12 +14,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from onboard.comms.client import ClientError, GroundClient
+    from onboard.comms.client import ClientError
+    from onboard.config import ConfigError
 
     try:
-        with GroundClient(endpoints(args), vehicle_id=args.vehicle, timeout_s=args.timeout) as client:
+        with open_client(args) as client:
             reply = client.command("abort", args.mission)
-    except ClientError as error:
+    except (ClientError, ConfigError) as error:
         print(f"onboard abort: {error}", file=sys.stderr)
         return 1
     if not reply.ok:

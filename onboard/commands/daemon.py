@@ -26,6 +26,9 @@ def run(args: argparse.Namespace) -> int:
     )
     try:
         config = load_config(args.config)
+        from onboard.comms.zenoh_config import access_control_extra
+
+        access_control_extra(config.zenoh, config.vehicle_id)  # secrets checked before flying
     except ConfigError as error:
         print(f"onboard daemon: {error}", file=sys.stderr)
         return 2

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from onboard.commands._ground import add_ground_arguments, describe, endpoints
+from onboard.commands._ground import add_ground_arguments, describe, open_client
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,12 +16,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import msgspec
 
-    from onboard.comms.client import ClientError, GroundClient
+    from onboard.comms.client import ClientError
+    from onboard.config import ConfigError
 
     try:
-        with GroundClient(endpoints(args), vehicle_id=args.vehicle, timeout_s=args.timeout) as client:
+        with open_client(args) as client:
             status = client.status()
-    except ClientError as error:
+    except (ClientError, ConfigError) as error:
         print(f"onboard status: {error}", file=sys.stderr)
         return 1
     if status is None:

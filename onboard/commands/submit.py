@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from onboard.commands._ground import add_ground_arguments, endpoints, follow
+from onboard.commands._ground import add_ground_arguments, follow, open_client
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import msgspec
 
-    from onboard.comms.client import ClientError, GroundClient
+    from onboard.comms.client import ClientError
+    from onboard.config import ConfigError
 
     data = sys.stdin.buffer.read() if args.request == "-" else Path(args.request).read_bytes()
     if args.start:
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
             body["start"] = True
             data = msgspec.json.encode(body)
     try:
-        with GroundClient(endpoints(args), vehicle_id=args.vehicle, timeout_s=args.timeout) as client:
+        with open_client(args) as client:
             reply = client.submit(data)
             if not reply.accepted:
                 error = reply.error
@@ -45,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
             if not args.wait:
                 return 0
             final = follow(client.subscribe_status, reply.mission_id or "", timeout_s=args.max_wait)
-    except ClientError as error:
+    except (ClientError, ConfigError) as error:
         print(f"onboard submit: {error}", file=sys.stderr)
         return 1
     if final is None:

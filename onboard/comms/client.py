@@ -27,7 +27,7 @@ from onboard.comms.messages import (
     SurveyRequest,
     Telemetry,
 )
-from onboard.comms.zenoh_config import Mode, ground_config
+from onboard.comms.zenoh_config import Credentials, Mode, ground_config
 
 log = logging.getLogger(__name__)
 M = TypeVar("M", bound=msgspec.Struct)
@@ -45,6 +45,9 @@ class GroundClient:
     """One ground-station session talking to the drone ``vehicle_id``.
 
     ``connect`` lists the endpoints of the drone (or a router), e.g. ``tcp/10.0.0.2:7447``.
+    ``credentials`` (``Credentials.from_file(path)``) log in to a drone with access control
+    on: without them, or with wrong ones, the drone refuses the session and this raises
+    ``NoReply`` at once; a user who is not an operator gets ``NoReply`` from every query.
     """
 
     def __init__(
@@ -56,15 +59,24 @@ class GroundClient:
         timeout_s: float = 5.0,
         session: zenoh.Session | None = None,
         extra: Mapping[str, Any] | None = None,
+        credentials: Credentials | None = None,
     ) -> None:
         self.keys = Keys(vehicle_id)
         self.timeout_s = timeout_s
         self._owns_session = session is None
         if session is None:
             try:
-                session = zenoh.open(ground_config(connect, mode=mode, extra=extra))
+                config = ground_config(connect, mode=mode, extra=extra, credentials=credentials)
+                session = zenoh.open(config)
             except zenoh.ZError as error:
-                raise NoReply(f"cannot reach {', '.join(connect) or 'any peer'}: {error}") from None
+                hint = (
+                    f" (or the drone refused user {credentials.user!r})"
+                    if credentials
+                    else " (or the drone requires credentials)"
+                )
+                raise NoReply(
+                    f"cannot reach {', '.join(connect) or 'any peer'}{hint}: {error}"
+                ) from None
         self._session = session
         self._subscribers: list[Any] = []
 
@@ -107,7 +119,10 @@ class GroundClient:
                     raise ClientError(f"{key} answered an error: {message}")
         except zenoh.ZError as error:
             raise ClientError(f"query on {key} failed: {error}") from None
-        raise NoReply(f"no answer on {key} within {timeout:g} s (is the daemon up?)")
+        raise NoReply(
+            f"no answer on {key} within {timeout:g} s "
+            "(is the daemon up, and is this station one of its operators?)"
+        )
 
     def submit(
         self,
@@ -213,4 +228,4 @@ class GroundClient:
         return self._stream(self.subscribe_telemetry, maxsize)
 
 
-__all__ = ["ClientError", "Command", "GroundClient", "NoReply"]
+__all__ = ["ClientError", "Command", "Credentials", "GroundClient", "NoReply"]

@@ -178,12 +178,16 @@ class ZenohBus:
 
     @classmethod
     def from_config(cls, config: Any, **options: Any) -> ZenohBus:
-        """From an ``onboard.config.Config``: vehicle id, ``[zenoh]`` settings, size cap."""
+        """From an ``onboard.config.Config``: vehicle id, ``[zenoh]`` settings, size cap.
+
+        With ``zenoh.access_control`` on, this reads and checks the secret files and raises
+        ``ConfigError`` (naming the key) if one is missing, empty or readable by others.
+        """
         from onboard.comms.zenoh_config import daemon_config
 
         return cls(
             config.vehicle_id,
-            daemon_config(config.zenoh),
+            daemon_config(config.zenoh, vehicle_id=config.vehicle_id),
             max_request_bytes=config.zenoh.max_request_bytes,
             **options,
         )

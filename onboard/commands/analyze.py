@@ -1,0 +1,82 @@
+"""``onboard analyze FLIGHT.mcap [MORE.mcap ...] [--out DIR] [--json]``: the post-flight report.
+
+One file: ``DIR/report.md``, ``DIR/report.json`` and the PNG plots, and a short verdict on
+the terminal. Several files: one table row each (and, with ``--out``, a report per file
+in ``DIR/<file stem>/``). A truncated file is reported as such, from every complete chunk.
+
+Exit status: 0 when every file held a survey and was reported, 1 when one held no survey,
+2 when one could not be read at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+EXIT_NO_SURVEY = 1
+EXIT_UNREADABLE = 2
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recordings", nargs="+", type=Path, metavar="FLIGHT.mcap",
+                        help="MCAP recording(s) written by the daemon")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="where report.md, report.json and the plots go (one file: "
+                             "default FLIGHT.report/ beside it; several: one subdirectory each)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the report's JSON (several files: a JSON list) instead of text")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
+def run(args: argparse.Namespace) -> int:
+    from onboard.analysis.flight import analyze_recording
+    from onboard.analysis.report import (
+        format_table,
+        report_json,
+        summary_lines,
+        table_row,
+        write_report,
+    )
+
+    many = len(args.recordings) > 1
+    status = 0
+    rows: list[list[str]] = []
+    documents: list[dict[str, object]] = []
+    for path in args.recordings:
+        if not path.is_file():
+            print(f"onboard analyze: {path}: no such file", file=sys.stderr)
+            status = max(status, EXIT_UNREADABLE)
+            continue
+        try:
+            analysis, series, data = analyze_recording(path)
+        except OSError as error:
+            print(f"onboard analyze: {path}: cannot be read ({error})", file=sys.stderr)
+            status = max(status, EXIT_UNREADABLE)
+            continue
+        if not analysis.has_survey:
+            print(f"onboard analyze: {path}: {analysis.no_survey_reason}", file=sys.stderr)
+            status = max(status, EXIT_NO_SURVEY)
+        out = args.out
+        if out is None and not many:
+            out = path.with_suffix(".report")
+        elif out is not None and many:
+            out = out / path.stem
+        report = None
+        if out is not None:
+            report = write_report(analysis, series, data, out, plots=not args.no_plots)
+        if args.json:
+            documents.append(report_json(analysis))
+        elif many:
+            rows.append(table_row(analysis))
+        else:
+            for line in summary_lines(analysis):
+                print(line)
+            if report is not None and report.markdown_path is not None:
+                print(f"report: {report.markdown_path} ({len(report.plots)} plots)")
+    if args.json:
+        print(json.dumps(documents if many else (documents[0] if documents else None), indent=2))
+    elif many and rows:
+        print(format_table(rows))
+    return status
