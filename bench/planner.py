@@ -1,0 +1,318 @@
+"""Planner benchmark: survey time against the limit and the baselines, and compute time.
+
+One line per case, then compute time against N on one lawnmower family. Prints figures
+and never asserts a target: a missed target prints ``target ... MISSED``. Exits non-zero
+only if a trajectory (ours, the limit or a baseline) fails the verifier.
+
+    .venv/bin/python bench/planner.py            # everything (a few minutes on 2 cores)
+    .venv/bin/python bench/planner.py --quick    # skip the 800- and 1000-viewpoint cases
+
+Columns: ``ours`` the planner's survey time; ``limit`` the 16-pieces-per-leg reference
+(:mod:`onboard.planning.reference`) refined from ours, ``ratio`` = ours / limit; ``bsb``
+bang-singular-bang and ``conv_amax`` / ``conv_3`` the conventional survey at
+``sqrt(u_max^2 - g^2)`` and at PX4's MPC_ACC_HOR = 3 m/s^2, each with ours / it in
+parentheses; socp/nlp/total the planner's compute time; ``limit_s`` the reference's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard.planning.baselines import (
+    PX4_MPC_ACC_HOR_DEFAULT,
+    bang_singular_bang,
+    conventional_survey,
+)
+from onboard.planning.pipeline import Plan, plan
+from onboard.planning.problem import FloatArray, PlanningProblem, make_problem
+from onboard.planning.reference import limit_result
+from onboard.planning.trajectory import PiecewiseThrustTrajectory
+from onboard.planning.verify import verify
+from onboard.survey.camera import Camera
+from onboard.survey.coverage import area_polygon, survey_grid
+
+RATIO_TARGET = 1.005
+BSB_TARGET = 0.95
+SMALL_N, SMALL_COMPUTE_S = 50, 0.3
+LARGE_N, LARGE_COMPUTE_S = 800, 5.0
+
+# The paper's camera: 87 x 71 deg field of view (a 4:3 image; the vertical extent of a 4:3
+# sensor with an 87 deg width is 70.9 deg, which the camera model takes as its height).
+PAPER_CAMERA = Camera.from_fov(
+    "paper 87x71", hfov_deg=87.0, vfov_deg=71.0, image_width_px=4000, image_height_px=3000
+)
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    problem: PlanningProblem
+    lanes: tuple[tuple[int, int], ...] | None
+    note: str
+    large: bool = False
+
+
+def lawnmower(
+    n_lanes: int,
+    points_per_lane: int,
+    lane_spacing_m: float,
+    point_spacing_m: float,
+    altitude_m: float,
+) -> tuple[FloatArray, tuple[tuple[int, int], ...]]:
+    """Boustrophedon viewpoints, lanes along east, stepping north; and the lane index ranges."""
+    points: list[list[float]] = []
+    lanes: list[tuple[int, int]] = []
+    for lane in range(n_lanes):
+        east = [point_spacing_m * j for j in range(points_per_lane)]
+        if lane % 2:
+            east.reverse()
+        first = len(points)
+        points += [[lane_spacing_m * lane, e, -altitude_m] for e in east]
+        lanes.append((first, len(points) - 1))
+    return np.asarray(points), tuple(lanes)
+
+
+def _lanes_from_index(lane_index: np.ndarray) -> tuple[tuple[int, int], ...]:
+    lanes: list[tuple[int, int]] = []
+    start = 0
+    for i in range(1, len(lane_index) + 1):
+        if i == len(lane_index) or lane_index[i] != lane_index[start]:
+            if i - 1 > start:
+                lanes.append((start, i - 1))
+            start = i
+    return tuple(lanes)
+
+
+def _survey_case(
+    name: str,
+    width_m: float,
+    height_m: float,
+    altitude_m: float,
+    front: float,
+    side: float,
+    *,
+    u_max: float,
+    v_max: float,
+    v_blur: float,
+    note: str,
+    large: bool = False,
+) -> Case:
+    area = area_polygon([(0.0, 0.0), (height_m, 0.0), (height_m, width_m), (0.0, width_m)])
+    grid = survey_grid(
+        area, PAPER_CAMERA, altitude_m=altitude_m, overlap_front=front, overlap_side=side
+    )
+    problem = make_problem(grid.viewpoints, u_max=u_max, v_max=v_max, v_blur=v_blur)
+    return Case(name, problem, _lanes_from_index(np.asarray(grid.lane_index)), note, large)
+
+
+def cases() -> list[Case]:
+    # The paper's grid: lanes at x = 0, 10, 20, 30 with points at y = 0, 10, 20.
+    grid_points, grid_lanes = lawnmower(4, 3, 10.0, 10.0, 10.0)
+    return [
+        Case(
+            "paper-grid",
+            make_problem(grid_points, u_max=12.0, v_max=10.0),
+            grid_lanes,
+            "paper: NLP 16.3 s, bang-bang 17.5 s",
+        ),
+        _survey_case(
+            "paper-flight",
+            40.0,
+            30.0,
+            10.0,
+            0.5,
+            0.5,
+            u_max=10.5,
+            v_max=12.0,
+            v_blur=8.0,
+            note="paper flew it in 23 s",
+        ),
+        _survey_case(
+            "paper-area-50",
+            350.0,
+            600.0,
+            120.0,
+            0.5,
+            0.5,
+            u_max=14.0,
+            v_max=10.0,
+            v_blur=5.0,
+            note="350 m x 600 m at 120 m, 50 % overlap",
+        ),
+        _survey_case(
+            "paper-area-75",
+            350.0,
+            600.0,
+            120.0,
+            0.75,
+            0.75,
+            u_max=14.0,
+            v_max=10.0,
+            v_blur=5.0,
+            note="350 m x 600 m at 120 m, 75 % overlap",
+        ),
+        _survey_case(
+            "km2-80m",
+            1000.0,
+            1000.0,
+            80.0,
+            0.8,
+            0.7,
+            u_max=14.0,
+            v_max=10.0,
+            v_blur=5.0,
+            note="1 km x 1 km at 80 m, 80/70 %, paper's u/v limits",
+            large=True,
+        ),
+    ]
+
+
+def _timed(fn: Callable[[], Plan], repeat: int) -> Plan:
+    """Best of ``repeat`` runs: the machine is shared, the fastest run is the planner's cost."""
+    best: Plan | None = None
+    for _ in range(repeat):
+        result = fn()
+        if best is None or result.timings_s["total"] < best.timings_s["total"]:
+            best = result
+    assert best is not None
+    return best
+
+
+def _check(
+    label: str, problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory, failures: list[str]
+) -> None:
+    report = verify(problem, trajectory)
+    if not report.ok:
+        failures.append(f"{label}: " + "; ".join(report.failures))
+
+
+def run_case(case: Case, misses: list[str]) -> bool:
+    problem = case.problem
+    n = problem.n_waypoints
+    ours = _timed(lambda: plan(problem, method="nlp"), 3 if n <= 100 else 1)
+    failures: list[str] = []
+    _check("ours", problem, ours.trajectory, failures)
+    t0 = time.perf_counter()
+    limit = limit_result(problem, ours.trajectory)
+    limit_s = time.perf_counter() - t0
+    _check("limit", problem, limit.trajectory, failures)
+    bsb = bang_singular_bang(problem)
+    _check("bsb", problem, bsb, failures)
+    conv_amax = conventional_survey(problem, lanes=case.lanes)
+    conv_3 = conventional_survey(problem, PX4_MPC_ACC_HOR_DEFAULT, lanes=case.lanes)
+    _check("conv_amax", problem, conv_amax.trajectory, failures)
+    _check("conv_3", problem, conv_3.trajectory, failures)
+
+    t_ours = ours.duration_s
+    t_limit = limit.trajectory.duration
+    ratio = t_ours / t_limit
+    timings = ours.timings_s
+    verified = "ok" if not failures else "FAIL(" + " | ".join(failures) + ")"
+    print(
+        f"case={case.name} N={n} ours={t_ours:.2f}s limit={t_limit:.2f}s ratio={ratio:.4f} "
+        f"bsb={bsb.duration:.2f}s ({t_ours / bsb.duration:.3f}) "
+        f"conv_amax={conv_amax.duration:.1f}s ({t_ours / conv_amax.duration:.3f}) "
+        f"conv_3={conv_3.duration:.1f}s ({t_ours / conv_3.duration:.3f}) "
+        f"socp={timings.get('socp', 0.0):.3f}s nlp={timings.get('nlp', 0.0):.3f}s "
+        f"total={timings['total']:.3f}s ipopt_it={ours.ipopt_iterations} "
+        f"method={ours.method} limit_s={limit_s:.1f} limit_it={limit.iterations} "
+        f"verified={verified}  [{case.note}]",
+        flush=True,
+    )
+    if ratio > RATIO_TARGET:
+        misses.append(f"target ours/limit <= {RATIO_TARGET} on {case.name}: {ratio:.4f} MISSED")
+    if case.name == "paper-grid" and t_ours > BSB_TARGET * bsb.duration:
+        misses.append(
+            f"target ours <= {BSB_TARGET} x bsb on paper-grid: {t_ours / bsb.duration:.3f} MISSED"
+        )
+    _compute_target(case.name, n, timings["total"], misses)
+    return not failures
+
+
+def _compute_target(label: str, n: int, total_s: float, misses: list[str]) -> None:
+    if n <= SMALL_N and total_s > SMALL_COMPUTE_S:
+        misses.append(
+            f"target compute <= {SMALL_COMPUTE_S} s for N <= {SMALL_N} on {label}: "
+            f"{total_s:.3f} s MISSED"
+        )
+    if SMALL_N < n <= LARGE_N and total_s > LARGE_COMPUTE_S:
+        misses.append(
+            f"target compute <= {LARGE_COMPUTE_S} s for N <= {LARGE_N} on {label}: "
+            f"{total_s:.3f} s MISSED"
+        )
+
+
+def scaling(sizes: list[int], misses: list[str]) -> bool:
+    """Compute time against N: lanes of 10 viewpoints 20 m apart, lanes 40 m apart, 80 m up."""
+    print("scaling: lawnmower, 10 viewpoints per lane, 20 m x 40 m, u_max 14, v_max 10, v_blur 5")
+    print(
+        f"{'N':>6} {'ours_s':>10} {'socp_s':>8} {'nlp_s':>8} {'total_s':>8} {'ipopt_it':>8} "
+        f"{'method':>12} verified"
+    )
+    ok = True
+    points_n: list[tuple[int, float]] = []
+    for n in sizes:
+        points, _ = lawnmower(max(1, n // 10), 10, 40.0, 20.0, 80.0)
+        points = points[:n]
+        problem = make_problem(points, u_max=14.0, v_max=10.0, v_blur=5.0)
+        result = _timed(lambda problem=problem: plan(problem, method="nlp"), 3 if n <= 100 else 1)
+        report = verify(problem, result.trajectory)
+        ok = ok and report.ok
+        t = result.timings_s
+        print(
+            f"{n:>6} {result.duration_s:>10.2f} {t.get('socp', 0.0):>8.3f} "
+            f"{t.get('nlp', 0.0):>8.3f} {t['total']:>8.3f} {result.ipopt_iterations:>8} "
+            f"{result.method:>12} {'ok' if report.ok else 'FAIL: ' + '; '.join(report.failures)}",
+            flush=True,
+        )
+        points_n.append((n, t["total"]))
+        _compute_target(f"scaling N={n}", n, t["total"], misses)
+    if len(points_n) >= 2:
+        (n0, t0), (n1, t1) = points_n[-2], points_n[-1]
+        slope = math.log(t1 / t0) / math.log(n1 / n0)
+        first, last = points_n[0], points_n[-1]
+        overall = math.log(last[1] / first[1]) / math.log(last[0] / first[0])
+        print(
+            f"growth: compute ~ N^{overall:.2f} over N={first[0]}..{last[0]}, "
+            f"N^{slope:.2f} over the last step (1.00 = linear)"
+        )
+    return ok
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="skip the 800-viewpoint case and N = 1000 in the scaling table",
+    )
+    args = parser.parse_args(argv)
+    # Warm up imports and CasADi/IPOPT plugin loading so the first case is not charged.
+    warm_points, _ = lawnmower(1, 3, 10.0, 10.0, 10.0)
+    plan(make_problem(warm_points, u_max=12.0, v_max=10.0))
+    misses: list[str] = []
+    ok = True
+    for case in cases():
+        if args.quick and case.large:
+            continue
+        ok = run_case(case, misses) and ok
+    sizes = [10, 30, 100, 300] if args.quick else [10, 30, 100, 300, 1000]
+    ok = scaling(sizes, misses) and ok
+    for miss in misses:
+        print(miss)
+    if not misses:
+        print("all targets met")
+    if not ok:
+        print("VERIFICATION FAILED", file=sys.stderr)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,435 @@
+"""The "limit" solver: the benchmark's yardstick for how fast a survey can be flown.
+
+The planner flies K+1 constant-thrust pieces per leg. Refining each leg into 16 or more
+free-duration pieces with ``|u| <= u_max`` lets the thrust direction turn almost
+continuously and admits singular arcs on the velocity box, so its optimum is within a fraction
+of a percent of the continuous minimum time. The benchmark divides the planner's time by
+this one; it never flies.
+
+The multiple-shooting NLP here is shared with the bang-singular-bang baseline, which only
+swaps the thrust ball for an acceleration box (:mod:`onboard.planning.baselines`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from onboard.planning.problem import FloatArray, PlanningProblem
+from onboard.planning.trajectory import PiecewiseThrustTrajectory
+
+DEFAULT_PIECES_PER_LEG = 16
+# 1/s; see solve_shooting: costs ~1e-6 of the time, saves most of IPOPT's iterations.
+DEFAULT_SPLIT_REGULARISATION = 1e-2
+# IPOPT meets constraints only to its tolerance: the thrust ball, the velocity box and the
+# waypoint speed bound are tightened by this relative margin, so the re-simulated trajectory
+# passes the verifier's checks without clipping (which would perturb every piece).
+_MARGIN = 1e-7
+
+
+class ReferenceSolveError(RuntimeError):
+    """IPOPT did not converge; ``status`` is its return status."""
+
+    def __init__(self, what: str, status: str, iterations: int) -> None:
+        super().__init__(f"{what}: IPOPT ended with {status!r} after {iterations} iterations")
+        self.status = status
+        self.iterations = iterations
+
+
+@dataclass(frozen=True)
+class ThrustBall:
+    """``|u| <= u_max`` (and optionally ``-u_z >= min_thrust_up``): what the rotors can do."""
+
+    u_max: float
+    min_thrust_up: float = 0.0
+
+
+@dataclass(frozen=True)
+class AccelerationBox:
+    """Kinematic acceleration ``a = u + g`` limited per axis: ``|a_i| <= half_width[i]``.
+
+    The box is centred on hover (gravity compensated), so ``u = a - g``.
+    """
+
+    half_width: FloatArray
+
+
+ThrustSet = ThrustBall | AccelerationBox
+
+
+@dataclass(frozen=True)
+class ShootingGuess:
+    """Initial guess for the multiple-shooting NLP: M pieces, M + 1 knots."""
+
+    dt: FloatArray  # (M,)
+    thrust: FloatArray  # (M, 3)
+    knot_positions: FloatArray  # (M + 1, 3)
+    knot_velocities: FloatArray  # (M + 1, 3)
+    waypoint_piece_index: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class ShootingResult:
+    """The solved trajectory and how IPOPT got there."""
+
+    trajectory: PiecewiseThrustTrajectory
+    status: str
+    iterations: int
+    solve_time_s: float
+    build_time_s: float
+
+
+def leg_piece_ranges(waypoint_piece_index: Sequence[int]) -> list[tuple[int, int]]:
+    """Half-open piece ranges ``[first, last + 1)`` of every leg that ends on a waypoint."""
+    ranges: list[tuple[int, int]] = []
+    previous_end = 0
+    for index in waypoint_piece_index:
+        if index < 0:
+            continue
+        ranges.append((previous_end, index + 1))
+        previous_end = index + 1
+    return ranges
+
+
+def _check_warm(problem: PlanningProblem, warm: PiecewiseThrustTrajectory) -> None:
+    if len(warm.waypoint_piece_index) != problem.n_waypoints:
+        raise ValueError(
+            f"warm.waypoint_piece_index: has {len(warm.waypoint_piece_index)} entries, "
+            f"the problem has {problem.n_waypoints} waypoints"
+        )
+    index = np.asarray(warm.waypoint_piece_index)
+    if np.any(np.diff(index) <= 0):
+        raise ValueError("warm.waypoint_piece_index: must be strictly increasing")
+    if index[-1] != warm.n_pieces - 1:
+        raise ValueError("warm.waypoint_piece_index: the last waypoint must end the trajectory")
+    if index[0] == -1 and not problem.starts_on_first_waypoint:
+        raise ValueError("warm.waypoint_piece_index: starts on waypoint 0 but the problem does not")
+    if np.linalg.norm(warm.start_position - problem.r0) > 1e-6:
+        raise ValueError("warm.start_position: differs from the problem's start position")
+    if np.linalg.norm(warm.start_velocity - problem.v0) > 1e-6:
+        raise ValueError("warm.start_velocity: differs from the problem's start velocity")
+
+
+def refine_guess(warm: PiecewiseThrustTrajectory, pieces_per_leg: int) -> ShootingGuess:
+    """Cut every leg of ``warm`` into ``pieces_per_leg`` pieces that fly the same path.
+
+    A warm piece is split into equal sub-pieces with its own thrust, the sub-pieces shared
+    among a leg's pieces in proportion to their durations, so the guess reproduces ``warm``
+    exactly and starts IPOPT on a feasible point. Only a leg with more non-empty pieces than
+    ``pieces_per_leg`` is resampled in equal steps (thrust at each step's midpoint).
+    """
+    if pieces_per_leg < 1:
+        raise ValueError("pieces_per_leg: must be >= 1")
+    dts: list[float] = []
+    thrusts: list[FloatArray] = []
+    wp_index: list[int] = []
+    if warm.waypoint_piece_index[0] == -1:
+        wp_index.append(-1)
+    for first, stop in leg_piece_ranges(warm.waypoint_piece_index):
+        leg_dt = warm.dt[first:stop]
+        leg_u = warm.thrust[first:stop]
+        leg_time = float(np.sum(leg_dt))
+        nonempty = np.flatnonzero(leg_dt > 1e-12)
+        if leg_time <= 0.0:
+            raise ValueError(f"warm: leg ending at piece {stop - 1} has zero duration")
+        if nonempty.size <= pieces_per_leg:
+            counts = np.zeros(leg_dt.size, dtype=int)
+            counts[nonempty] = 1
+            spare = pieces_per_leg - nonempty.size
+            if spare:
+                share = leg_dt[nonempty] / leg_time * pieces_per_leg
+                extra = np.floor(np.maximum(share - 1.0, 0.0)).astype(int)
+                while extra.sum() > spare:
+                    extra[np.argmax(extra)] -= 1
+                counts[nonempty] += extra
+                left = spare - int(extra.sum())
+                order = np.argsort(-(share - counts[nonempty]))
+                for j in order[:left]:
+                    counts[nonempty[j]] += 1
+            for k in nonempty:
+                for _ in range(counts[k]):
+                    dts.append(float(leg_dt[k]) / counts[k])
+                    thrusts.append(leg_u[k])
+        else:
+            t0 = float(warm.knot_times[first])
+            step = leg_time / pieces_per_leg
+            mids = t0 + step * (np.arange(pieces_per_leg) + 0.5)
+            piece = np.clip(
+                np.searchsorted(warm.knot_times, mids, side="right") - 1, first, stop - 1
+            )
+            for k in piece:
+                dts.append(step)
+                thrusts.append(warm.thrust[k])
+        wp_index.append(len(dts) - 1)
+    dt = np.asarray(dts)
+    knot_t = np.concatenate(([0.0], np.cumsum(dt)))
+    # The refined knots fall inside warm's pieces; sampling warm there is exact.
+    knot_t = knot_t * (warm.duration / knot_t[-1])
+    states = warm.sample(knot_t)
+    return ShootingGuess(
+        dt=dt,
+        thrust=np.asarray(thrusts),
+        knot_positions=states.position,
+        knot_velocities=states.velocity,
+        waypoint_piece_index=tuple(wp_index),
+    )
+
+
+def solve_shooting(
+    problem: PlanningProblem,
+    guess: ShootingGuess,
+    thrust_set: ThrustSet,
+    *,
+    what: str = "shooting NLP",
+    max_iter: int = 3000,
+    tol: float = 1e-8,
+    split_regularisation: float = 0.0,
+) -> ShootingResult:
+    """Minimise the total time of the multiple-shooting problem with free piece durations.
+
+    Knot states are decision variables (multiple shooting), interleaved per piece as
+    ``[dt, u, r+, v+]`` so the KKT matrix is banded; waypoints, the end velocity, the velocity
+    box and the thrust box enter as variable bounds, and only the dynamics, the thrust ball
+    and the waypoint speed cones as constraints.
+
+    ``split_regularisation`` (1/s) adds ``eps * sum (dt[k+1] - dt[k])^2`` within each leg.
+    With many pieces per leg the time optimum is not unique (neighbouring pieces of equal
+    thrust may trade duration freely), IPOPT then crawls along the flat directions; the term
+    picks the even split. It costs the time ``eps`` times a sum of squared steps: measured
+    3e-6 relative at 1e-2 on 12 800 pieces, where it cut IPOPT from 450 to 34 iterations.
+    """
+    t_build = time.perf_counter()
+    m = int(guess.dt.shape[0])
+    g = np.asarray(problem.gravity, dtype=float)
+    x = ca.SX.sym("x", 10, m)
+    dt = x[0, :]
+    u = x[1:4, :]
+    r = x[4:7, :]
+    v = x[7:10, :]
+    r_prev = ca.horzcat(ca.DM(problem.r0), r[:, : m - 1]) if m > 1 else ca.DM(problem.r0)
+    v_prev = ca.horzcat(ca.DM(problem.v0), v[:, : m - 1]) if m > 1 else ca.DM(problem.v0)
+    acc = u + ca.repmat(ca.DM(g), 1, m)
+    dt3 = ca.repmat(dt, 3, 1)
+    dyn_r = r - r_prev - v_prev * dt3 - 0.5 * acc * dt3 * dt3
+    dyn_v = v - v_prev - acc * dt3
+    rows = [dyn_r, dyn_v]
+    lower = [np.zeros((6, m))]
+    upper = [np.zeros((6, m))]
+    if isinstance(thrust_set, ThrustBall):
+        rows.append(ca.sum1(u * u))
+        lower.append(np.full((1, m), -np.inf))
+        upper.append(np.full((1, m), (thrust_set.u_max * (1.0 - _MARGIN)) ** 2))
+    g_expr = ca.vec(ca.vertcat(*rows))
+    lbg = [np.vstack(lower).reshape(-1, order="F")]
+    ubg = [np.vstack(upper).reshape(-1, order="F")]
+
+    wp_knots = [k for k in guess.waypoint_piece_index if k >= 0]
+    if problem.v_blur is not None and wp_knots:
+        v_wp = v[:, wp_knots]
+        g_expr = ca.vertcat(g_expr, ca.sum1(v_wp * v_wp).T)
+        lbg.append(np.full(len(wp_knots), -np.inf))
+        ubg.append(np.full(len(wp_knots), (problem.v_blur * (1.0 - _MARGIN)) ** 2))
+
+    # Variable bounds, as a (10, M) array flattened column-major like x.
+    lbx = np.full((10, m), -np.inf)
+    ubx = np.full((10, m), np.inf)
+    lbx[0, :] = 0.0
+    v_cap = problem.v_max * (1.0 - _MARGIN)
+    lbx[7:10, :] = -v_cap
+    ubx[7:10, :] = v_cap
+    if isinstance(thrust_set, ThrustBall):
+        lbx[1:4, :] = -thrust_set.u_max
+        ubx[1:4, :] = thrust_set.u_max
+        if thrust_set.min_thrust_up > 0.0:
+            ubx[3, :] = -thrust_set.min_thrust_up
+    else:
+        half = np.asarray(thrust_set.half_width, dtype=float)
+        lbx[1:4, :] = (-half - g)[:, None]
+        ubx[1:4, :] = (half - g)[:, None]
+    # An axis whose acceleration is pinned to zero (a box of zero width) already holds its
+    # position and velocity through the dynamics; pinning them again at the waypoints
+    # would make the constraints redundant and the Jacobian rank-deficient.
+    free = np.ones(3, dtype=bool)
+    if isinstance(thrust_set, AccelerationBox):
+        free = np.asarray(thrust_set.half_width, dtype=float) > 0.0
+    rows_r = 4 + np.flatnonzero(free)
+    rows_v = 7 + np.flatnonzero(free)
+    for i, k in enumerate(guess.waypoint_piece_index):
+        if k >= 0:
+            lbx[rows_r, k] = problem.waypoints[i, free]
+            ubx[rows_r, k] = problem.waypoints[i, free]
+    lbx[rows_v, m - 1] = problem.v_end[free]
+    ubx[rows_v, m - 1] = problem.v_end[free]
+
+    x0 = np.vstack(
+        (
+            guess.dt[None, :],
+            guess.thrust.T,
+            guess.knot_positions[1:].T,
+            guess.knot_velocities[1:].T,
+        )
+    )
+    x0 = np.clip(x0, lbx, ubx)
+
+    objective = ca.sum2(dt)
+    if split_regularisation > 0.0 and m > 1:
+        within_leg = np.ones(m - 1)
+        for first, _ in leg_piece_ranges(guess.waypoint_piece_index):
+            if first > 0:
+                within_leg[first - 1] = 0.0
+        step = dt[1:] - dt[: m - 1]
+        objective = objective + split_regularisation * ca.sum2(ca.DM(within_leg).T * step * step)
+    nlp = {"x": ca.vec(x), "f": objective, "g": g_expr}
+    options = {
+        "ipopt": {
+            "tol": tol,
+            "constr_viol_tol": 1e-9,
+            # The time converges long before the multipliers do (the optimum's piece
+            # splits are not unique, so the reduced Hessian is singular): stop once the
+            # time has stopped moving. The re-shoot below absorbs the looser constraint
+            # tolerance, the thrust and speed margins the 1e-7.
+            "acceptable_tol": 1e-5,
+            "acceptable_constr_viol_tol": 1e-7,
+            "acceptable_obj_change_tol": 1e-8,
+            "acceptable_iter": 10,
+            "max_iter": max_iter,
+            "print_level": 0,
+            "sb": "yes",
+            "mu_strategy": "adaptive",
+            "linear_solver": "mumps",
+        },
+        "print_time": False,
+    }
+    solver = ca.nlpsol("shooting", "ipopt", nlp, options)
+    build_time = time.perf_counter() - t_build
+    t_solve = time.perf_counter()
+    sol = solver(
+        x0=x0.reshape(-1, order="F"),
+        lbx=lbx.reshape(-1, order="F"),
+        ubx=ubx.reshape(-1, order="F"),
+        lbg=np.concatenate(lbg),
+        ubg=np.concatenate(ubg),
+    )
+    solve_time = time.perf_counter() - t_solve
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    iterations = int(stats.get("iter_count", -1))
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        raise ReferenceSolveError(what, status, iterations)
+    xs = np.asarray(sol["x"]).reshape(10, m, order="F")
+    dt_opt = np.maximum(xs[0], 0.0)
+    # The thrust constraints were tightened by _MARGIN, so IPOPT's thrust needs no clipping
+    # (clipping every piece would perturb them all and the errors would add up in flight).
+    u_opt = _reshoot(
+        problem, dt_opt, xs[1:4].T.copy(), guess.waypoint_piece_index, xs[7:10].T, thrust_set
+    )
+    trajectory = PiecewiseThrustTrajectory(
+        start_position=problem.r0.copy(),
+        start_velocity=problem.v0.copy(),
+        dt=dt_opt,
+        thrust=u_opt,
+        waypoint_piece_index=guess.waypoint_piece_index,
+        gravity=g.copy(),
+    )
+    return ShootingResult(trajectory, status, iterations, solve_time, build_time)
+
+
+def _clip(thrust: FloatArray, thrust_set: ThrustSet, gravity: FloatArray) -> FloatArray:
+    """Pull thrusts that stray outside the set back onto its boundary."""
+    if isinstance(thrust_set, AccelerationBox):
+        half = np.asarray(thrust_set.half_width, dtype=float)
+        return np.clip(thrust, -half - gravity, half - gravity)
+    out = thrust.copy()
+    norm = np.linalg.norm(out, axis=1)
+    over = norm > thrust_set.u_max
+    out[over] *= (thrust_set.u_max / norm[over])[:, None]
+    if thrust_set.min_thrust_up > 0.0:
+        out[:, 2] = np.minimum(out[:, 2], -thrust_set.min_thrust_up)
+    return out
+
+
+def _reshoot(
+    problem: PlanningProblem,
+    dt: FloatArray,
+    thrust: FloatArray,
+    waypoint_piece_index: Sequence[int],
+    knot_velocities: FloatArray,
+    thrust_set: ThrustSet,
+) -> FloatArray:
+    """Least-norm thrust corrections, leg by leg, so the pieces land on every waypoint.
+
+    IPOPT meets the dynamics to its tolerance per piece; integrated open-loop over
+    thousands of pieces (as the verifier and the streamer do) that drifts by millimetres.
+    Re-shooting each leg from the state the previous leg really reached, onto its waypoint
+    at the NLP's velocity, keeps the error to one leg's worth. The corrections are tiny;
+    a second pass absorbs whatever clipping back into the thrust set undid.
+    """
+    g = np.asarray(problem.gravity, dtype=float)
+    u = thrust.copy()
+    r = problem.r0.astype(float).copy()
+    v = problem.v0.astype(float).copy()
+    wp_targets = [i for i, k in enumerate(waypoint_piece_index) if k >= 0]
+    ranges = leg_piece_ranges(waypoint_piece_index)
+    for leg, ((first, stop), wp) in enumerate(zip(ranges, wp_targets, strict=True)):
+        h = dt[first:stop]
+        remaining = np.concatenate((np.cumsum(h[::-1])[::-1][1:], [0.0]))
+        pos_coeff = 0.5 * h * h + h * remaining
+        total = float(np.sum(h))
+        target_v = problem.v_end if leg == len(ranges) - 1 else knot_velocities[stop - 1]
+        for _ in range(2):
+            acc = u[first:stop] + g
+            r_end = r + v * total + pos_coeff @ acc
+            v_end = v + h @ acc
+            rhs = np.vstack((problem.waypoints[wp] - r_end, target_v - v_end))
+            delta, *_ = np.linalg.lstsq(np.vstack((pos_coeff, h)), rhs, rcond=None)
+            u[first:stop] = _clip(u[first:stop] + delta, thrust_set, g)
+        acc = u[first:stop] + g
+        r = r + v * total + pos_coeff @ acc
+        v = v + h @ acc
+    return u
+
+
+def limit_solution(
+    problem: PlanningProblem,
+    warm: PiecewiseThrustTrajectory,
+    pieces_per_leg: int = DEFAULT_PIECES_PER_LEG,
+    *,
+    max_iter: int = 3000,
+    split_regularisation: float = DEFAULT_SPLIT_REGULARISATION,
+) -> PiecewiseThrustTrajectory:
+    """The near-continuous minimum-time trajectory, refined from the planner's ``warm``.
+
+    The guess reproduces ``warm`` exactly, so IPOPT starts on a feasible point and improves
+    on it (up to the split regulariser's ~1e-6); a limit slower than ``warm`` is returned as
+    it is (never swapped for ``warm``) so that the benchmark shows it.
+    """
+    return limit_result(
+        problem, warm, pieces_per_leg, max_iter=max_iter, split_regularisation=split_regularisation
+    ).trajectory
+
+
+def limit_result(
+    problem: PlanningProblem,
+    warm: PiecewiseThrustTrajectory,
+    pieces_per_leg: int = DEFAULT_PIECES_PER_LEG,
+    *,
+    max_iter: int = 3000,
+    split_regularisation: float = DEFAULT_SPLIT_REGULARISATION,
+) -> ShootingResult:
+    """:func:`limit_solution` with IPOPT's status, iterations and timings."""
+    if pieces_per_leg < 16:
+        raise ValueError("pieces_per_leg: the limit needs at least 16 pieces per leg")
+    _check_warm(problem, warm)
+    guess = refine_guess(warm, pieces_per_leg)
+    return solve_shooting(
+        problem,
+        guess,
+        ThrustBall(problem.u_max, problem.min_thrust_up),
+        what="limit solution",
+        max_iter=max_iter,
+        split_regularisation=split_regularisation,
+    )
