@@ -90,10 +90,15 @@ class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
 class Limits(_Section):
     u_max: float = 12.0
     v_max: float = 10.0
+    v_max_up: float = 3.0
+    v_max_down: float = 1.5
     min_thrust_up: float = 0.0
 
     def __post_init__(self) -> None:
         _finite(("u_max", self.u_max), ("v_max", self.v_max), ("min_thrust_up", self.min_thrust_up))
+        for key in ("v_max_up", "v_max_down"):
+            value = getattr(self, key)
+            _require(math.isfinite(value) and 0.0 < value <= 40.0, key, "must be in (0, 40] m/s")
         _require(self.u_max > G, "u_max", f"must be > {G} (the vehicle could not hover)")
         _require(self.u_max <= 60.0, "u_max", "must be <= 60 N/kg (no multicopter has that)")
         _require(self.v_max > 0.0, "v_max", "must be > 0 m/s")
@@ -104,9 +109,15 @@ class Limits(_Section):
 class Planner(_Section):
     switching_points: int = 3
     time_limit_s: float = 60.0
+    v_blur_margin: float = 0.75
     smoothing: bool = False
 
     def __post_init__(self) -> None:
+        _require(
+            math.isfinite(self.v_blur_margin) and 0.3 <= self.v_blur_margin <= 1.0,
+            "v_blur_margin",
+            "must be in [0.3, 1]",
+        )
         _require(1 <= self.switching_points <= 16, "switching_points", "must be in [1, 16]")
         _finite(("time_limit_s", self.time_limit_s))
         _require(0.0 < self.time_limit_s <= 3600.0, "time_limit_s", "must be in (0, 3600] s")

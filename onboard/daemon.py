@@ -466,7 +466,7 @@ class Daemon:
             start_position_ned=list(start),
             u_max=limits.u_max,
             v_max=limits.v_max,
-            v_blur=limits.v_blur,
+            v_blur=None if limits.v_blur is None else limits.v_blur * self.config.planner.v_blur_margin,
             switching_points=self.config.planner.switching_points,
             min_thrust_up=self.config.limits.min_thrust_up,
             time_limit_s=self.config.planner.time_limit_s,
@@ -625,7 +625,7 @@ class Daemon:
             snap = self.vehicle.telemetry
             if t is not None and math.isfinite(snap.position_ned[0]):
                 planned = trajectory.sample(min(t, trajectory.duration)).position
-                error = math.hypot(snap.position_ned[0] - planned[0], snap.position_ned[1] - planned[1])
+                error = math.dist(snap.position_ned, planned)
                 if error > limit:
                     self.abort(f"tracking error {error:.1f} m above vehicle.max_tracking_error_m = {limit:g} m")
                     return

@@ -92,6 +92,11 @@ def check_preflight(config: Config, facts: PreflightFacts) -> PreflightResult:
                 f"plan climbs to {altitude.max():.1f} m, above geofence.max_altitude_m = "
                 f"{config.geofence.max_altitude_m:g} m"
             )
+        if altitude.min() < config.geofence.min_altitude_m - 1e-6:
+            failures.append(
+                f"plan descends to {altitude.min():.1f} m, below geofence.min_altitude_m = "
+                f"{config.geofence.min_altitude_m:g} m"
+            )
         distance = np.hypot(path[:, 0], path[:, 1])
         if distance.max() > config.geofence.max_distance_m + 1e-6:
             failures.append(

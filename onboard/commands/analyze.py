@@ -20,13 +20,26 @@ EXIT_UNREADABLE = 2
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recordings", nargs="+", type=Path, metavar="FLIGHT.mcap",
-                        help="MCAP recording(s) written by the daemon")
-    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
-                        help="where report.md, report.json and the plots go (one file: "
-                             "default FLIGHT.report/ beside it; several: one subdirectory each)")
-    parser.add_argument("--json", action="store_true",
-                        help="print the report's JSON (several files: a JSON list) instead of text")
+    parser.add_argument(
+        "recordings",
+        nargs="+",
+        type=Path,
+        metavar="FLIGHT.mcap",
+        help="MCAP recording(s) written by the daemon",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where report.md, report.json and the plots go (one file: "
+        "default FLIGHT.report/ beside it; several: one subdirectory each)",
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print the report's JSON (several files: a JSON list) instead of text",
+    )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 

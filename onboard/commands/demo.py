@@ -19,8 +19,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from onboard.config import REPO_CONFIG_DIR
+
+if TYPE_CHECKING:
+    from onboard.comms.client import GroundClient
 
 EXAMPLE = REPO_CONFIG_DIR.parent / "examples" / "survey_demo.json"
 
@@ -57,23 +61,29 @@ def _stop(name: str, process: subprocess.Popen[bytes], grace_s: float) -> None:
         process.wait(timeout=5.0)
 
 
-def _wait_for_daemon(client: object, deadline: float) -> bool:
-    from onboard.comms.client import ClientError
+def _connect_when_up(endpoint: str, vehicle_id: str, deadline: float) -> GroundClient | None:
+    """The daemon opens Zenoh only once the autopilot answers: retry until it does."""
+    from onboard.comms.client import ClientError, GroundClient
 
     while time.monotonic() < deadline:
         try:
-            status = client.status(timeout_s=2.0)  # type: ignore[attr-defined]
-            if status is not None:
-                return True
+            client = GroundClient([endpoint], vehicle_id=vehicle_id, mode="client", timeout_s=5.0)
+        except ClientError:
+            time.sleep(0.5)
+            continue
+        try:
+            if client.status(timeout_s=2.0) is not None:
+                return client
         except ClientError:
             pass
+        client.close()
         time.sleep(0.5)
-    return False
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
     from onboard.commands._ground import follow
-    from onboard.comms.client import ClientError, GroundClient
+    from onboard.comms.client import ClientError
 
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -114,12 +124,14 @@ def run(args: argparse.Namespace) -> int:
             workdir / "daemon.log",
         )
         processes.insert(0, ("daemon", daemon, 60.0))
-        with GroundClient([f"tcp/127.0.0.1:{zenoh_port}"], vehicle_id="demo", mode="client",
-                          timeout_s=5.0) as client:
-            if not _wait_for_daemon(client, min(deadline, time.monotonic() + 60.0)):
-                print("[demo] the daemon did not come up; see its log:", workdir / "daemon.log",
-                      file=sys.stderr)
-                return 1
+        client = _connect_when_up(
+            f"tcp/127.0.0.1:{zenoh_port}", "demo", min(deadline, time.monotonic() + 60.0)
+        )
+        if client is None:
+            print("[demo] the daemon did not come up; see its log:", workdir / "daemon.log",
+                  file=sys.stderr)
+            return 1
+        with client:
             request = json.loads(Path(args.request).read_text())
             request["start"] = True
             print(f"[demo] submitting {Path(args.request).name} as a ground station would")
@@ -143,8 +155,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"[demo] no finished mission; logs in {workdir}", file=sys.stderr)
         return 1
     print(f"[demo] recording: {final.recording}")
-    from onboard.commands.summary import print_summary
+    from onboard.analysis import analyze_to_dir, summary_lines
 
-    print_summary(Path(final.recording))
+    report = analyze_to_dir(Path(final.recording), out / "report")
+    for line in summary_lines(report.analysis):
+        print(f"[demo] {line}")
+    print(f"[demo] report: {report.markdown_path}")
     print(f"[demo] done in {time.monotonic() - started:.0f} s; logs in {workdir}")
     return 0 if not final.last_error else 1

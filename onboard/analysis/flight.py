@@ -1,0 +1,634 @@
+"""One recording -> every number of the post-flight report (``FlightAnalysis``).
+
+The trajectory clock is tied to wall time by the setpoints (each records its trajectory
+time and its send time), so the plan, the setpoints, the telemetry and the triggers all
+land on one axis: seconds since the trajectory started (``t`` in the report).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from onboard.analysis import metrics as mx
+from onboard.analysis.load import FlightData, load_flight
+from onboard.analysis.metrics import BatteryUse, ErrorStats, FloatArray, StreamHealth
+from onboard.record.reader import Recording
+
+ARRIVAL_RADIUS_M = 2.0
+"""The survey counts as flown only if the vehicle came this close to the plan's end point."""
+ARRIVAL_SLACK_M = 0.2
+FEEDBACK_WINDOW_S = 2.0
+END_STATES = ("FINISHING", "ABORTING", "IDLE", "REJECTED")
+
+
+@dataclass(frozen=True)
+class FileReport:
+    path: str
+    size_bytes: int
+    complete: bool
+    truncated: bool
+    usable_bytes: int | None
+    reader_error: str | None
+    chunks: int
+    messages: int
+    topics: dict[str, int]
+    first_unix_s: float
+    last_unix_s: float
+    last_state: str | None
+    """The mission state when the recording ends (where a truncated file was cut)."""
+    undecodable: dict[str, int]
+    schema_problems: int
+    schema_problem_examples: list[str]
+
+
+@dataclass(frozen=True)
+class SurveyInfo:
+    mission_id: str | None
+    name: str | None
+    camera: str | None
+    viewpoints: int
+    altitude_m: float
+    gsd_m: float
+    v_blur: float
+    shutter_s: float
+    shutter_source: str
+    max_blur_px: float
+    plan_method: str | None
+    plan_solve_s: float
+
+
+@dataclass(frozen=True)
+class SurveyTimes:
+    planned_s: float
+    """The plan's duration: trajectory start to rest at the last viewpoint."""
+    flown_s: float
+    """Trajectory start until the vehicle reached the plan's end point (within
+    ARRIVAL_SLACK_M of its closest approach; NaN if it never came within ARRIVAL_RADIUS_M)."""
+    end_point_miss_m: float
+    """Closest approach to the plan's end point once the last leg had begun."""
+    streamed_s: float
+    """Trajectory start until the last setpoint (the stream ends when the plan does)."""
+    survey_state_s: float
+    """Time in the SURVEY state (includes the offboard pre-roll)."""
+    mission_s: float
+    """First to last state transition: planning, take-off, survey, end action."""
+    trajectory_start_unix_s: float
+
+
+@dataclass(frozen=True)
+class Tracking:
+    position_vs_setpoint_m: ErrorStats
+    velocity_vs_setpoint_m_s: ErrorStats
+    position_vs_plan_m: ErrorStats
+    velocity_vs_plan_m_s: ErrorStats
+
+
+@dataclass(frozen=True)
+class ViewpointReport:
+    index: int
+    position_ned: tuple[float, float, float]
+    planned_time_s: float
+    planned_speed_m_s: float
+    triggered: bool
+    trigger_ok: bool
+    confirmed: bool
+    trigger_time_s: float
+    """Trajectory time the trigger command went out."""
+    trigger_position_ned: tuple[float, float, float] | None
+    position_error_m: float
+    horizontal_error_m: float
+    speed_m_s: float
+    v_blur: float
+    blur_px: float
+    blurred: bool
+    yaw_deg: float
+    trigger_error: str | None
+
+
+@dataclass(frozen=True)
+class ViewpointTotals:
+    viewpoints: int
+    triggered: int
+    confirmed: int
+    failed: int
+    blurred: int
+    missing: list[int]
+    max_position_error_m: float
+    max_speed_m_s: float
+    max_blur_px: float
+    extra_triggers: int
+    """Triggers naming no viewpoint of the survey, or repeats."""
+
+
+@dataclass(frozen=True)
+class Incidents:
+    aborts: list[str]
+    rejections: list[str]
+    failsafes: list[str]
+    warnings: list[str]
+    flight_modes: list[tuple[float, str]]
+    """Each flight-mode change: (t, mode)."""
+
+
+@dataclass
+class FlightAnalysis:
+    """The report's numbers (``report.json`` is this, serialised)."""
+
+    file: FileReport
+    survey: SurveyInfo | None
+    no_survey_reason: str | None
+    times: SurveyTimes | None
+    tracking: Tracking | None
+    viewpoints: list[ViewpointReport]
+    viewpoint_totals: ViewpointTotals | None
+    setpoint_stream: StreamHealth | None
+    states: list[tuple[float, str, str, str]]
+    """(t, from, to, reason); t since the trajectory start (or the first record)."""
+    time_in_state_s: dict[str, float]
+    incidents: Incidents
+    battery: BatteryUse
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def has_survey(self) -> bool:
+        return self.survey is not None
+
+
+@dataclass(frozen=True)
+class Series:
+    """The time series behind the plots (not serialised); ``t`` since trajectory start."""
+
+    t_telemetry: FloatArray
+    position: FloatArray
+    velocity: FloatArray
+    t_setpoint: FloatArray
+    setpoint_position: FloatArray
+    setpoint_velocity: FloatArray
+    setpoint_intervals_s: FloatArray
+    t_error: FloatArray
+    position_error_m: FloatArray
+    velocity_error_m_s: FloatArray
+    plan_position_error_m: FloatArray
+    plan_velocity_error_m_s: FloatArray
+    t_plan: FloatArray
+    plan_position: FloatArray
+    plan_velocity: FloatArray
+
+
+def _nan_stats() -> ErrorStats:
+    return ErrorStats(0, math.nan, math.nan, math.nan, math.nan)
+
+
+def _vec(value: tuple[float, float, float] | None) -> FloatArray:
+    if value is None:
+        return np.full(3, np.nan)
+    return np.array([math.nan if v is None else float(v) for v in value])
+
+
+def _origin(data: FlightData) -> float:
+    duration = data.plan.duration_s if data.plan is not None else math.inf
+    origin = mx.trajectory_origin(data.setpoints.t_traj, data.setpoints.send_time, duration)
+    if math.isfinite(origin):
+        return origin
+    starts = [s.time for s in data.states if s.to_state == "SURVEY"]
+    if starts and data.config is not None:
+        return starts[0] + data.config.vehicle.offboard_preroll_s
+    return data.first_time
+
+
+def _file_report(data: FlightData, schema_problems: list[str]) -> FileReport:
+    recording = data.recording
+    last = data.last_time
+    last_state = None
+    for state in data.states:
+        if state.time <= last + 1e-6:
+            last_state = state.to_state
+    return FileReport(
+        path=str(recording.path) if recording.path else "",
+        size_bytes=data.size_bytes,
+        complete=recording.complete,
+        truncated=not recording.complete,
+        usable_bytes=data.usable_bytes,
+        reader_error=recording.error,
+        chunks=recording.chunks,
+        messages=len(recording.messages),
+        topics=recording.topics(),
+        first_unix_s=data.first_time,
+        last_unix_s=last,
+        last_state=last_state,
+        undecodable=dict(data.undecodable),
+        schema_problems=len(schema_problems),
+        schema_problem_examples=schema_problems[:5],
+    )
+
+
+def _survey_info(data: FlightData, notes: list[str]) -> SurveyInfo | None:
+    vp = data.viewpoints
+    if vp is None and data.plan is None:
+        return None
+    request = data.request
+    config = data.config
+    gsd = vp.gsd_m if vp is not None and vp.gsd_m is not None else math.nan
+    v_blur = math.nan
+    if vp is not None and vp.v_blur is not None:
+        v_blur = vp.v_blur
+    elif data.plan is not None and data.plan.v_blur is not None:
+        v_blur = data.plan.v_blur
+    max_blur = math.nan
+    if request is not None and request.max_blur_px is not None:
+        max_blur = request.max_blur_px
+    elif config is not None:
+        max_blur = config.survey.max_blur_px
+    shutter, source = math.nan, "unknown"
+    if request is not None and request.shutter_s is not None:
+        shutter, source = request.shutter_s, "request"
+    elif data.camera is not None and data.camera.shutter_s is not None:
+        shutter, source = data.camera.shutter_s, f"camera {data.camera.name}"
+    elif all(math.isfinite(x) and x > 0 for x in (v_blur, gsd, max_blur)):
+        shutter, source = mx.shutter_from_v_blur(v_blur, gsd, max_blur), "from v_blur"
+    if not math.isfinite(shutter):
+        notes.append("exposure time unknown: blur in pixels not computed")
+    plan = data.plan
+    return SurveyInfo(
+        mission_id=(vp.mission_id if vp is not None else None)
+        or (plan.mission_id if plan else None),
+        name=request.name if request is not None else None,
+        camera=vp.camera if vp is not None else None,
+        viewpoints=len(vp.viewpoints)
+        if vp is not None
+        else len(plan.waypoint_piece_index)
+        if plan
+        else 0,
+        altitude_m=vp.altitude_m if vp is not None and vp.altitude_m is not None else math.nan,
+        gsd_m=gsd,
+        v_blur=v_blur,
+        shutter_s=shutter,
+        shutter_source=source,
+        max_blur_px=max_blur,
+        plan_method=plan.method if plan is not None else None,
+        plan_solve_s=plan.solve_time_s
+        if plan is not None and plan.solve_time_s is not None
+        else math.nan,
+    )
+
+
+def _series(data: FlightData, origin: float) -> Series:
+    traj = data.trajectory
+    sp = data.setpoints
+    tel_t = data.telemetry_position.t
+    pos = data.telemetry_position.values
+    vel = data.telemetry_velocity.values
+    # Tracking is judged while the trajectory is being streamed: from its start to the
+    # last setpoint (the stream ends at the plan's end, or where it was stopped).
+    tracking = sp.t_traj > 0.0
+    end = float(sp.send_time[tracking].max()) if np.any(tracking) else math.nan
+    window = (
+        (tel_t >= origin) & (tel_t <= end) if math.isfinite(end) else np.zeros(tel_t.size, bool)
+    )
+    t_win = tel_t[window]
+    sp_pos = mx.zero_order_hold(t_win, sp.send_time, sp.position)
+    sp_vel = mx.zero_order_hold(t_win, sp.send_time, sp.velocity)
+    e_pos = np.linalg.norm(pos[window] - sp_pos, axis=1)
+    e_vel = np.linalg.norm(vel[window] - sp_vel, axis=1)
+    if traj is not None and t_win.size:
+        planned = traj.sample(t_win - origin)
+        e_plan = np.linalg.norm(pos[window] - planned.position, axis=1)
+        e_plan_vel = np.linalg.norm(vel[window] - planned.velocity, axis=1)
+    else:
+        e_plan = np.full(t_win.size, np.nan)
+        e_plan_vel = np.full(t_win.size, np.nan)
+    if traj is not None:
+        t_plan = np.linspace(0.0, traj.duration, max(2, int(traj.duration * 50) + 1))
+        plan_sample = traj.sample(t_plan)
+        plan_pos, plan_vel = plan_sample.position, plan_sample.velocity
+    else:
+        t_plan, plan_pos, plan_vel = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+    send = np.sort(sp.send_time[np.isfinite(sp.send_time)])
+    return Series(
+        t_telemetry=tel_t - origin,
+        position=pos,
+        velocity=vel,
+        t_setpoint=sp.send_time - origin,
+        setpoint_position=sp.position,
+        setpoint_velocity=sp.velocity,
+        setpoint_intervals_s=np.diff(send),
+        t_error=t_win - origin,
+        position_error_m=e_pos,
+        velocity_error_m_s=e_vel,
+        plan_position_error_m=e_plan,
+        plan_velocity_error_m_s=e_plan_vel,
+        t_plan=t_plan,
+        plan_position=plan_pos,
+        plan_velocity=plan_vel,
+    )
+
+
+def _viewpoints(
+    data: FlightData, survey: SurveyInfo, origin: float
+) -> tuple[list[ViewpointReport], ViewpointTotals]:
+    vp = data.viewpoints
+    traj = data.trajectory
+    if vp is not None:
+        positions = [_vec(v.position_ned) for v in vp.viewpoints]
+    elif traj is not None:
+        positions = list(traj.waypoint_positions)
+    else:
+        positions = []
+    n = len(positions)
+    planned_times = traj.waypoint_times if traj is not None else np.full(n, np.nan)
+    planned_speeds = (
+        np.linalg.norm(traj.waypoint_velocities, axis=1) if traj is not None else np.full(n, np.nan)
+    )
+    by_index: dict[int, list[int]] = {}
+    for k, trig in enumerate(data.triggers):
+        by_index.setdefault(trig.viewpoint, []).append(k)
+    extra = sum(max(0, len(ks) - 1) for i, ks in by_index.items() if 0 <= i < n)
+    extra += sum(len(ks) for i, ks in by_index.items() if not 0 <= i < n)
+    # Confirmation: the autopilot's CAMERA_TRIGGER matched to a trigger by the daemon, or
+    # else by arrival order and time.
+    first_triggers = [(i, data.triggers[ks[0]]) for i, ks in sorted(by_index.items()) if 0 <= i < n]
+    confirmed = {f.viewpoint for f in data.feedback if f.viewpoint is not None}
+    loose = [f for f in data.feedback if f.viewpoint is None]
+    if loose:
+        pending = [(i, t) for i, t in first_triggers if i not in confirmed]
+        matches = mx.match_feedback(
+            [t.send_time for _, t in pending], [f.time for f in loose], FEEDBACK_WINDOW_S
+        )
+        confirmed |= {i for (i, _), m in zip(pending, matches, strict=True) if m is not None}
+    can_blur = math.isfinite(survey.shutter_s) and math.isfinite(survey.gsd_m) and survey.gsd_m > 0
+    reports: list[ViewpointReport] = []
+    for i in range(n):
+        target = np.asarray(positions[i], dtype=float)
+        ks = by_index.get(i, [])
+        trig = data.triggers[ks[0]] if ks else None
+        v_blur = survey.v_blur
+        if vp is not None and i < len(vp.viewpoints) and vp.viewpoints[i].max_speed is not None:
+            v_blur = float(vp.viewpoints[i].max_speed)  # type: ignore[arg-type]
+        if trig is None:
+            reports.append(
+                ViewpointReport(
+                    index=i,
+                    position_ned=tuple(map(float, target)),  # type: ignore[arg-type]
+                    planned_time_s=float(planned_times[i]) if i < len(planned_times) else math.nan,
+                    planned_speed_m_s=float(planned_speeds[i])
+                    if i < len(planned_speeds)
+                    else math.nan,
+                    triggered=False,
+                    trigger_ok=False,
+                    confirmed=False,
+                    trigger_time_s=math.nan,
+                    trigger_position_ned=None,
+                    position_error_m=math.nan,
+                    horizontal_error_m=math.nan,
+                    speed_m_s=math.nan,
+                    v_blur=v_blur,
+                    blur_px=math.nan,
+                    blurred=False,
+                    yaw_deg=math.nan,
+                    trigger_error=None,
+                )
+            )
+            continue
+        measured = _vec(trig.position_ned)
+        error = measured - target
+        speed = (
+            trig.speed if trig.speed is not None else float(np.linalg.norm(_vec(trig.velocity_ned)))
+        )
+        if speed is None or not math.isfinite(speed):
+            speed = math.nan
+        blur = float(mx.blur_px(speed, survey.shutter_s, survey.gsd_m)) if can_blur else math.nan
+        yaw = (
+            mx.interpolate([trig.send_time], data.yaw_deg.t, data.yaw_deg.values)[0, 0]
+            if len(data.yaw_deg)
+            else math.nan
+        )
+        reports.append(
+            ViewpointReport(
+                index=i,
+                position_ned=tuple(map(float, target)),  # type: ignore[arg-type]
+                planned_time_s=float(planned_times[i])
+                if i < len(planned_times)
+                else trig.planned_time,
+                planned_speed_m_s=float(planned_speeds[i]) if i < len(planned_speeds) else math.nan,
+                triggered=True,
+                trigger_ok=trig.ok,
+                confirmed=i in confirmed,
+                trigger_time_s=trig.send_time - origin,
+                trigger_position_ned=None
+                if trig.position_ned is None
+                else tuple(map(float, measured)),  # type: ignore[arg-type]
+                position_error_m=float(np.linalg.norm(error)),
+                horizontal_error_m=float(np.hypot(error[0], error[1])),
+                speed_m_s=float(speed),
+                v_blur=v_blur,
+                blur_px=blur,
+                blurred=bool(math.isfinite(blur) and blur > survey.max_blur_px),
+                yaw_deg=float(yaw),
+                trigger_error=trig.error,
+            )
+        )
+
+    def worst(values: list[float]) -> float:
+        finite = [v for v in values if math.isfinite(v)]
+        return max(finite) if finite else math.nan
+
+    totals = ViewpointTotals(
+        viewpoints=n,
+        triggered=sum(r.triggered for r in reports),
+        confirmed=sum(r.confirmed for r in reports),
+        failed=sum(r.triggered and not r.trigger_ok for r in reports),
+        blurred=sum(r.blurred for r in reports),
+        missing=[r.index for r in reports if not r.triggered],
+        max_position_error_m=worst([r.position_error_m for r in reports]),
+        max_speed_m_s=worst([r.speed_m_s for r in reports]),
+        max_blur_px=worst([r.blur_px for r in reports]),
+        extra_triggers=extra,
+    )
+    return reports, totals
+
+
+def _incidents(data: FlightData, origin: float) -> Incidents:
+    """Aborts, rejections, failsafes and warnings, with t since the trajectory start.
+
+    Leaving OFFBOARD during SURVEY is a failsafe (or a pilot take-over) only while the
+    trajectory was still being flown: once the stream has reached the plan's end, the
+    streamer itself commands HOLD."""
+    aborts = [
+        f"t={s.time - origin:.1f} s: {s.reason}" for s in data.states if s.to_state == "ABORTING"
+    ]
+    rejections = [s.reason for s in data.states if s.to_state == "REJECTED"]
+    modes: list[tuple[float, str]] = []
+    for record in data.modes:
+        if not modes or modes[-1][1] != record.flight_mode:
+            modes.append((record.time - origin, record.flight_mode))
+    failsafes: list[str] = []
+
+    def state_at(t_unix: float) -> str | None:
+        state = None
+        for s in data.states:
+            if s.time <= t_unix:
+                state = s.to_state
+        return state
+
+    tracking = data.setpoints.t_traj > 0.0
+    completed_at = math.inf
+    if data.plan is not None and np.any(tracking):
+        done = tracking & (data.setpoints.t_traj >= data.plan.duration_s - 1e-6)
+        if np.any(done):
+            completed_at = float(data.setpoints.send_time[done].min()) - origin
+    previous: str | None = None
+    for t, mode in modes:
+        daemon_state = state_at(t + origin)
+        if (
+            previous == "OFFBOARD"
+            and mode != "OFFBOARD"
+            and daemon_state == "SURVEY"
+            and t < completed_at
+        ):
+            failsafes.append(f"t={t:.1f} s: left OFFBOARD for {mode} during the survey")
+        elif mode in ("RETURN_TO_LAUNCH", "LAND") and daemon_state not in END_STATES:
+            failsafes.append(f"t={t:.1f} s: {mode} while the daemon was {daemon_state}")
+        previous = mode
+    warnings = [
+        f"t={e.time - origin:.1f} s: {e.message}"
+        for e in data.events
+        if e.kind in ("warning", "error")
+    ]
+    warnings += [f"t={t - origin:.1f} s: PX4: {text}" for t, _level, text in data.log_warnings]
+    for t, _level, text in data.log_warnings:
+        if "failsafe" in text.lower():
+            failsafes.append(f"t={t - origin:.1f} s: PX4 says: {text}")
+    return Incidents(
+        aborts=aborts,
+        rejections=rejections,
+        failsafes=failsafes,
+        warnings=warnings,
+        flight_modes=modes,
+    )
+
+
+def analyze_flight(
+    data: FlightData, *, validate: bool = True
+) -> tuple[FlightAnalysis, Series | None]:
+    """Every number of the report, and the series behind the plots (None without a survey)."""
+    from onboard.record.reader import validate_recording
+
+    notes = list(data.notes)
+    problems = (
+        [f"{p.topic}[{p.index}]: {p.message}" for p in validate_recording(data.recording)]
+        if validate
+        else []
+    )
+    file = _file_report(data, problems)
+    survey = _survey_info(data, notes)
+    origin = _origin(data)
+    end = data.last_time
+    states = [(s.time - origin, s.from_state, s.to_state, s.reason) for s in data.states]
+    time_in_state = mx.state_durations(
+        [(s.time, s.from_state, s.to_state) for s in data.states], end
+    )
+    incidents = _incidents(data, origin)
+    battery = mx.battery_use(data.battery.values[:, 0], data.battery.values[:, 1])
+    if survey is None:
+        topics = ", ".join(f"{k} ({v})" for k, v in sorted(file.topics.items())) or "none"
+        reason = (
+            "no survey in this recording: no /survey/viewpoints or /survey/plan message "
+            f"(topics: {topics})"
+        )
+        if not file.complete:
+            reason += f"; the file is truncated ({file.reader_error})"
+        return FlightAnalysis(
+            file=file,
+            survey=None,
+            no_survey_reason=reason,
+            times=None,
+            tracking=None,
+            viewpoints=[],
+            viewpoint_totals=None,
+            setpoint_stream=None,
+            states=states,
+            time_in_state_s=time_in_state,
+            incidents=incidents,
+            battery=battery,
+            notes=notes,
+        ), None
+
+    series = _series(data, origin)
+    tracking = Tracking(
+        position_vs_setpoint_m=mx.error_stats(series.position_error_m, series.t_error),
+        velocity_vs_setpoint_m_s=mx.error_stats(series.velocity_error_m_s, series.t_error),
+        position_vs_plan_m=mx.error_stats(series.plan_position_error_m, series.t_error),
+        velocity_vs_plan_m_s=mx.error_stats(series.plan_velocity_error_m_s, series.t_error),
+    )
+    if series.t_error.size == 0:
+        notes.append("no telemetry while the trajectory was streamed: tracking not computed")
+    traj = data.trajectory
+    planned = (
+        traj.duration if traj is not None else (data.plan.duration_s if data.plan else math.nan)
+    )
+    flown, miss = math.nan, math.nan
+    if traj is not None and len(data.telemetry_position):
+        # Arrival at the end point, looked for once the last leg has begun: the first time
+        # the vehicle is within ARRIVAL_SLACK_M of its closest approach (PX4 lags, and an end
+        # action may start before it settles, so "exactly there" may never happen).
+        wt = traj.waypoint_times
+        after = origin + (float(wt[-2]) if wt.size >= 2 else 0.0)
+        t_pos = data.telemetry_position.t
+        late = t_pos >= after
+        if np.any(late):
+            target = traj.sample(traj.duration).position
+            distance = np.linalg.norm(data.telemetry_position.values[late] - target, axis=1)
+            miss = float(np.nanmin(distance)) if np.any(np.isfinite(distance)) else math.nan
+            if math.isfinite(miss) and miss <= ARRIVAL_RADIUS_M:
+                first = int(np.flatnonzero(distance <= miss + ARRIVAL_SLACK_M)[0])
+                flown = float(t_pos[late][first] - origin)
+    tracking_sends = data.setpoints.send_time[data.setpoints.t_traj > 0.0]
+    streamed = float(tracking_sends.max() - origin) if tracking_sends.size else math.nan
+    survey_state = time_in_state.get("SURVEY", math.nan)
+    mission = (data.states[-1].time - data.states[0].time) if data.states else math.nan
+    times = SurveyTimes(
+        planned_s=planned,
+        flown_s=flown,
+        end_point_miss_m=miss,
+        streamed_s=streamed,
+        survey_state_s=survey_state,
+        mission_s=mission,
+        trajectory_start_unix_s=origin,
+    )
+    viewpoints, totals = _viewpoints(data, survey, origin)
+    stream = None
+    if len(data.setpoints):
+        stream = mx.stream_health(data.setpoints.send_time, data.setpoints.late_s)
+    if not file.complete:
+        notes.append(
+            f"truncated recording: analysis covers the first {file.usable_bytes} of "
+            f"{file.size_bytes} bytes, up to state {file.last_state}"
+        )
+    return FlightAnalysis(
+        file=file,
+        survey=survey,
+        no_survey_reason=None,
+        times=times,
+        tracking=tracking,
+        viewpoints=viewpoints,
+        viewpoint_totals=totals,
+        setpoint_stream=stream,
+        states=states,
+        time_in_state_s=time_in_state,
+        incidents=incidents,
+        battery=battery,
+        notes=notes,
+    ), series
+
+
+def analyze_recording(
+    source: str | Path | Recording, *, validate: bool = True
+) -> tuple[FlightAnalysis, Series | None, FlightData]:
+    """Read and analyse one recording (a path or one already read)."""
+    data = load_flight(source)
+    analysis, series = analyze_flight(data, validate=validate)
+    return analysis, series, data

@@ -1,0 +1,387 @@
+"""``report.md`` and ``report.json`` (the same numbers), the one-line comparison row, and
+the short summary the demo prints.
+
+JSON has no NaN: a number that could not be computed is ``null`` in the JSON and "n/a" in
+the Markdown, so a reader never mistakes a missing figure for a zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard.analysis.flight import FlightAnalysis, Series, analyze_recording
+from onboard.analysis.load import FlightData
+from onboard.analysis.metrics import ErrorStats
+
+REPORT_VERSION = 1
+
+
+def to_jsonable(value: Any) -> Any:
+    """Dataclasses, tuples, numpy scalars -> plain JSON values; NaN and inf -> None."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def report_json(analysis: FlightAnalysis) -> dict[str, Any]:
+    document = to_jsonable(analysis)
+    document["report_version"] = REPORT_VERSION
+    document["has_survey"] = analysis.has_survey
+    return document
+
+
+# ---- formatting ----------------------------------------------------------------------
+
+
+def fmt(value: float | None, digits: int = 2, unit: str = "") -> str:
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    text = f"{value:.{digits}f}"
+    return f"{text} {unit}" if unit else text
+
+
+def _stats_row(name: str, stats: ErrorStats, unit: str) -> str:
+    return (
+        f"| {name} | {fmt(stats.rms, 2)} | {fmt(stats.p95, 2)} | {fmt(stats.max, 2)} | "
+        f"{fmt(stats.t_max, 1)} | {unit} |"
+    )
+
+
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "**no**"
+
+
+def _verdict(analysis: FlightAnalysis) -> list[str]:
+    """The four questions of the issue, answered in one line each."""
+    totals = analysis.viewpoint_totals
+    times = analysis.times
+    tracking = analysis.tracking
+    lines: list[str] = []
+    if totals is not None:
+        shown = ", ".join(map(str, totals.missing[:12])) + (
+            ", ..." if len(totals.missing) > 12 else ""
+        )
+        missing = f" (missing: {shown})" if totals.missing else ""
+        lines.append(
+            f"Pictures: {totals.triggered}/{totals.viewpoints} triggered, "
+            f"{totals.confirmed}/{totals.viewpoints} confirmed by the autopilot"
+            f"{missing}."
+        )
+        survey = analysis.survey
+        limit = (
+            f"{survey.max_blur_px:g} px" if survey and math.isfinite(survey.max_blur_px) else "?"
+        )
+        lines.append(
+            f"Blur: {totals.blurred} picture(s) above {limit}; worst "
+            f"{fmt(totals.max_blur_px, 2, 'px')} at {fmt(totals.max_speed_m_s, 2, 'm/s')} "
+            f"(v_blur {fmt(survey.v_blur if survey else None, 2, 'm/s')})."
+        )
+    if tracking is not None:
+        p = tracking.position_vs_setpoint_m
+        lines.append(
+            f"Tracking: position error vs setpoints RMS {fmt(p.rms, 2, 'm')}, "
+            f"p95 {fmt(p.p95, 2, 'm')}, max {fmt(p.max, 2, 'm')} at t = {fmt(p.t_max, 1, 's')}."
+        )
+    if times is not None:
+        lines.append(
+            f"Time: planned {fmt(times.planned_s, 1, 's')}, flown {fmt(times.flown_s, 1, 's')} "
+            f"(to the end point, missed by {fmt(times.end_point_miss_m, 2, 'm')}); "
+            f"whole mission {fmt(times.mission_s, 1, 's')}."
+        )
+    inc = analysis.incidents
+    if inc.aborts or inc.rejections or inc.failsafes:
+        lines.append(
+            "Incidents: " + "; ".join([*inc.aborts, *inc.rejections, *inc.failsafes]) + "."
+        )
+    return lines
+
+
+def _file_lines(analysis: FlightAnalysis) -> list[str]:
+    f = analysis.file
+    lines = [f"- File: `{f.path}` ({f.size_bytes} bytes, {f.chunks} chunks, {f.messages} messages)"]
+    if f.truncated:
+        lines.append(
+            f"- **Truncated**: usable up to byte {f.usable_bytes} of {f.size_bytes}; "
+            f"the recording stops in state {f.last_state or 'unknown'} "
+            f"({f.reader_error}). Every complete chunk is used."
+        )
+    else:
+        lines.append("- Complete (footer read): nothing was lost.")
+    if f.schema_problems:
+        lines.append(
+            f"- {f.schema_problems} message(s) break their channel's JSON Schema, e.g. "
+            + "; ".join(f.schema_problem_examples)
+        )
+    else:
+        lines.append("- Every JSON message validates against its channel's JSON Schema.")
+    if f.undecodable:
+        lines.append(
+            "- Undecodable messages skipped: "
+            + ", ".join(f"{k}: {v}" for k, v in sorted(f.undecodable.items()))
+        )
+    return lines
+
+
+def markdown(analysis: FlightAnalysis, plots: Sequence[tuple[str, str]] = ()) -> str:
+    """The report; ``plots`` are (title, file name) pairs beside it."""
+    out: list[str] = []
+    survey = analysis.survey
+    title = (survey.name or survey.mission_id or "survey") if survey else "recording"
+    out += [f"# Flight report: {title}", ""]
+    out += _file_lines(analysis)
+    out.append("")
+    if survey is None:
+        out += [f"**{analysis.no_survey_reason}**", ""]
+    else:
+        out += ["## Verdict", "", *[f"- {line}" for line in _verdict(analysis)], ""]
+        out += [
+            "## Survey",
+            "",
+            f"- Mission `{survey.mission_id}`, camera {survey.camera}, {survey.viewpoints} viewpoints "
+            f"at {fmt(survey.altitude_m, 1, 'm')}, GSD {fmt(survey.gsd_m * 100, 3, 'cm/px')}",
+            f"- v_blur {fmt(survey.v_blur, 2, 'm/s')} for {fmt(survey.max_blur_px, 2, 'px')} with "
+            f"exposure {fmt(survey.shutter_s * 1e3, 3, 'ms')} ({survey.shutter_source})",
+            f"- Plan: {survey.plan_method}, solved in {fmt(survey.plan_solve_s, 2, 's')}",
+            "",
+        ]
+    times = analysis.times
+    if times is not None:
+        out += [
+            "## Survey time",
+            "",
+            "| | seconds |",
+            "|---|---|",
+            f"| planned (trajectory) | {fmt(times.planned_s, 2)} |",
+            f"| flown (start to arrival at the end point) | {fmt(times.flown_s, 2)} |",
+            f"| closest approach to the end point (m) | {fmt(times.end_point_miss_m, 2)} |",
+            f"| setpoints streamed | {fmt(times.streamed_s, 2)} |",
+            f"| SURVEY state (with offboard pre-roll) | {fmt(times.survey_state_s, 2)} |",
+            f"| whole mission (first to last transition) | {fmt(times.mission_s, 2)} |",
+            "",
+        ]
+    tracking = analysis.tracking
+    if tracking is not None:
+        out += [
+            "## Tracking error",
+            "",
+            "While the trajectory was streamed; t is seconds since the trajectory started.",
+            "",
+            "| error | RMS | p95 | max | t of max (s) | unit |",
+            "|---|---|---|---|---|---|",
+            _stats_row("position vs setpoint", tracking.position_vs_setpoint_m, "m"),
+            _stats_row("velocity vs setpoint", tracking.velocity_vs_setpoint_m_s, "m/s"),
+            _stats_row("position vs plan", tracking.position_vs_plan_m, "m"),
+            _stats_row("velocity vs plan", tracking.velocity_vs_plan_m_s, "m/s"),
+            "",
+        ]
+    if analysis.viewpoints:
+        out += [
+            "## Viewpoints",
+            "",
+            "| # | planned t (s) | trigger t (s) | sent | confirmed | error (m) | horiz. (m) | "
+            "speed (m/s) | v_blur (m/s) | blur (px) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for v in analysis.viewpoints:
+            blur = fmt(v.blur_px, 2) + (" **blurred**" if v.blurred else "")
+            sent = _yes(v.triggered and v.trigger_ok) + (
+                f" ({v.trigger_error})" if v.trigger_error else ""
+            )
+            out.append(
+                f"| {v.index} | {fmt(v.planned_time_s, 2)} | {fmt(v.trigger_time_s, 2)} | {sent} | "
+                f"{_yes(v.confirmed)} | {fmt(v.position_error_m, 2)} | {fmt(v.horizontal_error_m, 2)} | "
+                f"{fmt(v.speed_m_s, 2)} | {fmt(v.v_blur, 2)} | {blur} |"
+            )
+        out.append("")
+    stream = analysis.setpoint_stream
+    if stream is not None:
+        out += [
+            "## Setpoint stream",
+            "",
+            f"- {stream.count} setpoints over {fmt(stream.duration_s, 1, 's')}: "
+            f"{fmt(stream.rate_hz, 1, 'Hz')}",
+            f"- interval p50 {fmt(stream.p50_interval_s * 1e3, 1, 'ms')}, p99 "
+            f"{fmt(stream.p99_interval_s * 1e3, 1, 'ms')}, max {fmt(stream.max_interval_s * 1e3, 1, 'ms')}; "
+            f"worst lateness {fmt(stream.max_late_s * 1e3, 1, 'ms')}",
+            f"- gaps above {stream.gap_threshold_s * 1e3:.0f} ms: {len(stream.gaps)}",
+        ]
+        origin = times.trajectory_start_unix_s if times is not None else 0.0
+        for gap in stream.gaps[:10]:
+            out.append(f"  - t = {gap.start - origin:.2f} s: {gap.length_s * 1e3:.1f} ms")
+        out.append("")
+    out += ["## States", "", "| t (s) | from | to | reason |", "|---|---|---|---|"]
+    out += [f"| {fmt(t, 2)} | {a} | {b} | {reason} |" for t, a, b, reason in analysis.states]
+    out += ["", "| state | seconds |", "|---|---|"]
+    out += [f"| {k} | {fmt(v, 2)} |" for k, v in analysis.time_in_state_s.items()]
+    out.append("")
+    inc = analysis.incidents
+    out += ["## Aborts, failsafes, warnings", ""]
+    listed = [
+        ("abort", inc.aborts),
+        ("rejected", inc.rejections),
+        ("failsafe", inc.failsafes),
+        ("warning", inc.warnings),
+    ]
+    if not any(items for _, items in listed):
+        out.append("- none")
+    for name, items in listed:
+        out += [f"- {name}: {item}" for item in items]
+    if inc.flight_modes:
+        out.append(
+            "- flight modes: " + " -> ".join(f"{m} ({t:.1f} s)" for t, m in inc.flight_modes)
+        )
+    out.append("")
+    b = analysis.battery
+    out += [
+        "## Battery",
+        "",
+        f"- {fmt(b.start_percent, 1, '%')} -> {fmt(b.end_percent, 1, '%')}: used "
+        f"{fmt(b.used_percent, 1, '%')} ({fmt(b.start_voltage_v, 2, 'V')} -> "
+        f"{fmt(b.end_voltage_v, 2, 'V')})",
+        "",
+    ]
+    if analysis.notes:
+        out += ["## Notes", "", *[f"- {n}" for n in analysis.notes], ""]
+    if plots:
+        out += ["## Plots", ""]
+        out += [f"![{title}]({name})\n" for title, name in plots]
+    return "\n".join(out)
+
+
+# ---- comparison table -------------------------------------------------------------------
+
+TABLE_COLUMNS = (
+    "recording",
+    "file",
+    "viewpoints",
+    "triggered",
+    "confirmed",
+    "blurred",
+    "max blur px",
+    "planned s",
+    "flown s",
+    "pos RMS m",
+    "pos max m",
+    "sp p99 ms",
+    "gaps",
+    "battery %",
+    "result",
+)
+
+
+def table_row(analysis: FlightAnalysis) -> list[str]:
+    name = Path(analysis.file.path).name
+    state = "complete" if analysis.file.complete else "TRUNCATED"
+    if analysis.survey is None:
+        return [name, state, *["-"] * (len(TABLE_COLUMNS) - 3), "no survey"]
+    t = analysis.viewpoint_totals
+    times = analysis.times
+    track = analysis.tracking
+    stream = analysis.setpoint_stream
+    inc = analysis.incidents
+    result = "aborted" if inc.aborts else "rejected" if inc.rejections else "ok"
+    if result == "ok" and t is not None and (t.missing or t.blurred):
+        result = "incomplete" if t.missing else "blurred"
+    return [
+        name,
+        state,
+        str(t.viewpoints) if t else "-",
+        str(t.triggered) if t else "-",
+        str(t.confirmed) if t else "-",
+        str(t.blurred) if t else "-",
+        fmt(t.max_blur_px if t else None, 2),
+        fmt(times.planned_s if times else None, 1),
+        fmt(times.flown_s if times else None, 1),
+        fmt(track.position_vs_setpoint_m.rms if track else None, 2),
+        fmt(track.position_vs_setpoint_m.max if track else None, 2),
+        fmt(stream.p99_interval_s * 1e3 if stream else None, 1),
+        str(len(stream.gaps)) if stream else "-",
+        fmt(analysis.battery.used_percent, 1),
+        result,
+    ]
+
+
+def format_table(rows: Sequence[Sequence[str]]) -> str:
+    """A plain-text table, columns padded to fit (what a terminal shows)."""
+    all_rows = [list(TABLE_COLUMNS), *[list(r) for r in rows]]
+    widths = [max(len(r[i]) for r in all_rows) for i in range(len(TABLE_COLUMNS))]
+    lines = [
+        "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in all_rows
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+# ---- one call for the CLI and the demo ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Report:
+    analysis: FlightAnalysis
+    markdown_path: Path | None
+    json_path: Path | None
+    plots: tuple[Path, ...]
+
+
+def summary_lines(analysis: FlightAnalysis) -> list[str]:
+    """A few lines for a terminal (the demo ends with these)."""
+    f = analysis.file
+    head = f"recording {Path(f.path).name}: {f.messages} messages, {f.chunks} chunks, " + (
+        "complete"
+        if f.complete
+        else f"TRUNCATED at byte {f.usable_bytes} of {f.size_bytes} (state {f.last_state})"
+    )
+    if analysis.survey is None:
+        return [head, analysis.no_survey_reason or "no survey"]
+    return [head, *_verdict(analysis)]
+
+
+def write_report(
+    analysis: FlightAnalysis,
+    series: Series | None,
+    data: FlightData,
+    out_dir: str | Path,
+    *,
+    plots: bool = True,
+) -> Report:
+    """``out_dir/report.md``, ``out_dir/report.json`` and the PNG plots beside them."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[tuple[str, Path]] = []
+    if plots and series is not None:
+        from onboard.analysis.plots import write_plots
+
+        written = write_plots(analysis, series, data, out)
+    md_path = out / "report.md"
+    md_path.write_text(markdown(analysis, [(title, p.name) for title, p in written]))
+    json_path = out / "report.json"
+    document = report_json(analysis)
+    document["plots"] = [p.name for _, p in written]
+    json_path.write_text(json.dumps(document, indent=2, allow_nan=False) + "\n")
+    return Report(analysis, md_path, json_path, tuple(p for _, p in written))
+
+
+def analyze_to_dir(path: str | Path, out_dir: str | Path, *, plots: bool = True) -> Report:
+    """Read, analyse and write the report of one recording: what ``make demo`` ends with."""
+    analysis, series, data = analyze_recording(path)
+    return write_report(analysis, series, data, out_dir, plots=plots)
