@@ -107,6 +107,9 @@ def _config(directory: Path, port: int) -> Config:
                 "health_timeout_s = 20.0",
                 "[planner]",
                 "time_limit_s = 30.0",
+                # A 5 m survey: the minimum-time plan may dip a little between viewpoints.
+                "[geofence]",
+                "min_altitude_m = 2.0",
                 "[record]",
                 f"directory = {json.dumps(str(directory))}",
                 "flush_interval_s = 0.2",
