@@ -60,7 +60,7 @@ from onboard.preflight import PreflightFacts, check_preflight
 from onboard.record import foxglove
 from onboard.supervise import supervise
 from onboard.survey.camera import Camera
-from onboard.survey.errors import SurveyError
+from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.survey.geo import ned_to_geodetic
 from onboard.tasking import SurveyTask, task_for_request
 from onboard.vehicle.camera import CameraTrigger, TriggerEvent, TriggerFeedback, make_backend
@@ -259,7 +259,7 @@ class Daemon:
             self.event("warning", f"survey request refused: {error}")
             return SurveyReply.refused(error.code, error.message, error.field)
         except SurveyError as error:
-            code = "geofence" if "geofence" in error.message else "invalid"
+            code = "geofence" if isinstance(error, GeofenceError) else "invalid"
             self.event("warning", f"survey request refused: {error}")
             return SurveyReply.refused(code, error.message, error.field)  # type: ignore[arg-type]
         mission_id = new_mission_id(self.wall_clock())
@@ -421,8 +421,18 @@ class Daemon:
     async def _fly(self, mission: Mission) -> None:
         # PLANNING
         job = self._planning_job(mission)
+        planning = asyncio.ensure_future(self.planner(job, self.config.planner.time_limit_s))
+        aborted = asyncio.ensure_future(mission.abort_requested.wait())
+        await asyncio.wait({planning, aborted}, return_when=asyncio.FIRST_COMPLETED)
+        aborted.cancel()
+        if not planning.done():  # abort while planning: the worker is killed, nothing flies
+            planning.cancel()
+            with contextlib.suppress(BaseException):
+                await planning
+            self.last_error = mission.abort_reason
+            return
         try:
-            plan_json = await self.planner(job, self.config.planner.time_limit_s)
+            plan_json = planning.result()
         except WorkerError as error:
             self._reject(f"planning failed ({error.kind}): {error}")
             return

@@ -19,13 +19,14 @@ from onboard.comms.messages import CameraSpec, SurveyRequest
 from onboard.config import Config, G
 from onboard.survey.camera import Camera, check_blur, check_shutter
 from onboard.survey.coverage import (
+    MAX_COORDINATE_M,
     SurveyGrid,
     area_polygon,
     check_overlap,
     normalize_sweep_angle,
     survey_grid,
 )
-from onboard.survey.errors import SurveyError
+from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.survey.geo import Home, check_home, latlon_ring_to_ne, ne_to_latlon
 
 _AT = "- at `$"
@@ -112,7 +113,7 @@ def _altitude(request: SurveyRequest, config: Config, camera: Camera) -> float:
         altitude = _finite(request.altitude_m, "altitude_m")
         assert altitude is not None
         if not fence.min_altitude_m <= altitude <= fence.max_altitude_m:
-            raise SurveyError(
+            raise GeofenceError(
                 "altitude_m",
                 f"{altitude:g} m is outside the geofence [{fence.min_altitude_m:g}, "
                 f"{fence.max_altitude_m:g}] m (geofence.min_altitude_m/max_altitude_m)",
@@ -122,13 +123,13 @@ def _altitude(request: SurveyRequest, config: Config, camera: Camera) -> float:
     assert gsd is not None
     altitude = camera.altitude_for_gsd(gsd)
     if altitude > fence.max_altitude_m:
-        raise SurveyError(
+        raise GeofenceError(
             "gsd_m",
             f"{gsd * 100:g} cm/px with {camera.name} needs {altitude:.1f} m altitude, above "
             f"the ceiling of {fence.max_altitude_m:g} m (geofence.max_altitude_m)",
         )
     if altitude < fence.min_altitude_m:
-        raise SurveyError(
+        raise GeofenceError(
             "gsd_m",
             f"{gsd * 100:g} cm/px with {camera.name} needs {altitude:.2f} m altitude, below "
             f"the minimum of {fence.min_altitude_m:g} m (geofence.min_altitude_m)",
@@ -193,7 +194,12 @@ def _area(
         # area_ned was drawn about the request's home: move it into the vehicle's frame.
         def shift(ring: list[tuple[float, float]], field: str) -> list[tuple[float, float]]:
             points = np.asarray(ring, dtype=float)
-            if points.ndim != 2 or points.shape[1] != 2 or not np.isfinite(points).all():
+            if (
+                points.ndim != 2
+                or points.shape[1] != 2
+                or not np.isfinite(points).all()
+                or (np.abs(points) > MAX_COORDINATE_M).any()
+            ):
                 return ring  # area_polygon gives the precise refusal
             return latlon_ring_to_ne(
                 ne_to_latlon(points, request_home).tolist(), vehicle_home, field
@@ -245,7 +251,7 @@ def task_for_request(
     far = np.hypot(vertices[:, 0], vertices[:, 1])
     if far.max() > reach:
         i = int(far.argmax())
-        raise SurveyError(
+        raise GeofenceError(
             field,
             f"vertex at ({vertices[i, 0]:.1f}, {vertices[i, 1]:.1f}) m is {far[i]:.0f} m from "
             f"home: no picture within geofence.max_distance_m = {max_distance:g} m can see it",
@@ -265,7 +271,7 @@ def task_for_request(
     distance = np.hypot(grid.viewpoints[:, 0], grid.viewpoints[:, 1])
     if distance.max() > max_distance:
         i = int(distance.argmax())
-        raise SurveyError(
+        raise GeofenceError(
             field,
             f"viewpoint {i} at ({grid.viewpoints[i, 0]:.1f}, {grid.viewpoints[i, 1]:.1f}) m is "
             f"{distance[i]:.0f} m from home, beyond geofence.max_distance_m = {max_distance:g} m",

@@ -457,9 +457,35 @@ def _check_camera(camera: CameraSpec, field: str) -> None:
         _require(value is None or 0.0 < value < 180.0, f"{field}.{key}", "must be in (0, 180) deg")
 
 
+def _check_sizes(request: SurveyRequest) -> None:
+    """Vertex counts first: every later check walks the vertices in Python, and a hostile
+    10^6-vertex ring must be refused in microseconds, not after a second of scanning."""
+    for key in ("area", "area_ned"):
+        points = getattr(request, key)
+        if points is not None:
+            _require(
+                len(points) <= MAX_POLYGON_VERTICES,
+                key,
+                f"{len(points)} vertices; at most {MAX_POLYGON_VERTICES} accepted",
+                "too_large",
+            )
+    for key in ("holes", "holes_ned"):
+        holes = getattr(request, key)
+        if holes is not None:
+            total = sum(len(hole) for hole in holes)
+            _require(
+                len(holes) <= MAX_POLYGON_VERTICES and total <= MAX_POLYGON_VERTICES,
+                key,
+                f"{len(holes)} holes, {total} vertices in all; at most "
+                f"{MAX_POLYGON_VERTICES} accepted",
+                "too_large",
+            )
+
+
 def validate_request(request: SurveyRequest) -> None:
     """Field checks that need no geometry: shape, ranges, one-of choices. The survey room
     and the daemon check what needs the map (area size, geofence)."""
+    _check_sizes(request)
     _check_finite(request, "")
     _require(
         (request.area is None) != (request.area_ned is None),
@@ -524,6 +550,9 @@ def decode_request(
     return request
 
 
+MAX_MISSION_ID_CHARS = 128
+
+
 class _AnyCommand(_Message, kw_only=True):
     command: str
     mission_id: str | None = None
@@ -538,6 +567,10 @@ def decode_command(payload: bytes | bytearray | memoryview, max_bytes: int = 65_
             "command",
             f"unknown command {raw.command[:40]!r}; one of {', '.join(COMMAND_NAMES)}",
         )
+    if raw.mission_id is not None and len(raw.mission_id) > MAX_MISSION_ID_CHARS:
+        # Mission ids are ~23 characters; a longer one is never current, and refusing it here
+        # keeps a hostile string out of the replies and logs that would echo it.
+        raise RequestError("invalid", "mission_id", f"at most {MAX_MISSION_ID_CHARS} characters")
     return Command(command=raw.command, mission_id=raw.mission_id)  # type: ignore[arg-type]
 
 

@@ -6,11 +6,12 @@
 
 from onboard.survey.camera import Camera, v_blur
 from onboard.survey.coverage import SurveyGrid, area_polygon, footprint_polygon, survey_grid
-from onboard.survey.errors import SurveyError
+from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.survey.geo import geodetic_to_ned, ned_to_geodetic
 
 __all__ = [
     "Camera",
+    "GeofenceError",
     "SurveyError",
     "SurveyGrid",
     "area_polygon",

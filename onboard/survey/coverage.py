@@ -44,6 +44,9 @@ IntArray = NDArray[np.int64]
 MAX_OVERLAP = 0.95
 MAX_VIEWPOINTS = 100_000  # a sanity bound on memory; the planner sets its own, lower one
 ZERO_AREA_M2 = 1e-6
+MAX_COORDINATE_M = 1.0e7
+"""No survey vertex is 10 000 km from home; refusing beyond keeps areas and lane
+arithmetic far from float overflow (a 1e300 m vertex squares to inf)."""
 
 
 @dataclass(frozen=True, eq=False)  # arrays inside: compare fields explicitly
@@ -122,6 +125,13 @@ def _ring(points: Sequence[Sequence[float]], field: str) -> np.ndarray:
     if bad.size:
         i = int(bad[0])
         raise SurveyError(field, f"vertex {i} is not finite: {ring[i].tolist()!r}")
+    far = np.flatnonzero((np.abs(ring) > MAX_COORDINATE_M).any(axis=1))
+    if far.size:
+        i = int(far[0])
+        raise SurveyError(
+            field,
+            f"vertex {i} at {ring[i].tolist()!r} m is more than {MAX_COORDINATE_M:g} m from home",
+        )
     if len(ring) >= 2 and np.array_equal(ring[0], ring[-1]):
         ring = ring[:-1]  # an explicitly closed ring
     distinct = np.unique(ring, axis=0) if len(ring) else ring

@@ -14,3 +14,11 @@ class SurveyError(ValueError):
         super().__init__(f"{field}: {message}")
         self.field = field
         self.message = message
+
+
+class GeofenceError(SurveyError):
+    """The survey would leave the configured geofence (altitude band or distance from home).
+
+    A type of its own so the daemon can answer ``geofence`` without searching the message,
+    which may quote user text (an unknown camera named "geofence-cam").
+    """
