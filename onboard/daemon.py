@@ -194,14 +194,16 @@ class Daemon:
         )
 
     def publish_status(self, message: str | None = None) -> None:
-        self.bus.publish_status(self.status(message))
+        status = self.status(message)
+        self.bus.publish_status(status)
+        self._record("/status", status)
 
     def event(self, kind: str, message: str, **data: Any) -> None:
         mission_id = self.mission.mission_id if self.mission else None
-        self.bus.publish_event(
-            Event(time=self.wall_clock(), kind=kind, message=message, mission_id=mission_id,
-                  data=data or None)  # type: ignore[arg-type]
-        )
+        record = Event(time=self.wall_clock(), kind=kind, message=message, mission_id=mission_id,
+                       data=data or None)  # type: ignore[arg-type]
+        self.bus.publish_event(record)
+        self._record("/events", record)
         level = "warning" if kind == "warning" else "error" if kind == "error" else "info"
         log.log(logging.getLevelName(level.upper()), "%s", message)
         self._record("/log", foxglove.log(time.time_ns(), level, message, name="onboard.daemon"))
@@ -609,7 +611,13 @@ class Daemon:
             self.last_error = f"survey stopped: {outcome.detail}"
             self.transition(MissionState.ABORTING, f"{outcome.detail}; vehicle left to the pilot")
             return
-        reason = mission.abort_reason or f"survey stopped: {outcome.detail}"
+        # The streamer's own stop (telemetry silent, a send error) is the cause; an abort
+        # requested while it was already stopping (the watch, a command) is not.
+        reason = (
+            mission.abort_reason or f"survey stopped: {outcome.detail}"
+            if outcome.reason == StopReason.ABORTED
+            else f"survey stopped: {outcome.detail}"
+        )
         self.last_error = reason
         self.transition(MissionState.ABORTING, reason)
         await self._end_action(mission, hold_first=not outcome.hold.acked)
@@ -631,6 +639,10 @@ class Daemon:
         limit = self.config.vehicle.max_tracking_error_m
         while True:
             await asyncio.sleep(0.1)
+            if streamer.stopped.is_set():
+                # Stopped streams are judged by their stop reason: the trajectory clock runs
+                # on while telemetry is stale (link lost), which is no tracking error.
+                return
             t = streamer.trajectory_time()
             snap = self.vehicle.telemetry
             if t is not None and math.isfinite(snap.position_ned[0]):

@@ -40,7 +40,10 @@ CONTRACT_TOPICS = (
     "/state",
     "/log",
     "/pose",
+    "/location",
     "/path/planned",
+    "/status",
+    "/events",
 )
 
 
