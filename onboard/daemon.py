@@ -54,7 +54,8 @@ from onboard.comms.server import Bus
 from onboard.config import Config
 from onboard.notify import SystemdNotifier
 from onboard.planning.planfile import trajectory_from_plan_json
-from onboard.planning.trajectory import PiecewiseThrustTrajectory
+from onboard.planning.smoothing import smooth
+from onboard.planning.trajectory import PiecewiseThrustTrajectory, SampledTrajectory
 from onboard.planning_job import PlanningJob, run_planning_job
 from onboard.preflight import PreflightFacts, check_preflight
 from onboard.record import foxglove
@@ -463,7 +464,7 @@ class Daemon:
         if mission.abort_requested.is_set():
             self.last_error = mission.abort_reason
             return
-        await self._fly_survey(mission, trajectory)
+        await self._fly_survey(mission, self._trajectory_to_fly(mission, trajectory))
 
     def _reject(self, reason: str) -> None:
         self.last_error = reason
@@ -492,8 +493,24 @@ class Daemon:
             north, east = 0.0, 0.0
         return (float(north), float(east), -self.config.vehicle.takeoff_altitude_m)
 
+    def _trajectory_to_fly(
+        self, mission: Mission, trajectory: PiecewiseThrustTrajectory
+    ) -> SampledTrajectory:
+        """The plan as flown: its pieces, or the paper's 4th-order smoothing of them."""
+        if not self.config.planner.smoothing:
+            return trajectory
+        smoothed = smooth(trajectory)
+        samples = smoothed.sample(np.linspace(0.0, smoothed.duration, 2000))
+        needed = float(np.max(np.linalg.norm(samples.acceleration - trajectory.gravity, axis=1)))
+        self.event(
+            "warning" if needed > mission.task.limits.u_max else "info",
+            f"flying the smoothed trajectory: it needs {needed:.1f} N/kg of thrust "
+            f"(planned with u_max {mission.task.limits.u_max:g})",
+        )
+        return smoothed
+
     def preflight_facts(
-        self, mission: Mission, trajectory: PiecewiseThrustTrajectory, health: Health | None,
+        self, mission: Mission, trajectory: SampledTrajectory, health: Health | None,
         camera_problem: str | None,
     ) -> PreflightFacts:
         samples = trajectory.sample(np.linspace(0.0, trajectory.duration, 400)).position
@@ -518,7 +535,7 @@ class Daemon:
 
     # ---- the flight ----------------------------------------------------------------------
 
-    async def _fly_survey(self, mission: Mission, trajectory: PiecewiseThrustTrajectory) -> None:
+    async def _fly_survey(self, mission: Mission, trajectory: SampledTrajectory) -> None:
         config = self.config
         vehicle = self.vehicle
         trigger = CameraTrigger(
@@ -633,7 +650,7 @@ class Daemon:
                 await self.vehicle.disarm()
 
     async def _watch_survey(
-        self, mission: Mission, streamer: SetpointStreamer, trajectory: PiecewiseThrustTrajectory
+        self, mission: Mission, streamer: SetpointStreamer, trajectory: SampledTrajectory
     ) -> None:
         """Abort on a tracking error or battery the mission cannot afford."""
         limit = self.config.vehicle.max_tracking_error_m

@@ -1,0 +1,154 @@
+"""The state machine against the scripted vehicle: preflight refusals, smoothing, status.
+
+Fast and deterministic where the end-to-end tests are slow: the fake vehicle tracks
+perfectly, the planner is the real one (in-process), the bus collects what is published.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+import pytest
+from daemon_harness import request_json
+
+from onboard.cameras import load_camera_library
+from onboard.comms.messages import Event, Status, Telemetry
+from onboard.config import config_from_dict
+from onboard.daemon import Daemon, MissionState
+from onboard.planning.smoothing import PolynomialTrajectory
+from onboard.planning_job import PlanningJob, run_planning_job
+from onboard.record.writer import MemoryRecorder
+from onboard.vehicle.clock import MonotonicClock
+from onboard.vehicle.fake import FakeVehicle
+
+
+class CollectingBus:
+    def __init__(self) -> None:
+        self.statuses: list[Status] = []
+        self.events: list[Event] = []
+
+    def start(self, loop: Any, on_survey: Any, on_command: Any) -> None:
+        pass
+
+    def publish_status(self, status: Status) -> None:
+        self.statuses.append(status)
+
+    def publish_telemetry(self, telemetry: Telemetry) -> None:
+        pass
+
+    def publish_event(self, event: Event) -> None:
+        self.events.append(event)
+
+    def close(self) -> None:
+        pass
+
+
+async def _in_process_planner(job: PlanningJob, time_limit_s: float) -> dict[str, Any]:
+    return await asyncio.to_thread(run_planning_job, job)
+
+
+def _daemon(tmp_path: Path, **sections: dict[str, Any]) -> tuple[Daemon, FakeVehicle, CollectingBus]:
+    config = config_from_dict({"vehicle": {"takeoff_altitude_m": 5.0},
+                               "record": {"directory": str(tmp_path)}, **sections})
+    vehicle = FakeVehicle(MonotonicClock(), position=(0.0, 0.0, 0.0), armed=False, in_air=False,
+                          params={"TRIG_MODE": 1})
+    bus = CollectingBus()
+    recorders: list[MemoryRecorder] = []
+
+    def recorder(mission_id: str, metadata: Any) -> MemoryRecorder:
+        recorders.append(MemoryRecorder())
+        return recorders[-1]
+
+    daemon = Daemon(config, vehicle=vehicle, bus=bus, recorder_factory=recorder,
+                    cameras=load_camera_library(), planner=_in_process_planner)
+    return daemon, vehicle, bus
+
+
+async def _run_to_end(daemon: Daemon) -> None:
+    assert daemon._mission_task is not None
+    await asyncio.wait_for(daemon._mission_task, timeout=60.0)
+
+
+async def test_low_battery_is_refused_in_preflight_and_nothing_arms(tmp_path: Path) -> None:
+    daemon, vehicle, bus = _daemon(tmp_path)
+    vehicle.battery_percent = 30.0  # below battery.min_percent = 40
+    reply = await daemon.on_survey(request_json().encode())
+    assert reply.accepted
+    await _run_to_end(daemon)
+    assert [t.to_state for t in daemon.transitions] == [
+        "PLANNING", "READY", "PREFLIGHT", "REJECTED", "IDLE"]
+    assert daemon.last_error is not None
+    assert "battery 30 % below battery.min_percent = 40 %" in daemon.last_error
+    assert not vehicle.armed and not vehicle.setpoints and not vehicle.offboard_starts
+    assert bus.statuses[-1].state == "IDLE" and bus.statuses[-1].last_error == daemon.last_error
+
+
+async def test_ceiling_below_the_plan_is_refused_in_preflight(tmp_path: Path) -> None:
+    # The request asks for 8 m; a take-off altitude above the ceiling fails along the path.
+    daemon, vehicle, _ = _daemon(tmp_path, vehicle={"takeoff_altitude_m": 25.0},
+                                 geofence={"max_altitude_m": 20.0})
+    reply = await daemon.on_survey(request_json().encode())
+    assert reply.accepted
+    await _run_to_end(daemon)
+    assert daemon.last_error is not None and "geofence.max_altitude_m = 20 m" in daemon.last_error
+    assert not vehicle.armed
+
+
+async def test_trig_mode_zero_is_refused_before_arming(tmp_path: Path) -> None:
+    daemon, vehicle, _ = _daemon(tmp_path)
+    vehicle.params["TRIG_MODE"] = 0
+    assert (await daemon.on_survey(request_json().encode())).accepted
+    await _run_to_end(daemon)
+    assert daemon.last_error is not None and "TRIG_MODE" in daemon.last_error
+    assert not vehicle.armed
+
+
+@pytest.mark.parametrize("smoothing", [False, True])
+async def test_smoothing_option_flies_the_polynomial_trajectory(
+    tmp_path: Path, smoothing: bool
+) -> None:
+    daemon, _, bus = _daemon(tmp_path, planner={"smoothing": smoothing})
+    assert (await daemon.on_survey(request_json(start=False).encode())).accepted
+    while daemon.state != MissionState.READY:
+        await asyncio.sleep(0.01)
+    mission = daemon.mission
+    assert mission is not None and mission.plan_json is not None
+    from onboard.planning.planfile import trajectory_from_plan_json
+
+    pieces = trajectory_from_plan_json(mission.plan_json)
+    flown = daemon._trajectory_to_fly(mission, pieces)
+    assert isinstance(flown, PolynomialTrajectory) == smoothing
+    # Same waypoint times, and the smoothed path still passes every viewpoint.
+    assert np.allclose(flown.waypoint_times, pieces.waypoint_times)
+    positions = flown.sample(np.asarray(pieces.waypoint_times)).position
+    assert np.allclose(positions, pieces.waypoint_positions, atol=0.01)
+    if smoothing:
+        assert any("smoothed trajectory" in e.message for e in bus.events)
+    daemon.abort("test over")
+    await _run_to_end(daemon)
+
+
+async def test_status_is_published_on_every_transition_and_plan_is_recorded(tmp_path: Path) -> None:
+    daemon, _, bus = _daemon(tmp_path)
+    assert (await daemon.on_survey(request_json(start=False).encode())).accepted
+    while daemon.state != MissionState.READY:
+        await asyncio.sleep(0.01)
+    states = [s.state for s in bus.statuses]
+    assert states[:2] == ["PLANNING", "READY"]
+    mission = daemon.mission
+    assert mission is not None and isinstance(mission.recorder, MemoryRecorder)
+    topics = {topic for topic, _message, _t in mission.recorder.messages}
+    assert {"/survey/request", "/survey/viewpoints", "/survey/plan", "/path/planned",
+            "/state", "/status", "/events"} <= topics
+    plan = mission.plan_record
+    assert plan is not None and plan.duration_s > 0 and plan.pieces
+    # The camera's v_blur is planned with the configured margin.
+    assert plan.v_blur == pytest.approx(mission.task.limits.v_blur * 0.75)
+    msgspec.json.encode(plan)  # serialisable as it goes on Zenoh and into MCAP
+    daemon.abort("test over")
+    await _run_to_end(daemon)
+    assert daemon.state == MissionState.IDLE
