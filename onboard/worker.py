@@ -9,7 +9,9 @@ outright when the limit passes.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import multiprocessing as mp
+import os
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,7 +34,17 @@ class _Raised:
     traceback: str
 
 
+#: The child yields the CPU to the 50 Hz stream: lower priority, and one BLAS/OpenMP thread
+#: (MUMPS under IPOPT would otherwise take both cores of a Jetson-class computer).
+CHILD_NICE = 10
+CHILD_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def _child(conn: Connection, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
+    with contextlib.suppress(OSError):
+        os.nice(CHILD_NICE)
+    for name in CHILD_THREAD_ENV:  # before the job imports numpy / casadi
+        os.environ[name] = "1"
     try:
         result: Any = fn(*args)
     except BaseException as error:  # report everything to the parent, then exit

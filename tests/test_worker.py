@@ -52,3 +52,14 @@ async def test_exception_is_reported_with_its_message() -> None:
         await run_in_worker(_raise, time_limit_s=30.0)
     assert raised.value.kind == "raised"
     assert "ValueError: waypoints_ned: needs at least 2 distinct waypoints" in str(raised.value)
+
+
+def _priority_and_threads() -> tuple[int, str | None]:
+    return os.nice(0), os.environ.get("OPENBLAS_NUM_THREADS")
+
+
+async def test_worker_yields_the_cpu_to_the_stream() -> None:
+    parent_nice = os.nice(0)
+    nice, blas_threads = await run_in_worker(_priority_and_threads, time_limit_s=30.0)
+    assert nice >= min(19, parent_nice + 10)
+    assert blas_threads == "1"
