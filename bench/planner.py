@@ -11,7 +11,10 @@ Columns: ``ours`` the planner's survey time; ``limit`` the 16-pieces-per-leg ref
 (:mod:`onboard.planning.reference`) refined from ours, ``ratio`` = ours / limit; ``bsb``
 bang-singular-bang and ``conv_amax`` / ``conv_3`` the conventional survey at
 ``sqrt(u_max^2 - g^2)`` and at PX4's MPC_ACC_HOR = 3 m/s^2, each with ours / it in
-parentheses; socp/nlp/total the planner's compute time; ``limit_s`` the reference's.
+parentheses; socp/nlp/total the planner's compute time (``nlp`` includes waiting for the CasADi build that
+overlaps the SOCP: a cold solver is charged, as a cold daemon would be); ``limit_s`` the
+reference's; ``dive`` how far the plan sinks below its lowest viewpoint and ``vz`` its
+extreme vertical speeds (NED, climb negative).
 """
 
 from __future__ import annotations
@@ -103,12 +106,15 @@ def _survey_case(
     v_blur: float,
     note: str,
     large: bool = False,
+    v_max_up: float | None = None,
+    v_max_down: float | None = None,
 ) -> Case:
     area = area_polygon([(0.0, 0.0), (height_m, 0.0), (height_m, width_m), (0.0, width_m)])
     grid = survey_grid(
         area, PAPER_CAMERA, altitude_m=altitude_m, overlap_front=front, overlap_side=side
     )
-    problem = make_problem(grid.viewpoints, u_max=u_max, v_max=v_max, v_blur=v_blur)
+    problem = make_problem(grid.viewpoints, u_max=u_max, v_max=v_max, v_blur=v_blur,
+                           v_max_up=v_max_up, v_max_down=v_max_down)
     return Case(name, problem, _lanes_from_index(np.asarray(grid.lane_index)), note, large)
 
 
@@ -145,6 +151,20 @@ def cases() -> list[Case]:
             v_max=10.0,
             v_blur=5.0,
             note="350 m x 600 m at 120 m, 50 % overlap",
+        ),
+        _survey_case(
+            "paper-area-50-vz",
+            350.0,
+            600.0,
+            120.0,
+            0.5,
+            0.5,
+            u_max=14.0,
+            v_max=10.0,
+            v_blur=5.0,
+            v_max_up=3.0,
+            v_max_down=1.5,
+            note="as paper-area-50 with PX4's MPC_Z_VEL_MAX_UP 3 / _DN 1.5 m/s",
         ),
         _survey_case(
             "paper-area-75",
@@ -217,6 +237,8 @@ def run_case(case: Case, misses: list[str]) -> bool:
     verified = "ok" if not failures else "FAIL(" + " | ".join(failures) + ")"
     print(
         f"case={case.name} N={n} ours={t_ours:.2f}s limit={t_limit:.2f}s ratio={ratio:.4f} "
+        f"dive={_dive_m(problem, ours.trajectory):.2f}m "
+        f"vz=[{-ours.verification.max_climb_speed:.2f},{ours.verification.max_descent_speed:.2f}] "
         f"bsb={bsb.duration:.2f}s ({t_ours / bsb.duration:.3f}) "
         f"conv_amax={conv_amax.duration:.1f}s ({t_ours / conv_amax.duration:.3f}) "
         f"conv_3={conv_3.duration:.1f}s ({t_ours / conv_3.duration:.3f}) "
@@ -234,6 +256,13 @@ def run_case(case: Case, misses: list[str]) -> bool:
         )
     _compute_target(case.name, n, timings["total"], misses)
     return not failures
+
+
+def _dive_m(problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory) -> float:
+    """How far the plan sinks below its lowest viewpoint (m): what ``v_max_down`` limits."""
+    times = np.linspace(0.0, trajectory.duration, max(2, int(trajectory.duration / 0.05)))
+    lowest = float(np.max(problem.waypoints[:, 2]))  # NED: down is +
+    return max(0.0, float(np.max(trajectory.sample(times).position[:, 2])) - lowest)
 
 
 def _compute_target(label: str, n: int, total_s: float, misses: list[str]) -> None:

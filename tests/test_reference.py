@@ -116,9 +116,12 @@ def test_an_ipopt_failure_is_an_error_not_a_trajectory(grid_problem, grid_plan) 
     assert info.value.iterations == 2
 
 
-def test_the_split_regulariser_costs_next_to_no_time(grid_problem, grid_plan) -> None:
-    exact = limit_result(grid_problem, grid_plan.trajectory, split_regularisation=0.0)
-    regularised = limit_result(grid_problem, grid_plan.trajectory)
+def test_the_split_regulariser_costs_next_to_no_time(grid_problem) -> None:
+    # From the bang-singular-bang warm start most of the 16 pieces of a leg share their
+    # thrust, the flat directions the regulariser removes (measured 536 -> 358 iterations).
+    warm = bang_singular_bang(grid_problem)
+    exact = limit_result(grid_problem, warm, split_regularisation=0.0)
+    regularised = limit_result(grid_problem, warm)
     assert verify(grid_problem, exact.trajectory).ok
     assert regularised.trajectory.duration == pytest.approx(exact.trajectory.duration, rel=1e-4)
     # the point of it: an even split converges in fewer iterations

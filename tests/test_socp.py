@@ -7,7 +7,7 @@ import pytest
 from planner_cases import lawnmower, paper_grid
 
 from onboard.planning import socp as socp_module
-from onboard.planning.legs import leg_time_estimates, make_layout
+from onboard.planning.legs import make_layout, piece_time_estimates
 from onboard.planning.problem import make_problem
 from onboard.planning.socp import SocpFailed, solve_socp
 
@@ -23,8 +23,7 @@ def _within_limits(problem, result):
 
 def _fixed_scale_feasible(problem, result, scale):
     layout = result.layout
-    tau = np.repeat(leg_time_estimates(problem, layout) / layout.pieces_per_leg,
-                    layout.pieces_per_leg)
+    tau = piece_time_estimates(problem, layout)
     status, _ = socp_module._solve(socp_module._build(problem, layout, tau, scale), None)
     return status in {"Solved", "AlmostSolved"}
 

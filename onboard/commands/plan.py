@@ -18,9 +18,29 @@ from onboard.planning.planfile import plan_to_json, problem_from_json
 from onboard.planning.problem import ProblemError
 from onboard.planning.trajectory import SampledTrajectory
 
+PROBLEM_HELP = """\
+PROBLEM.json fields (SI units, PX4 local NED: north, east, down):
+  waypoints_ned       [[n, e, d], ...], flown in order (required)
+  u_max               specific thrust bound, N/kg (required, > |g|)
+  v_max               north and east speed bound, m/s (required); also vertical by default
+  v_max_up            climb-rate bound (-v_d), m/s; null or absent: v_max
+                      (PX4 MPC_Z_VEL_MAX_UP, 3 m/s by default)
+  v_max_down          descent-rate bound (+v_d), m/s; null or absent: v_max
+                      (PX4 MPC_Z_VEL_MAX_DN, 1.5 m/s by default)
+  v_blur              speed bound at every viewpoint, m/s; null: none
+  switching_points    constant-thrust pieces per leg minus one (default 3)
+  start               {"position_ned", "velocity_ned"} (default: at rest on waypoint 0)
+  end_velocity_ned    (default [0, 0, 0])
+  min_thrust_up       keep -u_z >= this, N/kg (default 0)
+  gravity_ned         (default [0, 0, 9.81])
+PLAN.json echoes the problem it solved under "problem"."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("problem", type=Path, help="PROBLEM.json (waypoints and limits)")
+    parser.epilog = PROBLEM_HELP
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument("problem", type=Path,
+                        help="PROBLEM.json (waypoints and limits; fields below)")
     parser.add_argument("--out", type=Path, required=True, help="where to write PLAN.json")
     parser.add_argument("--plot", type=Path, default=None, help="also draw the plan (PNG)")
     parser.add_argument("--method", choices=METHODS, default="nlp",
@@ -76,6 +96,10 @@ def _plot(result: Plan, path: Path, smoothed: SampledTrajectory | None) -> None:
     for axis, name in enumerate("NED"):
         ax_speed.plot(times, s.velocity[:, axis], lw=0.8, label=f"v_{name}")
     ax_speed.axhline(result.problem.v_max, color="k", ls=":", lw=0.8)
+    if result.problem.v_max_up is not None:  # climbing is v_d < 0
+        ax_speed.axhline(-result.problem.v_up, color="g", ls=":", lw=0.8, label="-v_max_up")
+    if result.problem.v_max_down is not None:
+        ax_speed.axhline(result.problem.v_down, color="m", ls=":", lw=0.8, label="v_max_down")
     if result.problem.v_blur is not None:
         ax_speed.axhline(result.problem.v_blur, color="r", ls=":", lw=0.8, label="v_blur")
     ax_speed.plot(traj.waypoint_times, np.linalg.norm(traj.waypoint_velocities, axis=1), "k.")

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from onboard.planning.legs import axis_speed_cap
 from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.reference import (
     AccelerationBox,
@@ -93,17 +94,19 @@ def acceleration_box(problem: PlanningProblem) -> AccelerationBox:
 
 
 def _straight_line_limits(
-    direction: FloatArray, box: AccelerationBox, v_max: float
+    problem: PlanningProblem, direction: FloatArray, box: AccelerationBox
 ) -> tuple[float, float]:
-    """Acceleration and speed along ``direction`` that keep every axis in its box."""
+    """Acceleration and speed along ``direction`` that keep every axis in its box.
+
+    The speed box is the problem's (``v_max`` horizontally, ``v_max_up``/``v_max_down``
+    vertically, by the sign of the direction's down component).
+    """
     accel = math.inf
-    speed = math.inf
     for i in range(3):
         # an inactive axis (zero width) has no displacement beyond 1e-9 m to cover
         if abs(direction[i]) > 1e-12 and box.half_width[i] > 0.0:
             accel = min(accel, float(box.half_width[i]) / abs(direction[i]))
-            speed = min(speed, v_max / abs(direction[i]))
-    return accel, speed
+    return accel, axis_speed_cap(problem, direction)
 
 
 def _rest_to_rest_guess(
@@ -122,7 +125,7 @@ def _rest_to_rest_guess(
         delta = target - position
         length = float(np.linalg.norm(delta))
         direction = delta / length
-        accel, speed = _straight_line_limits(direction, box, problem.v_max)
+        accel, speed = _straight_line_limits(problem, direction, box)
         for dt, a, _ in _trapezoid(length, speed, accel):
             dts.append(dt)
             thrusts.append(a * direction - g)
@@ -344,6 +347,7 @@ def conventional_survey(
             return [len(dts) - 1] * (len(points) - 1)
         direction = delta / length
         accel = segment_acceleration(problem, direction, a_nominal)
+        v_cap = min(v_cap, axis_speed_cap(problem, direction))  # climb/descent bounds
         arcs = [float((p - start) @ direction) for p in points[1:]]
         ends: list[int] = []
         while len(ends) < len(arcs) and arcs[len(ends)] <= 1e-9:

@@ -6,7 +6,15 @@ its own pieces. Piece ``k`` couples only to its neighbours, so the KKT matrix is
 an IPOPT iteration costs O(N). The expressions are built as whole-matrix SX operations and
 everything that varies between problems of one shape (waypoints, start and end state,
 limits) enters through bounds and parameters, so a compiled solver is reused for every
-problem with the same number of legs and pieces.
+problem with the same number of legs and pieces. Building one costs ~1.2 s at 800
+viewpoints (CasADi's symbolic Jacobian and Hessian), so the pipeline builds it in a thread
+while Clarabel solves the warm start (:func:`prepare_solver`).
+
+Measured on the 800-viewpoint survey (1 km x 1 km, K = 3, 22 369 variables): an IPOPT
+iteration costs ~45 ms, almost all of it MUMPS factorising the banded KKT matrix (about two
+factorisations per iteration for the inertia correction), so the time is iterations: 168 of
+them before, 21 with the phase-aligned warm start, the split regulariser and the probing
+barrier oracle below.
 
 The thrust set is either the sphere ``|u| = u_max`` (the paper, Pontryagin's boundary
 control) or the ball ``|u| <= u_max`` (needed where ``v_max`` binds: a cruise piece holds
@@ -15,6 +23,7 @@ control) or the ball ``|u| <= u_max`` (needed where ``v_max`` binds: a cruise pi
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -35,6 +44,19 @@ MARGIN = 1e-7
 _CACHE_SIZE = 8
 REGULARISATION = 0.0
 THRUST_REGULARISATION = 0.0
+# Within a leg, two pieces of equal thrust may trade duration freely: the optimum is a flat
+# valley and IPOPT wandered along it for 100+ iterations on an 800-viewpoint survey (the
+# objective had converged to 1e-7 by iteration 26 of 168). A penalty on the squared
+# difference of neighbouring piece lengths (scaled to the mean piece) picks the even split;
+# at 1e-4 it costs at most ~1e-4 of the time (measured: none, it found a better optimum) and
+# took that survey from 168 to 34 iterations.
+SPLIT_REGULARISATION = 1e-4
+# IPOPT's barrier update: its default "quality-function" oracle costs several extra
+# back-solves per iteration and, on long surveys, twice the iterations of "probing" (measured
+# at 490-800 viewpoints: 21-26 iterations instead of 34-127, 0.8-1.0 s instead of 1.7-6 s).
+# On a dozen legs probing wandered (the paper's grid: 102 iterations against 55), so short
+# problems keep the default; both are milliseconds there.
+PROBING_MIN_LEGS = 20
 IPOPT_OVERRIDES: dict[str, object] = {}  # for experiments and benchmarks; empty in flight
 _solvers: OrderedDict[tuple, tuple[ca.Function, _Deadline]] = OrderedDict()
 
@@ -123,7 +145,13 @@ def _build(layout: LegLayout, thrust_set: ThrustSet,
     # thrust can trade time freely) that otherwise leave IPOPT wandering near the optimum.
     spread = ca.sumsqr(dt * (m / t_ref)) / m
     effort = ca.sumsqr(u / u_max) / m
-    f = ca.sum1(dt) / t_ref + REGULARISATION * spread + THRUST_REGULARISATION * effort
+    per = layout.pieces_per_leg
+    within_leg = np.ones(max(m - 1, 0))
+    within_leg[per - 1::per] = 0.0  # no penalty across a waypoint
+    split = (ca.dot(ca.DM(within_leg), ((dt[1:] - dt[:-1]) * (m / t_ref)) ** 2) / m
+             if m > 1 else ca.SX(0.0))
+    f = (ca.sum1(dt) / t_ref + REGULARISATION * spread + THRUST_REGULARISATION * effort
+         + SPLIT_REGULARISATION * split)
     nlp = {"x": x, "p": p, "f": f, "g": g_all}
     deadline = _Deadline(x.numel(), g_all.numel(), p.numel())
     options = {
@@ -150,21 +178,66 @@ def _build(layout: LegLayout, thrust_set: ThrustSet,
         "ipopt.honor_original_bounds": "yes",
         "iteration_callback": deadline,
     }
+    if layout.n_legs >= PROBING_MIN_LEGS:
+        options["ipopt.mu_oracle"] = "probing"
     options.update(IPOPT_OVERRIDES)
     return ca.nlpsol("minimum_time", "ipopt", nlp, options), deadline
 
 
+_cache_lock = threading.Lock()
+_building: dict[tuple, threading.Event] = {}
+
+
 def _solver(layout: LegLayout, thrust_set: ThrustSet,
             has_blur: bool) -> tuple[ca.Function, _Deadline, float]:
+    """The cached solver for this shape, built here or by a :func:`prepare_solver` thread.
+
+    The build time returned includes any wait for another thread's build of the same
+    shape (0.0 when the solver was ready): it is what this call cost.
+    """
     key = _key(layout, thrust_set, has_blur)
-    if key in _solvers:
-        _solvers.move_to_end(key)
-        return (*_solvers[key], 0.0)
     started = time.perf_counter()
-    _solvers[key] = _build(layout, thrust_set, has_blur)
-    while len(_solvers) > _CACHE_SIZE:
-        _solvers.popitem(last=False)
-    return (*_solvers[key], time.perf_counter() - started)
+    waited = False
+    while True:
+        with _cache_lock:
+            if key in _solvers:
+                _solvers.move_to_end(key)
+                return (*_solvers[key], time.perf_counter() - started if waited else 0.0)
+            pending = _building.get(key)
+            mine = pending is None
+            if pending is None:
+                pending = _building[key] = threading.Event()
+        if not mine:
+            pending.wait()
+            waited = True
+            continue
+        try:
+            built = _build(layout, thrust_set, has_blur)
+            with _cache_lock:
+                _solvers[key] = built
+                while len(_solvers) > _CACHE_SIZE:
+                    _solvers.popitem(last=False)
+        finally:
+            with _cache_lock:
+                del _building[key]
+            pending.set()
+        return (*built, time.perf_counter() - started)
+
+
+def needs_blur(problem: PlanningProblem, layout: LegLayout) -> bool:
+    """Whether the solver for ``problem`` carries the waypoint-speed cones."""
+    return problem.v_blur is not None and bool(layout.speed_bounded_knots)
+
+
+def prepare_solver(layout: LegLayout, has_blur: bool) -> float:
+    """Build (or find) the solver for this shape; returns the seconds it took.
+
+    Building costs about 1.2 s at 800 viewpoints and needs only the shape, not the SOCP's
+    answer, so :func:`onboard.planning.pipeline.plan` runs it in a thread while Clarabel
+    solves the warm start (both release the GIL: measured 1.3 s for the pair instead of 1.65).
+    A solver instance is not re-entrant: two threads must not solve the same shape at once.
+    """
+    return _solver(layout, "ball", has_blur)[2]
 
 
 def solve_nlp(
@@ -179,10 +252,11 @@ def solve_nlp(
 ) -> NlpResult:
     """Minimise total time from the warm start (dt, thrust, knot velocities)."""
     m = layout.n_pieces
-    has_blur = problem.v_blur is not None and bool(layout.speed_bounded_knots)
+    has_blur = needs_blur(problem, layout)
     solver, deadline, build_time = _solver(layout, thrust_set, has_blur)
     u_max = problem.u_max * (1.0 - MARGIN)
-    v_max = problem.v_max * (1.0 - MARGIN)
+    v_lower = problem.velocity_lower * (1.0 - MARGIN)
+    v_upper = problem.velocity_upper * (1.0 - MARGIN)
     v_blur = problem.v_blur * (1.0 - MARGIN) if problem.v_blur is not None else 1.0
     t_ref = max(float(np.sum(dt)), 1e-3)
 
@@ -192,8 +266,8 @@ def solve_nlp(
     ub_u = np.full((m, 3), inf)
     if problem.min_thrust_up > 0.0:
         ub_u[:, 2] = -problem.min_thrust_up * (1.0 + MARGIN)
-    lb_v = np.full((m + 1, 3), -v_max)
-    ub_v = np.full((m + 1, 3), v_max)
+    lb_v = np.tile(v_lower, (m + 1, 1))
+    ub_v = np.tile(v_upper, (m + 1, 1))
     lb_v[0] = ub_v[0] = problem.v0
     lb_v[-1] = ub_v[-1] = problem.v_end
     lbx = np.concatenate([lb_dt, lb_u.ravel(), lb_v.ravel()])
@@ -209,7 +283,7 @@ def solve_nlp(
     if thrust_set == "sphere":
         norm = np.linalg.norm(u0, axis=1, keepdims=True)
         u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * u_max, u0)
-    v_init = np.clip(np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3), -v_max, v_max)
+    v_init = np.clip(np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3), v_lower, v_upper)
     x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
     x0 = np.clip(x0, lbx, ubx)
     params = np.concatenate([[u_max, v_blur], problem.gravity, [t_ref]])

@@ -15,6 +15,7 @@ A trajectory that fails verification never leaves this module.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Literal
@@ -22,7 +23,7 @@ from typing import Literal
 import numpy as np
 
 from onboard.planning.legs import LegLayout, make_layout
-from onboard.planning.nlp import NlpResult, ThrustSet, solve_nlp
+from onboard.planning.nlp import NlpResult, ThrustSet, needs_blur, prepare_solver, solve_nlp
 from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.shooting import reshoot
 from onboard.planning.socp import SocpFailed, SocpResult, polish, solve_socp
@@ -178,6 +179,12 @@ def plan(
         name, trajectory, report = _fallback(problem, attempts, None, notes)
         return finish(name, trajectory, report, "fallback", "; ".join(attempts.failures))
 
+    # 0. the NLP solver's build needs only the problem's shape: overlap it with the SOCP
+    if method == "nlp":
+        shape = make_layout(problem)
+        threading.Thread(target=prepare_solver, args=(shape, needs_blur(problem, shape)),
+                         name="nlp-build", daemon=True).start()
+
     # 1. the SOCP warm start
     socp: SocpResult | None = None
     socp_traj: tuple[PiecewiseThrustTrajectory, VerificationReport] | None = None
@@ -222,6 +229,8 @@ def plan(
             result = solve_nlp(problem, lay, dt=dt, thrust=thrust, knot_velocities=vel,
                                thrust_set=thrust_set, time_limit_s=attempts.remaining())
             attempts.iterations += result.iterations
+            attempts.timings["nlp_build"] = (attempts.timings.get("nlp_build", 0.0)
+                                             + result.build_time_s)
             if not result.success:
                 attempts.failures.append(f"{name}: IPOPT {result.return_status}")
                 if result.return_status == "Maximum_WallTime_Exceeded":

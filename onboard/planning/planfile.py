@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from onboard.planning.pipeline import Plan
 
 PROBLEM_FIELDS = ("waypoints_ned", "u_max", "v_max", "v_blur", "switching_points", "start",
-                  "end_velocity_ned", "min_thrust_up", "gravity_ned")
+                  "end_velocity_ned", "min_thrust_up", "gravity_ned", "v_max_up", "v_max_down")
 START_FIELDS = ("position_ned", "velocity_ned")
 
 
@@ -28,8 +28,10 @@ def _load(data: bytes | str | dict[str, Any], what: str) -> dict[str, Any]:
     if isinstance(data, (bytes, bytearray, str)):
         try:
             data = json.loads(data)
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError, a 5000-digit int
             raise ProblemError(what, f"not valid JSON ({exc})") from None
+        except RecursionError:  # json's C scanner recurses once per nesting level
+            raise ProblemError(what, "not valid JSON (nested too deeply)") from None
     if not isinstance(data, dict):
         raise ProblemError(what, "must be a JSON object")
     return data
@@ -39,19 +41,28 @@ def _is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _float(value: int | float, field: str) -> float:
+    """JSON integers are unbounded: ``float(10**400)`` raises OverflowError, not a refusal."""
+    try:
+        number = float(value)
+    except OverflowError:
+        raise ProblemError(field, "must be finite (no NaN or inf)") from None
+    if not math.isfinite(number):
+        raise ProblemError(field, "must be finite (no NaN or inf)")
+    return number
+
+
 def _triple(value: object, field: str) -> list[float]:
     if not isinstance(value, list) or len(value) != 3 or not all(_is_number(c) for c in value):
         raise ProblemError(field, "must be a list of 3 numbers")
-    if not all(math.isfinite(float(c)) for c in value):
-        raise ProblemError(field, "must be finite (no NaN or inf)")
-    return [float(c) for c in value]
+    return [_float(c, field) for c in value]
 
 
 def _number(data: dict[str, Any], field: str) -> float:
     value = data[field]
     if not _is_number(value):
         raise ProblemError(field, "must be a number")
-    return float(value)
+    return _float(value, field)
 
 
 def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
@@ -59,7 +70,9 @@ def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
     obj = _load(data, "problem")
     for key in obj:
         if key not in PROBLEM_FIELDS:
-            raise ProblemError(key, f"unknown field (known: {', '.join(PROBLEM_FIELDS)})")
+            raise ProblemError(
+                key or "problem", f"unknown field {key!r} (known: {', '.join(PROBLEM_FIELDS)})"
+            )
     for key in ("waypoints_ned", "u_max", "v_max"):
         if key not in obj:
             raise ProblemError(key, "is required")
@@ -72,6 +85,9 @@ def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
     kwargs: dict[str, Any] = {"u_max": _number(obj, "u_max"), "v_max": _number(obj, "v_max")}
     if obj.get("v_blur") is not None:
         kwargs["v_blur"] = _number(obj, "v_blur")
+    for key in ("v_max_up", "v_max_down"):  # m/s, null or absent: v_max
+        if obj.get(key) is not None:
+            kwargs[key] = _number(obj, key)
     if "switching_points" in obj:
         k = obj["switching_points"]
         if isinstance(k, bool) or not isinstance(k, int):
@@ -109,6 +125,8 @@ def problem_to_json(problem: PlanningProblem) -> dict[str, Any]:
         "end_velocity_ned": problem.v_end.tolist(),
         "min_thrust_up": problem.min_thrust_up,
         "gravity_ned": problem.gravity.tolist(),
+        "v_max_up": problem.v_max_up,
+        "v_max_down": problem.v_max_down,
     }
 
 

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 GRAVITY_NED = (0.0, 0.0, 9.81)
 MERGE_TOLERANCE_M = 1e-3  # consecutive waypoints closer than this are one viewpoint
+MAX_COORDINATE_M = 1.0e7  # a quarter of the Earth's circumference: beyond it, a typo
 
 FloatArray = NDArray[np.float64]
 
@@ -31,9 +32,13 @@ class ProblemError(ValueError):
 class PlanningProblem:
     """Ordered waypoints (N x 3, local NED, m) and the limits to fly through them.
 
-    ``u_max`` is specific thrust (N/kg); ``v_max`` bounds every velocity axis at all times;
-    ``v_blur`` bounds the speed at every waypoint (``None``: no bound). ``min_thrust_up``
-    optionally keeps ``-u_z >= min_thrust_up`` so the rotors never idle.
+    ``u_max`` is specific thrust (N/kg); ``v_max`` bounds the north and east velocity at all
+    times, and the vertical one too unless ``v_max_up`` (climb, ``-v_d``) or ``v_max_down``
+    (descent, ``+v_d``) say otherwise: PX4 limits climb and descent separately
+    (MPC_Z_VEL_MAX_UP / _DN), and without a vertical bound of its own the optimiser dives
+    between viewpoints to borrow horizontal thrust. ``v_blur`` bounds the speed at every
+    waypoint (``None``: no bound). ``min_thrust_up`` optionally keeps
+    ``-u_z >= min_thrust_up`` so the rotors never idle.
     """
 
     waypoints: FloatArray
@@ -47,6 +52,28 @@ class PlanningProblem:
     min_thrust_up: float = 0.0
     gravity: FloatArray = field(default_factory=lambda: np.array(GRAVITY_NED))
     notes: tuple[str, ...] = ()
+    v_max_up: float | None = None
+    v_max_down: float | None = None
+
+    @property
+    def v_up(self) -> float:
+        """The climb-rate bound in force (m/s): ``v_max_up``, else ``v_max``."""
+        return self.v_max if self.v_max_up is None else self.v_max_up
+
+    @property
+    def v_down(self) -> float:
+        """The descent-rate bound in force (m/s): ``v_max_down``, else ``v_max``."""
+        return self.v_max if self.v_max_down is None else self.v_max_down
+
+    @property
+    def velocity_lower(self) -> FloatArray:
+        """Per-axis lower velocity bound (NED): ``(-v_max, -v_max, -v_up)``."""
+        return np.array([-self.v_max, -self.v_max, -self.v_up])
+
+    @property
+    def velocity_upper(self) -> FloatArray:
+        """Per-axis upper velocity bound (NED, down is +): ``(v_max, v_max, v_down)``."""
+        return np.array([self.v_max, self.v_max, self.v_down])
 
     @property
     def n_waypoints(self) -> int:
@@ -75,8 +102,8 @@ class PlanningProblem:
 def _vector(value: object, field_name: str, length: int = 3) -> FloatArray:
     try:
         array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ProblemError(field_name, f"must be {length} numbers") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ProblemError(field_name, f"must be {length} finite numbers") from None
     if array.shape != (length,):
         raise ProblemError(field_name, f"must be {length} numbers, got shape {array.shape}")
     if not np.all(np.isfinite(array)):
@@ -84,10 +111,26 @@ def _vector(value: object, field_name: str, length: int = 3) -> FloatArray:
     return array
 
 
+def _norm(vector: FloatArray) -> float:
+    """Euclidean norm without overflow: ``np.linalg.norm`` of a finite 1e200 vector is inf
+    with a RuntimeWarning, ``math.hypot`` is exact."""
+    return math.hypot(*(float(c) for c in vector))
+
+
+def _within_reach(array: FloatArray, field_name: str) -> None:
+    if array.size and float(np.max(np.abs(array))) > MAX_COORDINATE_M:
+        raise ProblemError(
+            field_name, f"a coordinate is beyond {MAX_COORDINATE_M:g} m of the origin"
+        )
+
+
 def _scalar(value: object, field_name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ProblemError(field_name, "must be a number")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond the float range
+        raise ProblemError(field_name, "must be finite (no NaN or inf)") from None
     if not math.isfinite(number):
         raise ProblemError(field_name, "must be finite (no NaN or inf)")
     return number
@@ -105,6 +148,8 @@ def make_problem(
     end_velocity: object | None = None,
     min_thrust_up: float = 0.0,
     gravity: object = GRAVITY_NED,
+    v_max_up: float | None = None,
+    v_max_down: float | None = None,
 ) -> PlanningProblem:
     """Validate raw inputs into a :class:`PlanningProblem`.
 
@@ -113,20 +158,33 @@ def make_problem(
     """
     try:
         points = np.asarray(waypoints, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ProblemError("waypoints_ned", "must be a list of [n, e, d] triples") from None
     if points.ndim != 2 or points.shape[1] != 3:
         raise ProblemError("waypoints_ned", f"must be N x 3, got shape {points.shape}")
     if not np.all(np.isfinite(points)):
         raise ProblemError("waypoints_ned", "must be finite (no NaN or inf)")
+    _within_reach(points, "waypoints_ned")
     gravity_v = _vector(gravity, "gravity_ned")
-    g = float(np.linalg.norm(gravity_v))
+    g = _norm(gravity_v)
     u_max_f = _scalar(u_max, "u_max")
     if u_max_f <= g:
         raise ProblemError("u_max", f"must be > {g:.2f} (the vehicle could not hover)")
     v_max_f = _scalar(v_max, "v_max")
     if v_max_f <= 0.0:
         raise ProblemError("v_max", "must be > 0")
+    vertical: dict[str, float | None] = {"v_max_up": None, "v_max_down": None}
+    for name, value in (("v_max_up", v_max_up), ("v_max_down", v_max_down)):
+        if value is not None:
+            number = _scalar(value, name)
+            if number <= 0.0:
+                raise ProblemError(name, "must be > 0 m/s (or null for v_max)")
+            vertical[name] = number
+    up_bound, down_bound = vertical["v_max_up"], vertical["v_max_down"]
+    up_name = "v_max" if up_bound is None else "v_max_up"
+    down_name = "v_max" if down_bound is None else "v_max_down"
+    v_up = v_max_f if up_bound is None else up_bound
+    v_down = v_max_f if down_bound is None else down_bound
     v_blur_f: float | None = None
     if v_blur is not None:
         v_blur_f = _scalar(v_blur, "v_blur")
@@ -143,7 +201,7 @@ def make_problem(
     notes: list[str] = []
     keep = [0]
     for i in range(1, points.shape[0]):
-        if np.linalg.norm(points[i] - points[keep[-1]]) < MERGE_TOLERANCE_M:
+        if _norm(points[i] - points[keep[-1]]) < MERGE_TOLERANCE_M:
             notes.append(f"waypoint {i} duplicates waypoint {keep[-1]}: merged")
         else:
             keep.append(i)
@@ -154,16 +212,20 @@ def make_problem(
     r0 = points[0].copy() if start_position is None else _vector(start_position, "start.position_ned")
     v0 = np.zeros(3) if start_velocity is None else _vector(start_velocity, "start.velocity_ned")
     v_end = np.zeros(3) if end_velocity is None else _vector(end_velocity, "end_velocity_ned")
-    if np.max(np.abs(v0)) > v_max_f + 1e-9:
-        raise ProblemError("start.velocity_ned", f"an axis exceeds v_max = {v_max_f} m/s")
-    if np.max(np.abs(v_end)) > v_max_f + 1e-9:
-        raise ProblemError("end_velocity_ned", f"an axis exceeds v_max = {v_max_f} m/s")
-    if v_blur_f is not None and np.linalg.norm(v_end) > v_blur_f + 1e-9:
+    _within_reach(r0, "start.position_ned")
+    for name, vel in (("start.velocity_ned", v0), ("end_velocity_ned", v_end)):
+        if np.max(np.abs(vel[:2])) > v_max_f + 1e-9:
+            raise ProblemError(name, f"a horizontal axis exceeds v_max = {v_max_f} m/s")
+        if vel[2] > v_down + 1e-9:
+            raise ProblemError(name, f"descends faster than {down_name} = {v_down} m/s")
+        if vel[2] < -v_up - 1e-9:
+            raise ProblemError(name, f"climbs faster than {up_name} = {v_up} m/s")
+    if v_blur_f is not None and _norm(v_end) > v_blur_f + 1e-9:
         raise ProblemError("end_velocity_ned", f"speed exceeds v_blur = {v_blur_f} m/s at the last waypoint")
     if (
         v_blur_f is not None
-        and np.linalg.norm(r0 - points[0]) < MERGE_TOLERANCE_M
-        and np.linalg.norm(v0) > v_blur_f + 1e-9
+        and _norm(r0 - points[0]) < MERGE_TOLERANCE_M
+        and _norm(v0) > v_blur_f + 1e-9
     ):
         raise ProblemError("start.velocity_ned", f"speed exceeds v_blur = {v_blur_f} m/s on the first waypoint")
     return PlanningProblem(
@@ -178,4 +240,6 @@ def make_problem(
         min_thrust_up=min_up,
         gravity=gravity_v,
         notes=tuple(notes),
+        v_max_up=up_bound,
+        v_max_down=down_bound,
     )

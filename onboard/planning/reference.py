@@ -238,9 +238,8 @@ def solve_shooting(
     lbx = np.full((10, m), -np.inf)
     ubx = np.full((10, m), np.inf)
     lbx[0, :] = 0.0
-    v_cap = problem.v_max * (1.0 - _MARGIN)
-    lbx[7:10, :] = -v_cap
-    ubx[7:10, :] = v_cap
+    lbx[7:10, :] = (problem.velocity_lower * (1.0 - _MARGIN))[:, None]
+    ubx[7:10, :] = (problem.velocity_upper * (1.0 - _MARGIN))[:, None]
     if isinstance(thrust_set, ThrustBall):
         lbx[1:4, :] = -thrust_set.u_max
         ubx[1:4, :] = thrust_set.u_max

@@ -6,7 +6,7 @@ estimate over its piece count and ``s`` one global time scale. In the time-scale
 and ``sigma <= sqrt(lambda)``
 
     ||a' - lambda g|| <= lambda u_max           (thrust cone, exact)
-    |v'_axis| <= sigma v_max,  ||v'_wp|| <= sigma v_blur
+    v_lower sigma <= v' <= v_upper sigma (per axis),  ||v'_wp|| <= sigma v_blur
     sigma^2 <= lambda                            (one rotated cone)
 
 are all convex, so the smallest feasible ``s`` comes out of ONE SOCP (minimise lambda)
@@ -29,7 +29,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from onboard.planning.legs import LegLayout, leg_time_estimates, make_layout
+from onboard.planning.legs import LegLayout, make_layout, piece_time_estimates
 from onboard.planning.problem import FloatArray, PlanningProblem
 
 _SOLVED = {"Solved", "AlmostSolved"}
@@ -138,12 +138,14 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
     inner = vcol[1:-1].ravel()
     n_in = inner.size
     if n_in:
-        # sigma v_max - v' >= 0 and sigma v_max + v' >= 0
+        # sigma v_upper - v' >= 0 and sigma (-v_lower) + v' >= 0, per axis: the vertical box
+        # is asymmetric (v_max_up climbing, v_max_down descending)
         r = np.arange(n_in)
+        upper = np.tile(problem.velocity_upper, n_in // 3)
+        lower = np.tile(-problem.velocity_lower, n_in // 3)
         nonneg.add(np.concatenate([r, r, r + n_in, r + n_in]),
                    np.concatenate([np.full(n_in, sig), inner, np.full(n_in, sig), inner]),
-                   np.concatenate([np.full(n_in, problem.v_max), -np.ones(n_in),
-                                   np.full(n_in, problem.v_max), np.ones(n_in)]),
+                   np.concatenate([upper, -np.ones(n_in), lower, np.ones(n_in)]),
                    np.zeros(2 * n_in), 2 * n_in)
     if problem.min_thrust_up > 0.0:
         # a'_z <= lambda (g_z - m):  lambda (g_z - m) - a'_z >= 0
@@ -245,16 +247,15 @@ def solve_socp(
 ) -> SocpResult:
     """The smallest-scale fixed-step trajectory; raises :class:`SocpFailed` if none is found.
 
-    ``tau`` (piece lengths at scale 1) defaults to the per-leg time estimates spread evenly
-    over each leg's pieces.
+    ``tau`` (piece lengths at scale 1) defaults to the per-leg phase estimates (ramp up,
+    cruise, ramp down) spread over each leg's pieces (:func:`legs.piece_time_estimates`).
     """
     started = time.perf_counter()
     deadline = None if time_limit_s is None else started + time_limit_s
     if layout is None:
         layout = make_layout(problem, switching_points)
     if tau is None:
-        tau = np.repeat(leg_time_estimates(problem, layout) / layout.pieces_per_leg,
-                        layout.pieces_per_leg)
+        tau = piece_time_estimates(problem, layout)
 
     def remaining() -> float | None:
         if deadline is None:

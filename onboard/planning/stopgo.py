@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from onboard.planning.legs import axis_acceleration, make_layout
+from onboard.planning.legs import axis_acceleration, axis_speed_cap, make_layout
 from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 
@@ -24,7 +24,7 @@ def _rest_to_rest(problem: PlanningProblem, start: FloatArray, end: FloatArray
         return []
     unit = delta / length
     a = axis_acceleration(problem, unit)
-    cruise_speed = problem.v_max / float(np.max(np.abs(unit)))
+    cruise_speed = axis_speed_cap(problem, unit)
     if math.sqrt(a * length) <= cruise_speed:
         t = math.sqrt(length / a)
         return [(t, a * unit - g), (t, -a * unit - g)]

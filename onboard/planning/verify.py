@@ -33,6 +33,9 @@ class VerificationReport:
     max_waypoint_error_m: float
     max_thrust_ratio: float  # max |u| / u_max
     max_axis_speed: float  # m/s, any axis, any time
+    max_horizontal_axis_speed: float  # m/s, max |v_n|, |v_e| (against v_max)
+    max_climb_speed: float  # m/s, max -v_d (against v_max_up); <= 0 if it never climbs
+    max_descent_speed: float  # m/s, max +v_d (against v_max_down); <= 0 if it never descends
     max_waypoint_speed: float  # m/s, over the waypoints
     end_velocity_error: float  # m/s
     min_thrust_up: float  # N/kg, min of -u_z (for the rotors-never-idle bound)
@@ -47,12 +50,24 @@ class VerificationReport:
                 for k, v in data.items()}
 
 
+def _speed_extremes(velocities: np.ndarray) -> tuple[float, float, float]:
+    """Largest |v_n|, |v_e|; largest climb (-v_d) and descent (+v_d) rates, NaN-propagating.
+
+    The vertical box is asymmetric (PX4 climbs faster than it may descend), so each sense of
+    v_d is checked against its own bound.
+    """
+    v = np.asarray(velocities, dtype=float).reshape(-1, 3)
+    if v.shape[0] == 0:
+        return 0.0, 0.0, 0.0
+    return (float(np.max(np.abs(v[:, :2]))), float(np.max(-v[:, 2])), float(np.max(v[:, 2])))
+
+
 def _limits_failures(
     problem: PlanningProblem,
     *,
     wp_error: float,
     thrust_ratio: float,
-    axis_speed: float,
+    velocities: np.ndarray,
     wp_speed: float,
     end_error: float,
     min_up: float,
@@ -63,8 +78,15 @@ def _limits_failures(
         failures.append(f"waypoint missed by {wp_error:.4g} m (tolerance {position_tol_m} m)")
     if not thrust_ratio <= 1.0 + THRUST_RTOL:
         failures.append(f"thrust {thrust_ratio:.7g} x u_max exceeds u_max = {problem.u_max}")
-    if not axis_speed <= problem.v_max * (1.0 + SPEED_RTOL):
-        failures.append(f"axis speed {axis_speed:.7g} m/s exceeds v_max = {problem.v_max}")
+    horizontal, climb, descent = _speed_extremes(velocities)
+    if not horizontal <= problem.v_max * (1.0 + SPEED_RTOL):
+        failures.append(f"axis speed {horizontal:.7g} m/s exceeds v_max = {problem.v_max}")
+    up_name = "v_max" if problem.v_max_up is None else "v_max_up"
+    down_name = "v_max" if problem.v_max_down is None else "v_max_down"
+    if not climb <= problem.v_up * (1.0 + SPEED_RTOL):
+        failures.append(f"climb speed {climb:.7g} m/s exceeds {up_name} = {problem.v_up}")
+    if not descent <= problem.v_down * (1.0 + SPEED_RTOL):
+        failures.append(f"descent speed {descent:.7g} m/s exceeds {down_name} = {problem.v_down}")
     if problem.v_blur is not None and not wp_speed <= problem.v_blur * (1.0 + SPEED_RTOL):
         failures.append(f"waypoint speed {wp_speed:.7g} m/s exceeds v_blur = {problem.v_blur}")
     if not end_error <= END_VELOCITY_TOL:
@@ -108,6 +130,8 @@ def verify(
         failures.append("waypoint_piece_index must increase strictly within the pieces")
     if failures:
         return report(max_waypoint_error_m=nan, max_thrust_ratio=nan, max_axis_speed=nan,
+                      max_horizontal_axis_speed=nan, max_climb_speed=nan,
+                      max_descent_speed=nan,
                       max_waypoint_speed=nan, end_velocity_error=nan, min_thrust_up=nan,
                       duration_s=nan)
     if np.linalg.norm(np.asarray(trajectory.start_position) - problem.r0) > START_TOL:
@@ -148,11 +172,14 @@ def verify(
     min_up = float(np.min(-thrust[:, 2])) if n else float("inf")
     failures.extend(
         _limits_failures(problem, wp_error=wp_error, thrust_ratio=thrust_ratio,
-                         axis_speed=axis_speed, wp_speed=float(np.max(wp_speeds)),
+                         velocities=knot_v, wp_speed=float(np.max(wp_speeds)),
                          end_error=end_error, min_up=min_up, position_tol_m=position_tol_m)
     )
+    horizontal, climb, descent = _speed_extremes(knot_v)
     return report(max_waypoint_error_m=wp_error, max_thrust_ratio=thrust_ratio,
-                  max_axis_speed=axis_speed, max_waypoint_speed=float(np.max(wp_speeds)),
+                  max_axis_speed=axis_speed, max_horizontal_axis_speed=horizontal,
+                  max_climb_speed=climb, max_descent_speed=descent,
+                  max_waypoint_speed=float(np.max(wp_speeds)),
                   end_velocity_error=end_error, min_thrust_up=min_up,
                   duration_s=float(np.sum(dt)))
 
@@ -195,17 +222,20 @@ def verify_sampled(
     needed = np.linalg.norm(sample.acceleration - problem.gravity, axis=1)
     thrust_ratio = float(np.max(needed) / problem.u_max)
     axis_speed = float(np.max(np.abs(sample.velocity)))
+    horizontal, climb, descent = _speed_extremes(sample.velocity)
     end = trajectory.sample(duration)
     end_error = float(np.linalg.norm(end.velocity - problem.v_end))
     min_up = float(np.min(-(sample.acceleration[:, 2] - problem.gravity[2])))
     failures.extend(
         _limits_failures(problem, wp_error=wp_error, thrust_ratio=thrust_ratio,
-                         axis_speed=axis_speed, wp_speed=wp_speed, end_error=end_error,
+                         velocities=sample.velocity, wp_speed=wp_speed, end_error=end_error,
                          min_up=min_up, position_tol_m=position_tol_m)
     )
     return VerificationReport(
         ok=not failures, failures=tuple(failures), max_waypoint_error_m=wp_error,
-        max_thrust_ratio=thrust_ratio, max_axis_speed=axis_speed, max_waypoint_speed=wp_speed,
+        max_thrust_ratio=thrust_ratio, max_axis_speed=axis_speed,
+        max_horizontal_axis_speed=horizontal, max_climb_speed=climb, max_descent_speed=descent,
+        max_waypoint_speed=wp_speed,
         end_velocity_error=end_error, min_thrust_up=min_up, duration_s=duration,
         n_pieces=int(times.size), position_tol_m=position_tol_m,
     )
