@@ -109,7 +109,7 @@ class Limits(_Section):
 class Planner(_Section):
     switching_points: int = 3
     time_limit_s: float = 60.0
-    v_blur_margin: float = 0.75
+    v_blur_margin: float = 0.65
     smoothing: bool = False
 
     def __post_init__(self) -> None:

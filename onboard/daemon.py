@@ -225,6 +225,8 @@ class Daemon:
         message = f"recording failed: {error}"
         self.last_error = message
         self.event("error", message)
+        if mission.recorder.path is not None:  # what reached the disk is still worth reading
+            self.last_recording = str(mission.recorder.path)
         mission.recorder = None
         if self.config.record.on_error == "abort":
             self.abort(message)
@@ -479,6 +481,8 @@ class Daemon:
             start_position_ned=list(start),
             u_max=limits.u_max,
             v_max=limits.v_max,
+            v_max_up=self.config.limits.v_max_up,
+            v_max_down=self.config.limits.v_max_down,
             v_blur=None if limits.v_blur is None else limits.v_blur * self.config.planner.v_blur_margin,
             switching_points=self.config.planner.switching_points,
             min_thrust_up=self.config.limits.min_thrust_up,

@@ -16,6 +16,8 @@ class PlanningJob:
     start_position_ned: list[float]
     u_max: float
     v_max: float
+    v_max_up: float
+    v_max_down: float
     v_blur: float | None
     switching_points: int
     min_thrust_up: float
@@ -32,6 +34,8 @@ def run_planning_job(job: PlanningJob) -> dict[str, Any]:
         job.waypoints_ned,
         u_max=job.u_max,
         v_max=job.v_max,
+        v_max_up=min(job.v_max_up, job.v_max),
+        v_max_down=min(job.v_max_down, job.v_max),
         v_blur=job.v_blur,
         switching_points=job.switching_points,
         start_position=job.start_position_ned,

@@ -147,7 +147,7 @@ async def test_status_is_published_on_every_transition_and_plan_is_recorded(tmp_
     plan = mission.plan_record
     assert plan is not None and plan.duration_s > 0 and plan.pieces
     # The camera's v_blur is planned with the configured margin.
-    assert plan.v_blur == pytest.approx(mission.task.limits.v_blur * 0.75)
+    assert plan.v_blur == pytest.approx(mission.task.limits.v_blur * 0.65)
     msgspec.json.encode(plan)  # serialisable as it goes on Zenoh and into MCAP
     daemon.abort("test over")
     await _run_to_end(daemon)
