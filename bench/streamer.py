@@ -168,6 +168,8 @@ async def stream_once(
             start_position_ned=[0.0, 0.0, -60.0],
             u_max=14.0,
             v_max=10.0,
+            v_max_up=3.0,
+            v_max_down=1.5,
             v_blur=5.0,
             switching_points=3,
             min_thrust_up=0.0,
