@@ -168,7 +168,7 @@ class Vehicle(_Section):
     takeoff_timeout_s: float = 40.0
     setpoint_rate_hz: float = 50.0
     offboard_preroll_s: float = 1.2
-    telemetry_timeout_s: float = 0.5
+    telemetry_timeout_s: float = 0.4
     max_tracking_error_m: float = 8.0
     allow_remote_mavlink: bool = False
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import logging
 import signal
 import sys
@@ -47,6 +48,45 @@ async def _connect(vehicle: object, notifier: object, retry_s: float = 2.0) -> N
             log.warning("autopilot not reachable yet: %s", error)
             notifier.status(f"waiting for the autopilot: {error}")  # type: ignore[attr-defined]
             await asyncio.sleep(retry_s)
+
+
+def _freeze_startup_heap() -> None:
+    """Keep the garbage collector's full passes short once everything is loaded.
+
+    A full (generation 2) collection walks every tracked object: with numpy, MAVSDK, Zenoh
+    and msgspec loaded that took 15-20 ms on the event loop's thread, measured mid-survey,
+    longer when the CPU is shared; the streamer then skips a deadline (a 40 ms gap, 60-100 ms
+    in the demo). The startup heap lives as long as the daemon, so ``gc.freeze()`` moves it
+    out of the collector's sight; what a mission allocates is still collected as usual.
+    """
+    gc.collect()
+    gc.freeze()
+    log.info("startup heap frozen: %d objects out of the collector's passes", gc.get_freeze_count())
+
+
+async def _vehicle_at_start(daemon: object, settle_s: float = 2.0) -> None:
+    """Say so when the daemon (re)starts with the vehicle armed or flying, then idle.
+
+    After a crash mid-survey PX4's offboard-loss failsafe has the vehicle (POSCTL, descending
+    without RC). A restarted daemon knows nothing of that mission, so it commands nothing:
+    taking the vehicle back would fight the failsafe or a pilot. It reports the situation on
+    ``status`` and ``events``, and preflight refuses every survey until the vehicle has landed
+    and disarmed. ``settle_s`` lets HEARTBEAT and EXTENDED_SYS_STATE (armed, in air) arrive.
+    """
+    await asyncio.sleep(settle_s)
+    try:
+        snap = daemon.vehicle.telemetry  # type: ignore[attr-defined]
+        if snap.armed or snap.in_air:
+            where = "in the air" if snap.in_air else "armed on the ground"
+            message = (
+                f"vehicle is {where} in {snap.flight_mode.value} at daemon start: left to PX4 "
+                "and the pilot (nothing commanded); surveys are refused until it has landed "
+                "and disarmed"
+            )
+            daemon.event("warning", message)  # type: ignore[attr-defined]
+            daemon.publish_status(message)  # type: ignore[attr-defined]
+    except Exception:  # a report, never a reason to stop serving
+        log.exception("could not report the vehicle's state at start")
 
 
 async def serve(config: Config) -> int:
@@ -96,11 +136,12 @@ async def serve(config: Config) -> int:
     bus = ZenohBus.from_config(config)
     daemon = Daemon(config, vehicle=vehicle, bus=bus, recorder_factory=recorder, cameras=cameras)
     bus.start(loop, daemon.on_survey, daemon.on_command)
+    _freeze_startup_heap()
     daemon.publish_status("daemon up")
     notifier.ready(f"IDLE: autopilot on {config.vehicle.connection_url}, zenoh up")
     log.info("onboard daemon %s ready", config.vehicle_id)
     services = asyncio.ensure_future(
-        supervise(daemon.pump_telemetry(), daemon.watchdog(notifier))
+        supervise(daemon.pump_telemetry(), daemon.watchdog(notifier), _vehicle_at_start(daemon))
     )
     stopping = asyncio.ensure_future(stop.wait())
     try:

@@ -277,6 +277,8 @@ class SimulatedAutopilot:
         self._battery = self.params.battery_percent
         self._battery_override = False
         self._refuse_offboard = False
+        self._refuse_arming: str | None = None
+        self._stall_takeoff = False
         self._camera_silent = False
         self._trigger_seq = 0
 
@@ -345,6 +347,18 @@ class SimulatedAutopilot:
         """DO_SET_MODE OFFBOARD is acked MAV_RESULT_DENIED while set."""
         with self._lock:
             self._refuse_offboard = bool(refuse)
+
+    def refuse_arming(self, reason: str | None = "Arming denied: Preflight Fail: ekf2 not ready") -> None:
+        """Arm commands acked MAV_RESULT_DENIED, with ``reason`` as a STATUSTEXT the way PX4
+        explains a refusal its health report did not show; ``None`` clears the fault."""
+        with self._lock:
+            self._refuse_arming = None if reason is None else str(reason)
+
+    def stall_takeoff(self, stall: bool = True) -> None:
+        """TAKEOFF is accepted but the motors never lift the vehicle (a failed ESC, a
+        tangled prop): it stays on the ground in TAKEOFF, armed, until told otherwise."""
+        with self._lock:
+            self._stall_takeoff = bool(stall)
 
     def pilot_switch_mode(self, mode: str = "POSCTL") -> None:
         """As if the pilot flipped the RC mode switch: RC is present from now on."""
@@ -618,7 +632,9 @@ class SimulatedAutopilot:
         if f.landed and f.mode in ("HOLD", "POSCTL", "LAND", "RTL"):
             return None
         if f.mode == "TAKEOFF":
-            if f.landed and t - f.takeoff_started_s < self.params.takeoff_spool_s:
+            if f.landed and (
+                self._stall_takeoff or t - f.takeoff_started_s < self.params.takeoff_spool_s
+            ):
                 return None
             ramp_t = self._p("MPC_TKO_RAMP_T")
             elapsed = t - f.takeoff_started_s - self.params.takeoff_spool_s
@@ -895,6 +911,11 @@ class SimulatedAutopilot:
             if p[0] >= 0.5:
                 if f.armed:
                     return R.MAV_RESULT_ACCEPTED
+                if self._refuse_arming is not None and not force:
+                    self._tx.statustext_send(
+                        mavlink.MAV_SEVERITY_CRITICAL, self._refuse_arming.encode()[:50]
+                    )
+                    return R.MAV_RESULT_DENIED
                 if not (self._armable() or force):
                     return R.MAV_RESULT_TEMPORARILY_REJECTED
                 self._set_armed(True)

@@ -5,6 +5,7 @@ One datagram = one JSON object; every request gets one JSON reply to its sender:
 ``{"fault": "pilot_switch_mode", "mode": "POSCTL"}``,
 ``{"fault": "wind", "mean_ned": [..], "gust_ned": [..], "gust_start_s": .., "gust_duration_s": ..}``,
 ``{"fault": "battery", "percent": 15}``, ``{"fault": "camera_silent", "on": true}``,
+``{"fault": "refuse_arming", "reason": "..."}`` (``null`` clears), ``{"fault": "stall_takeoff", "on": true}``,
 ``{"query": "snapshot"}``. Replies are ``{"ok": true, ...}`` or ``{"ok": false, "error": ...}``.
 Loopback only: it is a test and demo hook, not a ground-station link.
 """
@@ -64,6 +65,11 @@ def apply_request(sim: SimulatedAutopilot, req: dict[str, Any]) -> dict[str, Any
             sim.set_battery_percent(float(req["percent"]))
         elif fault == "camera_silent":
             sim.camera_silent(bool(req.get("on", True)))
+        elif fault == "refuse_arming":
+            reason = req.get("reason", "Arming denied: Preflight Fail: ekf2 not ready")
+            sim.refuse_arming(None if reason is None else str(reason))
+        elif fault == "stall_takeoff":
+            sim.stall_takeoff(bool(req.get("on", True)))
         else:
             return {"ok": False, "error": f"unknown request {req!r}"}
     except KeyError as exc:
