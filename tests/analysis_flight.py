@@ -45,8 +45,8 @@ REQUEST: dict[str, Any] = {
     "start": True,
 }
 TAKEOFF_ALTITUDE_M = 5.0
-GUST_NED = (0.0, 9.0, 0.0)  # m/s, from the west: pushes the vehicle east
-GUST_DURATION_S = 1.5
+GUST_NED = (0.0, 14.0, 0.0)  # m/s, from the west: pushes the vehicle east
+GUST_DURATION_S = 2.0
 
 
 @dataclass

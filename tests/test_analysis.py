@@ -84,10 +84,13 @@ def test_blur_follows_the_camera_model(flown: FlownSurvey, analysed) -> None:
     assert analysis.viewpoint_totals.blurred == sum(v.blurred for v in analysis.viewpoints)
 
 
-def test_position_at_each_trigger_matches_the_telemetry(analysed) -> None:
+def test_position_at_each_trigger_matches_the_telemetry(flown: FlownSurvey, analysed) -> None:
     analysis, series, _data = analysed
+    origin = analysis.times.trajectory_start_unix_s
+    gusty = (flown.gust_start_unix_s - origin, flown.gust_end_unix_s - origin + 3.0)
     for v in analysis.viewpoints:
-        assert v.position_error_m < 1.5
+        if not gusty[0] <= v.trigger_time_s <= gusty[1]:  # the gust may blow a picture off
+            assert v.position_error_m < 1.5
         assert v.horizontal_error_m <= v.position_error_m + 1e-9
         # The trigger's recorded position is what the telemetry said at that instant.
         k = int(np.argmin(np.abs(series.t_telemetry - v.trigger_time_s)))
