@@ -18,10 +18,10 @@ import enum
 import logging
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import msgspec
 import numpy as np
@@ -71,6 +71,7 @@ from onboard.vehicle.streamer import SetpointStreamer, StopReason, StopRules
 from onboard.worker import WorkerError, run_in_worker
 
 log = logging.getLogger("onboard.daemon")
+T = TypeVar("T")
 
 PREFLIGHT_HEALTH_WAIT_S = 10.0
 TAKEOFF_CLIMB_M_S = 1.0  # PX4 climbs at ~1.4 m/s on TAKEOFF; budget conservatively
@@ -426,14 +427,10 @@ class Daemon:
     async def _fly(self, mission: Mission) -> None:
         # PLANNING
         job = self._planning_job(mission)
-        planning = asyncio.ensure_future(self.planner(job, self.config.planner.time_limit_s))
-        aborted = asyncio.ensure_future(mission.abort_requested.wait())
-        await asyncio.wait({planning, aborted}, return_when=asyncio.FIRST_COMPLETED)
-        aborted.cancel()
-        if not planning.done():  # abort while planning: the worker is killed, nothing flies
-            planning.cancel()
-            with contextlib.suppress(BaseException):
-                await planning
+        planning = await _unless_aborted(
+            mission, self.planner(job, self.config.planner.time_limit_s)
+        )
+        if planning is None:  # abort while planning: the worker is killed, nothing flies
             self.last_error = mission.abort_reason
             return
         try:
@@ -454,12 +451,8 @@ class Daemon:
         )
         # READY: wait for start (or fly at once when the request said so)
         if not mission.request.start:
-            waiter = asyncio.ensure_future(mission.start_requested.wait())
-            aborter = asyncio.ensure_future(mission.abort_requested.wait())
-            done, pending = await asyncio.wait({waiter, aborter}, return_when=asyncio.FIRST_COMPLETED)
-            for task in pending:
-                task.cancel()
-            if aborter in done:
+            started = await _unless_aborted(mission, mission.start_requested.wait())
+            if started is None:
                 self.last_error = mission.abort_reason
                 self.transition(MissionState.IDLE, f"aborted before flight: {mission.abort_reason}")
                 return
@@ -578,16 +571,10 @@ class Daemon:
             return
         # TAKEOFF
         self.transition(MissionState.TAKEOFF, f"to {config.vehicle.takeoff_altitude_m:g} m")
-        takeoff = asyncio.ensure_future(vehicle.takeoff(config.vehicle.takeoff_altitude_m))
-        aborted = asyncio.ensure_future(mission.abort_requested.wait())
-        await asyncio.wait({takeoff, aborted}, return_when=asyncio.FIRST_COMPLETED)
-        if not takeoff.done():
-            takeoff.cancel()
-            with contextlib.suppress(BaseException):
-                await takeoff
+        takeoff = await _unless_aborted(mission, vehicle.takeoff(config.vehicle.takeoff_altitude_m))
+        if takeoff is None:
             await self._abort_flight(mission, mission.abort_reason)
             return
-        aborted.cancel()
         try:
             takeoff.result()
         except VehicleError as error:
@@ -820,6 +807,23 @@ class Daemon:
                 task.cancel()
                 with contextlib.suppress(BaseException):
                     await task
+
+
+async def _unless_aborted(mission: Mission, awaitable: Awaitable[T]) -> asyncio.Future[T] | None:
+    """``awaitable``'s finished future, or None if the mission was aborted first (then the
+    awaitable is cancelled: a planner worker is killed, a take-off wait given up)."""
+    task = asyncio.ensure_future(awaitable)
+    aborted = asyncio.ensure_future(mission.abort_requested.wait())
+    try:
+        await asyncio.wait({task, aborted}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        aborted.cancel()
+    if task.done():
+        return task
+    task.cancel()
+    with contextlib.suppress(BaseException):
+        await task
+    return None
 
 
 def _finite3(values: tuple[float, float, float]) -> tuple[float, float, float] | None:
