@@ -380,6 +380,7 @@ class MavsdkVehicle:
         lla = (home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
         if all(math.isfinite(v) for v in lla):
             self._home_lla = (float(lla[0]), float(lla[1]), float(lla[2]))
+            self._health_changed.set()
 
     def _on_status_text(self, status: Any) -> None:
         text = StatusText(
@@ -413,13 +414,15 @@ class MavsdkVehicle:
     # -- health and actions ---------------------------------------------------------------
 
     async def wait_healthy(self) -> Health:
-        """Wait until local and global position and home are OK (PX4 can then fly)."""
+        """Wait until local and global position and home are OK (PX4 can then fly) and the
+        home coordinates themselves have arrived (HOME_POSITION may trail the health flag,
+        and WGS-84 survey areas are converted about it)."""
         self._need(self._telemetry)
 
         async def ready() -> Health:
             while True:
                 health = self._health
-                if health is not None and not health.missing:
+                if health is not None and not health.missing and self._home_lla is not None:
                     return health
                 self._health_changed.clear()
                 await self._health_changed.wait()
@@ -428,6 +431,8 @@ class MavsdkVehicle:
             return await asyncio.wait_for(ready(), timeout=self.health_timeout_s)
         except asyncio.TimeoutError:
             missing = self._health.missing if self._health else ("any health report",)
+            if self._home_lla is None:
+                missing = (*missing, "HOME_POSITION coordinates")
             raise HealthTimeout(
                 f"not healthy after {self.health_timeout_s:g} s: missing {', '.join(missing)}",
                 missing,
