@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 from daemon_harness import Flight, make_config, mavlink_port, request_json, running_daemon
+from mcap_contract import MCAP_CONTRACT_TOPICS
 
 from onboard.comms.client import GroundClient
 from onboard.comms.messages import PlanRecord, Status, TriggerRecord, ViewpointsRecord
@@ -26,25 +27,8 @@ from onboard.sim import SimulatedAutopilot
 
 pytestmark = pytest.mark.slow
 
-CONTRACT_TOPICS = (
-    "/survey/request",
-    "/survey/viewpoints",
-    "/survey/plan",
-    "/setpoint",
-    "/telemetry/position_velocity_ned",
-    "/telemetry/attitude",
-    "/telemetry/battery",
-    "/telemetry/flight_mode",
-    "/camera/trigger",
-    "/camera/feedback",
-    "/state",
-    "/log",
-    "/pose",
-    "/location",
-    "/path/planned",
-    "/status",
-    "/events",
-)
+# What the daemon records: the contract, plus the status and events it publishes.
+CONTRACT_TOPICS = (*MCAP_CONTRACT_TOPICS, "/status", "/events")
 
 
 async def _client(flight: Flight) -> GroundClient:

@@ -16,6 +16,7 @@ import jsonschema
 import msgspec
 import pytest
 from mcap.reader import make_reader
+from mcap_contract import MCAP_CONTRACT_TOPICS
 
 from onboard.comms import messages as m
 from onboard.config import Config
@@ -97,23 +98,7 @@ def record(directory: Path, n: int = 3, **options: object) -> Path:
 
 
 def test_every_contract_topic_has_a_channel() -> None:
-    contract = {
-        "/survey/request",
-        "/survey/viewpoints",
-        "/survey/plan",
-        "/setpoint",
-        "/telemetry/position_velocity_ned",
-        "/telemetry/attitude",
-        "/telemetry/battery",
-        "/telemetry/flight_mode",
-        "/camera/trigger",
-        "/camera/feedback",
-        "/state",
-        "/log",
-        "/pose",
-        "/location",
-        "/path/planned",
-    }
+    contract = set(MCAP_CONTRACT_TOPICS)
     assert contract <= set(CHANNELS)
     assert CHANNELS["/log"].schema_name == "foxglove.Log"
     assert CHANNELS["/pose"].schema_name == "foxglove.PoseInFrame"
