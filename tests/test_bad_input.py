@@ -30,6 +30,7 @@ from typing import Any
 import msgspec
 import pytest
 import zenoh
+from daemon_harness import SMALL_SURVEY
 
 from onboard.cameras import load_camera_library
 from onboard.comms.client import GroundClient, NoReply
@@ -52,18 +53,9 @@ VEHICLE = "badinput"
 HOME = (47.397742, 8.545594, 488.0)
 CAMERAS = load_camera_library()
 
-#: The request each case must still get accepted afterwards: 30 m x 20 m at 8 m, 8 viewpoints.
-GOOD: dict[str, Any] = {
-    "name": "still serving",
-    "area_ned": [[8.0, -10.0], [38.0, -10.0], [38.0, 10.0], [8.0, 10.0]],
-    "camera": "gopro-hero8-wide",
-    "altitude_m": 8.0,
-    "overlap_front": 0.3,
-    "overlap_side": 0.3,
-    "shutter_s": 0.001,
-    "max_blur_px": 0.5,
-    "end_action": "land",
-}
+#: The request each case must still get accepted afterwards: the harness's small survey
+#: (30 m x 20 m at 8 m, 8 viewpoints), waiting in READY instead of flying.
+GOOD: dict[str, Any] = {**SMALL_SURVEY, "name": "still serving", "start": False}
 #: A small WGS-84 area just north-east of HOME (the fake vehicle's home).
 WGS84_AREA = [[47.3980, 8.5456], [47.3983, 8.5456], [47.3983, 8.5460], [47.3980, 8.5460]]
 SENSOR_CAMERA = {
