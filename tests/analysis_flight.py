@@ -17,16 +17,18 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from onboard.cameras import load_camera_library
-from onboard.comms.messages import Event, Status, Telemetry
+from onboard.comms.messages import Event
 from onboard.config import Config, load_config
-from onboard.daemon import Daemon, MissionState
+from onboard.mission.daemon import Daemon
+from onboard.mission.states import MissionState
 from onboard.record.writer import McapRecorder, mission_metadata
 from onboard.sim import SimParams, SimulatedAutopilot
+from onboard.testing.bus import CollectingBus
 from onboard.testing.ports import free_port as _free_udp_port
 from onboard.vehicle.link import MavsdkVehicle
 
@@ -47,30 +49,6 @@ REQUEST: dict[str, Any] = {
 TAKEOFF_ALTITUDE_M = 5.0
 GUST_NED = (0.0, 5.0, 0.0)  # m/s, from the west: pushes the vehicle east (through SIH_KDV drag)
 GUST_DURATION_S = 2.0
-
-
-@dataclass
-class CollectingBus:
-    """The daemon's ``Bus`` seam: keeps what would go to the ground station."""
-
-    statuses: list[Status] = field(default_factory=list)
-    events: list[Event] = field(default_factory=list)
-    telemetry: int = 0
-
-    def start(self, loop: asyncio.AbstractEventLoop, on_survey: Any, on_command: Any) -> None:
-        pass
-
-    def publish_status(self, status: Status) -> None:
-        self.statuses.append(status)
-
-    def publish_telemetry(self, telemetry: Telemetry) -> None:
-        self.telemetry += 1
-
-    def publish_event(self, event: Event) -> None:
-        self.events.append(event)
-
-    def close(self) -> None:
-        pass
 
 
 @dataclass(frozen=True)

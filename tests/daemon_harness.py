@@ -18,10 +18,10 @@ from typing import Any
 from onboard.cameras import load_camera_library
 from onboard.comms.server import ZenohBus
 from onboard.config import Config, config_from_dict
-from onboard.daemon import Daemon
+from onboard.mission.daemon import Daemon
 from onboard.record.writer import McapRecorder, mission_metadata
 from onboard.sim import SimulatedAutopilot
-from onboard.supervise import supervise
+from onboard.mission.supervise import supervise
 from onboard.testing.ports import free_port
 from onboard.vehicle.link import MavsdkVehicle
 
@@ -46,7 +46,10 @@ def make_config(record_dir: Path, **sections: dict[str, Any]) -> tuple[Config, i
     zenoh_port = free_port()
     data: dict[str, Any] = {
         "vehicle_id": "test1",
-        "vehicle": {"connection_url": f"udpin://127.0.0.1:{mavlink_port}", "takeoff_altitude_m": 5.0},
+        "vehicle": {
+            "connection_url": f"udpin://127.0.0.1:{mavlink_port}",
+            "takeoff_altitude_m": 5.0,
+        },
         "record": {"directory": str(record_dir)},
         "zenoh": {"listen": [f"tcp/127.0.0.1:{zenoh_port}"]},
     }
@@ -115,8 +118,11 @@ async def running_daemon(
         records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id)
         records.update(metadata)
         return McapRecorder(
-            config.record.directory, mission_id, records,
-            flush_interval_s=config.record.flush_interval_s, loop=loop,
+            config.record.directory,
+            mission_id,
+            records,
+            flush_interval_s=config.record.flush_interval_s,
+            loop=loop,
             on_error=lambda error: holder[0]._recording_failed(error),
         )
 
@@ -124,8 +130,13 @@ async def running_daemon(
     services: asyncio.Future[None] | None = None
     try:
         await vehicle.connect()
-        daemon = Daemon(config, vehicle=vehicle, bus=bus, recorder_factory=recorder,
-                        cameras=load_camera_library())
+        daemon = Daemon(
+            config,
+            vehicle=vehicle,
+            bus=bus,
+            recorder_factory=recorder,
+            cameras=load_camera_library(),
+        )
         holder.append(daemon)
         bus.start(loop, daemon.on_survey, daemon.on_command)
         services = asyncio.ensure_future(supervise(daemon.pump_telemetry()))

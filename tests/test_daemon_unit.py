@@ -16,46 +16,47 @@ import pytest
 from daemon_harness import request_json
 
 from onboard.cameras import load_camera_library
-from onboard.comms.messages import Event, Status, Telemetry
 from onboard.config import config_from_dict
-from onboard.daemon import Daemon, MissionState
+from onboard.mission.daemon import Daemon
+from onboard.mission.planner import PlanningJob, run_planning_job
+from onboard.mission.states import MissionState
 from onboard.planning.smoothing import PolynomialTrajectory
-from onboard.planning_job import PlanningJob, run_planning_job
 from onboard.record.writer import MemoryRecorder
+from onboard.testing.bus import CollectingBus
 from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.fake import FakeVehicle
 
 
-class CollectingBus:
-    def __init__(self) -> None:
-        self.statuses: list[Status] = []
-        self.events: list[Event] = []
-
-    def start(self, loop: Any, on_survey: Any, on_command: Any) -> None:
-        pass
-
-    def publish_status(self, status: Status) -> None:
-        self.statuses.append(status)
-
-    def publish_telemetry(self, telemetry: Telemetry) -> None:
-        pass
-
-    def publish_event(self, event: Event) -> None:
-        self.events.append(event)
-
-    def close(self) -> None:
-        pass
+def fake_vehicle(clock: Any, **options: Any) -> FakeVehicle:
+    """The scripted vehicle on the ground, camera triggering on, no home reported yet."""
+    vehicle = FakeVehicle(
+        clock,
+        **{
+            "position": (0.0, 0.0, 0.0),
+            "armed": False,
+            "in_air": False,
+            "params": {"TRIG_MODE": 1},
+            **options,
+        },
+    )
+    # Until FakeVehicle carries the protocol's home and health itself (helper simveh):
+    for name in ("home_lla", "health"):
+        if not hasattr(vehicle, name):
+            setattr(vehicle, name, None)
+    return vehicle
 
 
 async def _in_process_planner(job: PlanningJob, time_limit_s: float) -> dict[str, Any]:
     return await asyncio.to_thread(run_planning_job, job)
 
 
-def _daemon(tmp_path: Path, **sections: dict[str, Any]) -> tuple[Daemon, FakeVehicle, CollectingBus]:
-    config = config_from_dict({"vehicle": {"takeoff_altitude_m": 5.0},
-                               "record": {"directory": str(tmp_path)}, **sections})
-    vehicle = FakeVehicle(MonotonicClock(), position=(0.0, 0.0, 0.0), armed=False, in_air=False,
-                          params={"TRIG_MODE": 1})
+def _daemon(
+    tmp_path: Path, **sections: dict[str, Any]
+) -> tuple[Daemon, FakeVehicle, CollectingBus]:
+    config = config_from_dict(
+        {"vehicle": {"takeoff_altitude_m": 5.0}, "record": {"directory": str(tmp_path)}, **sections}
+    )
+    vehicle = fake_vehicle(MonotonicClock())
     bus = CollectingBus()
     recorders: list[MemoryRecorder] = []
 
@@ -63,8 +64,14 @@ def _daemon(tmp_path: Path, **sections: dict[str, Any]) -> tuple[Daemon, FakeVeh
         recorders.append(MemoryRecorder())
         return recorders[-1]
 
-    daemon = Daemon(config, vehicle=vehicle, bus=bus, recorder_factory=recorder,
-                    cameras=load_camera_library(), planner=_in_process_planner)
+    daemon = Daemon(
+        config,
+        vehicle=vehicle,
+        bus=bus,
+        recorder_factory=recorder,
+        cameras=load_camera_library(),
+        planner=_in_process_planner,
+    )
     return daemon, vehicle, bus
 
 
@@ -80,7 +87,12 @@ async def test_low_battery_is_refused_in_preflight_and_nothing_arms(tmp_path: Pa
     assert reply.accepted
     await _run_to_end(daemon)
     assert [t.to_state for t in daemon.transitions] == [
-        "PLANNING", "READY", "PREFLIGHT", "REJECTED", "IDLE"]
+        "PLANNING",
+        "READY",
+        "PREFLIGHT",
+        "REJECTED",
+        "IDLE",
+    ]
     assert daemon.last_error is not None
     assert "battery 30 % below battery.min_percent = 40 %" in daemon.last_error
     assert not vehicle.armed and not vehicle.setpoints and not vehicle.offboard_starts
@@ -89,8 +101,9 @@ async def test_low_battery_is_refused_in_preflight_and_nothing_arms(tmp_path: Pa
 
 async def test_ceiling_below_the_plan_is_refused_in_preflight(tmp_path: Path) -> None:
     # The request asks for 8 m; a take-off altitude above the ceiling fails along the path.
-    daemon, vehicle, _ = _daemon(tmp_path, vehicle={"takeoff_altitude_m": 25.0},
-                                 geofence={"max_altitude_m": 20.0})
+    daemon, vehicle, _ = _daemon(
+        tmp_path, vehicle={"takeoff_altitude_m": 25.0}, geofence={"max_altitude_m": 20.0}
+    )
     reply = await daemon.on_survey(request_json().encode())
     assert reply.accepted
     await _run_to_end(daemon)
@@ -111,22 +124,38 @@ async def test_trig_mode_zero_is_refused_before_arming(tmp_path: Path) -> None:
 async def test_smoothing_option_flies_the_polynomial_trajectory(
     tmp_path: Path, smoothing: bool
 ) -> None:
-    daemon, _, bus = _daemon(tmp_path, planner={"smoothing": smoothing})
-    assert (await daemon.on_survey(request_json(start=False).encode())).accepted
-    while daemon.state != MissionState.READY:
+    """The streamer is handed the smoothed trajectory exactly when ``planner.smoothing`` is
+    on, and the setpoints sent are its samples (not the pieces')."""
+    daemon, vehicle, bus = _daemon(tmp_path, planner={"smoothing": smoothing})
+    assert (await daemon.on_survey(request_json(end_action="hold").encode())).accepted
+    while daemon.streamer is None or not daemon.streamer.tracking_started.is_set():
+        assert daemon.state not in (MissionState.IDLE, MissionState.REJECTED), daemon.last_error
         await asyncio.sleep(0.01)
     mission = daemon.mission
-    assert mission is not None and mission.plan_json is not None
+    assert mission is not None and mission.plan_json is not None and mission.flown is not None
     from onboard.planning.planfile import trajectory_from_plan_json
 
     pieces = trajectory_from_plan_json(mission.plan_json)
-    flown = daemon._trajectory_to_fly(mission, pieces)
+    flown = mission.flown
     assert isinstance(flown, PolynomialTrajectory) == smoothing
     # Same waypoint times, and the smoothed path still passes every viewpoint.
     assert np.allclose(flown.waypoint_times, pieces.waypoint_times)
     positions = flown.sample(np.asarray(pieces.waypoint_times)).position
     assert np.allclose(positions, pieces.waypoint_positions, atol=0.01)
+    await asyncio.sleep(0.3)
+    recorder = mission.recorder
+    assert isinstance(recorder, MemoryRecorder)
+    tracked = [m for t, m, _ in recorder.messages if t == "/setpoint" and m.t > 0.05]
+    assert len(tracked) >= 5
+    for setpoint in tracked[-5:]:  # what was sent is what the flown trajectory says
+        assert np.allclose(setpoint.position_ned, flown.sample(setpoint.t).position, atol=1e-6)
     if smoothing:
+        # the polynomials and the pieces differ between viewpoints (the midpoint position
+        # is one of the fit's conditions, its velocity is not): the flag was obeyed
+        t_mid = 0.5 * (pieces.waypoint_times[0] + pieces.waypoint_times[1])
+        assert not np.allclose(
+            flown.sample(t_mid).velocity, pieces.sample(t_mid).velocity, atol=1e-3
+        )
         assert any("smoothed trajectory" in e.message for e in bus.events)
     daemon.abort("test over")
     await _run_to_end(daemon)
@@ -142,8 +171,15 @@ async def test_status_is_published_on_every_transition_and_plan_is_recorded(tmp_
     mission = daemon.mission
     assert mission is not None and isinstance(mission.recorder, MemoryRecorder)
     topics = {topic for topic, _message, _t in mission.recorder.messages}
-    assert {"/survey/request", "/survey/viewpoints", "/survey/plan", "/path/planned",
-            "/state", "/status", "/events"} <= topics
+    assert {
+        "/survey/request",
+        "/survey/viewpoints",
+        "/survey/plan",
+        "/path/planned",
+        "/state",
+        "/status",
+        "/events",
+    } <= topics
     plan = mission.plan_record
     assert plan is not None and plan.duration_s > 0 and plan.pieces
     # The camera's own v_blur, no blanket margin: the plan carries PX4's predicted flight,
@@ -167,12 +203,12 @@ async def test_a_home_that_arrives_after_the_request_is_recorded_before_arming(
     viewpoints are recorded again, with that home, once preflight has it (make demo lost
     its geotags to this race)."""
     daemon, vehicle, _ = _daemon(tmp_path)
-    assert getattr(vehicle, "home_lla", None) is None
+    assert vehicle.home_lla is None
     assert (await daemon.on_survey(request_json().encode())).accepted
     mission = daemon.mission
     assert mission is not None and mission.task.home is None
     home = (47.397742, 8.545594, 488.0)
-    vehicle.home_lla = home  # type: ignore[attr-defined]  # the fake has no home of its own
+    vehicle.home_lla = home
     while daemon.state not in (MissionState.ARMING, MissionState.TAKEOFF, MissionState.SURVEY):
         assert daemon.state != MissionState.IDLE, daemon.last_error
         await asyncio.sleep(0.01)
@@ -185,4 +221,6 @@ async def test_a_home_that_arrives_after_the_request_is_recorded_before_arming(
     assert records[0].home_lat_deg is None  # what was known when the request came
     last = records[-1]
     assert (last.home_lat_deg, last.home_lon_deg, last.home_alt_m) == home
-    assert [v.position_ned for v in last.viewpoints] == [v.position_ned for v in records[0].viewpoints]
+    assert [v.position_ned for v in last.viewpoints] == [
+        v.position_ned for v in records[0].viewpoints
+    ]

@@ -6,7 +6,7 @@ import os
 import socket
 from pathlib import Path
 
-from onboard.notify import SystemdNotifier
+from onboard.service.notify import SystemdNotifier
 
 
 def _listener(path: Path) -> socket.socket:

@@ -17,7 +17,8 @@ from daemon_harness import request_json
 from test_daemon_unit import _daemon, _run_to_end
 from test_streamer import PERIOD, LineTrajectory, _setup
 
-from onboard.daemon import MissionState
+from onboard.mission.states import MissionState
+from onboard.mission.survey_run import SurveyRun
 from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.fake import FakeVehicle
 from onboard.vehicle.protocol import FlightMode
@@ -134,11 +135,11 @@ async def test_daemon_freeze_aborts_on_the_stall_not_on_a_tracking_error(tmp_pat
     )
     reply = await daemon.on_survey(request_json(end_action="hold").encode())
     assert reply.accepted
-    while daemon._streamer is None or not daemon._streamer.tracking_started.is_set():
+    while daemon.streamer is None or not daemon.streamer.tracking_started.is_set():
         assert daemon.state not in (MissionState.IDLE, MissionState.REJECTED), daemon.last_error
         await asyncio.sleep(0.01)
     await asyncio.sleep(1.5)
-    streamer = daemon._streamer
+    streamer = daemon.streamer
     sent_before = len(vehicle.setpoints)
     frozen_at = time.monotonic()
     time.sleep(1.2)  # the whole event loop is frozen, as under SIGSTOP
@@ -179,7 +180,7 @@ async def test_the_tracking_watch_defers_to_a_stalled_loop(tmp_path: Path) -> No
     streamer.tracking_origin_s = time.monotonic() - 5.0  # the plan is 10 m ahead
     streamer._due_s = time.monotonic() - 2.0  # the loop has not run for 2 s
     trajectory = LineTrajectory(start=vehicle.position, speed=2.0, duration=20.0)
-    watch = asyncio.ensure_future(daemon._watch_survey(mission, streamer, trajectory))  # type: ignore[arg-type]
+    watch = asyncio.ensure_future(SurveyRun(daemon, mission, trajectory, []).watch(streamer))  # type: ignore[arg-type]
     await asyncio.sleep(0.35)
     assert not watch.done() and not mission.abort_requested.is_set(), mission.abort_reason
     streamer._due_s = time.monotonic()  # the loop runs again, still 10 m behind the plan
@@ -204,7 +205,7 @@ async def test_the_tracking_watch_does_not_judge_late_telemetry(tmp_path: Path) 
     trajectory = LineTrajectory(start=vehicle.position, speed=2.0, duration=20.0)
     streamer.tracking_origin_s = time.monotonic()  # the vehicle is on the plan's start
     vehicle.drop_link()  # its last position is from now
-    watch = asyncio.ensure_future(daemon._watch_survey(mission, streamer, trajectory))  # type: ignore[arg-type]
+    watch = asyncio.ensure_future(SurveyRun(daemon, mission, trajectory, []).watch(streamer))  # type: ignore[arg-type]
     await asyncio.sleep(1.0)  # the plan is 2 m ahead of the last position, 1 s old
     assert not watch.done() and not mission.abort_requested.is_set(), mission.abort_reason
     vehicle.restore_link()  # fresh positions: the vehicle really is 2 m behind
@@ -217,10 +218,10 @@ async def test_daemon_short_hiccup_flies_on(tmp_path: Path) -> None:
     daemon, vehicle, _bus = _daemon(tmp_path)
     reply = await daemon.on_survey(request_json(end_action="hold").encode())
     assert reply.accepted
-    while daemon._streamer is None or not daemon._streamer.tracking_started.is_set():
+    while daemon.streamer is None or not daemon.streamer.tracking_started.is_set():
         assert daemon.state not in (MissionState.IDLE, MissionState.REJECTED), daemon.last_error
         await asyncio.sleep(0.01)
-    streamer = daemon._streamer
+    streamer = daemon.streamer
     await asyncio.sleep(0.5)
     time.sleep(0.2)  # skipped deadlines, no stall
     await _run_to_end(daemon)

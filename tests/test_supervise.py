@@ -6,7 +6,7 @@ import asyncio
 
 import pytest
 
-from onboard.supervise import supervise
+from onboard.mission.supervise import supervise
 
 
 async def test_a_crash_cancels_the_siblings_and_propagates() -> None:

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from onboard.worker import WorkerError, run_in_worker
+from onboard.mission.planner import WorkerError, run_in_worker
 
 
 def _square(x: int) -> int:
