@@ -19,9 +19,9 @@ from onboard.cameras import load_camera_library
 from onboard.comms.server import ZenohBus
 from onboard.config import Config, config_from_dict
 from onboard.mission.daemon import Daemon
+from onboard.mission.supervise import supervise
 from onboard.record.writer import McapRecorder, mission_metadata
 from onboard.sim import SimulatedAutopilot
-from onboard.mission.supervise import supervise
 from onboard.testing.ports import free_port
 from onboard.vehicle.link import MavsdkVehicle
 

@@ -126,7 +126,7 @@ async def test_smoothing_option_flies_the_polynomial_trajectory(
 ) -> None:
     """The streamer is handed the smoothed trajectory exactly when ``planner.smoothing`` is
     on, and the setpoints sent are its samples (not the pieces')."""
-    daemon, vehicle, bus = _daemon(tmp_path, planner={"smoothing": smoothing})
+    daemon, _vehicle, bus = _daemon(tmp_path, planner={"smoothing": smoothing})
     assert (await daemon.on_survey(request_json(end_action="hold").encode())).accepted
     while daemon.streamer is None or not daemon.streamer.tracking_started.is_set():
         assert daemon.state not in (MissionState.IDLE, MissionState.REJECTED), daemon.last_error

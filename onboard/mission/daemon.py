@@ -18,6 +18,7 @@ from typing import Literal
 
 import msgspec
 
+from onboard.comms import messages as request_decoder  # THE request decoder (repoint here)
 from onboard.comms.messages import (
     Command,
     CommandReply,
@@ -29,7 +30,6 @@ from onboard.comms.messages import (
     SurveyRequest,
     new_mission_id,
 )
-from onboard.comms import messages as request_decoder  # THE request decoder (repoint here)
 from onboard.config import Config
 from onboard.mission.clock import SystemClock
 from onboard.mission.flight import FlightSequence
@@ -43,7 +43,12 @@ from onboard.mission.ports import (
     RecorderFactory,
     Vehicle,
 )
-from onboard.mission.records import topic_of, viewpoints_record
+from onboard.mission.records import (
+    mission_status,
+    recording_metadata,
+    topic_of,
+    viewpoints_record,
+)
 from onboard.mission.states import Mission, MissionState, TransitionRefused, check_transition
 from onboard.mission.telemetry import TelemetryPumps
 from onboard.record import foxglove
@@ -109,24 +114,15 @@ class Daemon:
         return self.vehicle.home_lla
 
     def status(self, message: str | None = None) -> Status:
-        mission = self.mission
-        progress, eta = 0.0, None
-        if mission and mission.plan_record and mission.survey_started_monotonic is not None:
-            duration = mission.plan_record.duration_s
-            elapsed = self.clock.monotonic() - mission.survey_started_monotonic
-            progress = min(1.0, max(0.0, elapsed / duration)) if duration > 0 else 1.0
-            eta = max(0.0, duration - elapsed)
         recording = self.last_recording
+        mission = self.mission
         if mission and mission.recorder and mission.recorder.path:
             recording = str(mission.recorder.path)
-        return Status(
-            vehicle_id=self.config.vehicle_id,
-            state=self.state.value,
-            mission_id=mission.mission_id if mission else None,
-            progress=progress,
-            viewpoint=mission.viewpoint if mission else 0,
-            viewpoints=mission.task.grid.n_viewpoints if mission else 0,
-            eta_s=eta,
+        return mission_status(
+            self.config.vehicle_id,
+            self.state.value,
+            mission,
+            self.clock.monotonic(),
             last_error=self.last_error,
             recording=recording,
             message=message,
@@ -267,37 +263,7 @@ class Daemon:
             return SurveyReply.refused(code, error.message, error.field)
 
     async def on_command(self, command: Command) -> CommandReply:
-        mission = self.mission
-        name = command.command
-        if command.mission_id is not None and (
-            mission is None or mission.mission_id != command.mission_id
-        ):
-            return CommandReply.refused(
-                name,
-                "not_ready",
-                f"mission {command.mission_id} is not the current mission",
-                "mission_id",
-            )
-        mission_id = mission.mission_id if mission else None
-        if name == "status":
-            return CommandReply(ok=True, command=name, mission_id=mission_id, status=self.status())
-        if name == "plan":
-            plan = mission.plan_record if mission else None
-            return CommandReply(ok=True, command=name, mission_id=mission_id, plan=plan)
-        if name == "start":
-            if mission is None or self.state not in (MissionState.PLANNING, MissionState.READY):
-                return CommandReply.refused(
-                    name, "not_ready", f"nothing to start in state {self.state.value}"
-                )
-            mission.start_requested.set()
-            self.event("info", "start commanded")
-            return CommandReply(ok=True, command=name, mission_id=mission_id, status=self.status())
-        if name == "abort":
-            if mission is None:
-                return CommandReply.refused(name, "not_ready", "no mission to abort")
-            self.abort("abort commanded by the ground station")
-            return CommandReply(ok=True, command=name, mission_id=mission_id, status=self.status())
-        return CommandReply.refused(name, "unknown_command", f"unknown command {name!r}", "command")
+        return answer_command(self, command)
 
     # ---- the mission's lifecycle -------------------------------------------------------------
 
@@ -324,12 +290,10 @@ class Daemon:
         flies unrecorded (the daemon must not refuse a survey for a full disk)."""
         if self.recorder_factory is None:
             return None
-        metadata = {
-            "request": {"json": raw.decode("utf-8", "replace"), "mission_id": mission_id},
-            "config": {"json": msgspec.json.encode(self.config).decode()},
-        }
         try:
-            return self.recorder_factory(mission_id, metadata)
+            return self.recorder_factory(
+                mission_id, recording_metadata(self.config, mission_id, raw)
+            )
         except Exception as error:
             self.last_error = f"recording could not start: {error}"
             self.event("error", self.last_error)
@@ -398,3 +362,38 @@ class Daemon:
             task.cancel()
             # the mission's own end (HOLD first) runs inside the cancelled task; wait for it
             await asyncio.wait({task})
+
+
+def answer_command(daemon: Daemon, command: Command) -> CommandReply:
+    """The ``command`` queryable: status, plan, start, abort."""
+    mission = daemon.mission
+    name = command.command
+    if command.mission_id is not None and (
+        mission is None or mission.mission_id != command.mission_id
+    ):
+        return CommandReply.refused(
+            name,
+            "not_ready",
+            f"mission {command.mission_id} is not the current mission",
+            "mission_id",
+        )
+    mission_id = mission.mission_id if mission else None
+    if name == "status":
+        return CommandReply(ok=True, command=name, mission_id=mission_id, status=daemon.status())
+    if name == "plan":
+        plan = mission.plan_record if mission else None
+        return CommandReply(ok=True, command=name, mission_id=mission_id, plan=plan)
+    if name == "start":
+        if mission is None or daemon.state not in (MissionState.PLANNING, MissionState.READY):
+            return CommandReply.refused(
+                name, "not_ready", f"nothing to start in state {daemon.state.value}"
+            )
+        mission.start_requested.set()
+        daemon.event("info", "start commanded")
+        return CommandReply(ok=True, command=name, mission_id=mission_id, status=daemon.status())
+    if name == "abort":
+        if mission is None:
+            return CommandReply.refused(name, "not_ready", "no mission to abort")
+        daemon.abort("abort commanded by the ground station")
+        return CommandReply(ok=True, command=name, mission_id=mission_id, status=daemon.status())
+    return CommandReply.refused(name, "unknown_command", f"unknown command {name!r}", "command")

@@ -18,11 +18,14 @@ from onboard.comms.messages import (
     PlanPredictionRecord,
     PlanRecord,
     SetpointRecord,
+    Status,
     TriggerRecord,
     ViewpointRecord,
     ViewpointsRecord,
 )
+from onboard.config import Config
 from onboard.mission.planner import PlanningJob
+from onboard.mission.states import Mission
 from onboard.record.channels import CHANNELS
 from onboard.tasking import SurveyTask
 from onboard.vehicle.camera import TriggerEvent
@@ -133,3 +136,45 @@ def trigger_record(event: TriggerEvent, planned: Sequence[float]) -> TriggerReco
         across_m=finite_or_none(event.across_m),
         lag_s=finite_or_none(event.lag_s),
     )
+
+
+def mission_status(
+    vehicle_id: str,
+    state: str,
+    mission: Mission | None,
+    now_monotonic: float,
+    *,
+    last_error: str | None,
+    recording: str | None,
+    message: str | None,
+    time: float,
+) -> Status:
+    """The status as published: progress and ETA from the survey's start on the monotonic
+    clock (``now_monotonic``), ``time`` the wall-clock stamp."""
+    progress, eta = 0.0, None
+    if mission and mission.plan_record and mission.survey_started_monotonic is not None:
+        duration = mission.plan_record.duration_s
+        elapsed = now_monotonic - mission.survey_started_monotonic
+        progress = min(1.0, max(0.0, elapsed / duration)) if duration > 0 else 1.0
+        eta = max(0.0, duration - elapsed)
+    return Status(
+        vehicle_id=vehicle_id,
+        state=state,
+        mission_id=mission.mission_id if mission else None,
+        progress=progress,
+        viewpoint=mission.viewpoint if mission else 0,
+        viewpoints=mission.task.grid.n_viewpoints if mission else 0,
+        eta_s=eta,
+        last_error=last_error,
+        recording=recording,
+        message=message,
+        time=time,
+    )
+
+
+def recording_metadata(config: Config, mission_id: str, raw: bytes) -> dict[str, dict[str, str]]:
+    """The request as received and the config flown, for the recording's metadata."""
+    return {
+        "request": {"json": raw.decode("utf-8", "replace"), "mission_id": mission_id},
+        "config": {"json": msgspec.json.encode(config).decode()},
+    }
