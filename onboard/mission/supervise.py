@@ -49,11 +49,11 @@ async def unless_set(stop: asyncio.Event, work: Coroutine[Any, Any, T]) -> async
     try:
         await asyncio.wait({task, stopped}, return_when=asyncio.FIRST_COMPLETED)
     finally:
+        given_up = not task.done()
         await cancel_and_wait((task, stopped))
-    if task.cancelled():
-        return None
-    if stop.is_set() and task.exception() is not None:
+    if not given_up:
+        return task
+    if not task.cancelled() and task.exception() is not None:
         # It failed while being given up: the stop is the cause, its error only a report.
         log.warning("given up after the stop, and it failed: %r", task.exception())
-        return None
-    return task
+    return None
