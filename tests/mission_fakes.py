@@ -10,6 +10,7 @@ action) is the daemon's real code, in virtual time.
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import math
 from collections.abc import Callable, Coroutine
@@ -70,7 +71,7 @@ def rest_to_rest_plan(job: PlanningJob) -> dict[str, Any]:
     pieces: list[dict[str, Any]] = []
     times: list[float] = []
     t = 0.0
-    for a, b in zip(points[:-1], points[1:], strict=True):
+    for a, b in itertools.pairwise(points):
         leg = b - a
         length = float(np.linalg.norm(leg))
         half = math.sqrt(length / LEG_ACCELERATION) if length > 0 else 0.05
@@ -137,7 +138,7 @@ def rig(
     tmp_path: Path,
     *,
     planner: Planner = instant_planner,
-    vehicle: FakeVehicle | None = None,
+    vehicle_fake: FakeVehicle | None = None,
     clock: VirtualClock | None = None,
     **sections: dict[str, Any],
 ) -> Rig:
@@ -155,6 +156,7 @@ def rig(
             **sections,
         }
     )
+    vehicle = vehicle_fake
     if vehicle is None:
         vehicle = FakeVehicle(
             clock,
