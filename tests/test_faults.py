@@ -30,13 +30,12 @@ from waiting import wait_for
 from onboard.analysis import analyze_recording
 from onboard.comms.client import GroundClient, NoReply
 from onboard.comms.messages import Event, Status
-from onboard.daemon import _plan_in_worker
-from onboard.planning_job import PlanningJob
+from onboard.mission.planner import PlanningJob, run_in_worker
+from onboard.mission.planner import plan_in_worker as _plan_in_worker
 from onboard.record.reader import read_recording
 from onboard.record.writer import McapRecorder, mission_metadata
 from onboard.sim import SimulatedAutopilot
 from onboard.vehicle.streamer import SetpointStreamer, StopReason, period_stats
-from onboard.worker import run_in_worker
 
 pytestmark = pytest.mark.slow
 
