@@ -53,6 +53,9 @@ class VirtualClock(ManualClock):
 
     _IDLE_ROUNDS = 8  # few tasks run here: 8 loop rounds let each register its deadline
 
+    async def sleep(self, seconds: float) -> None:
+        await self.sleep_until(self.monotonic() + seconds)
+
     def wall(self) -> float:
         return UNIX_AT_START + self.monotonic()
 

@@ -8,12 +8,17 @@ the same four methods.
 
 from __future__ import annotations
 
+import asyncio
 import time
 
 from onboard.vehicle.clock import MonotonicClock
 
 
 class SystemClock(MonotonicClock):
+    async def sleep(self, seconds: float) -> None:
+        """A coarse wait: a spin here would delay the stream's own precise wake-up."""
+        await asyncio.sleep(seconds)
+
     def wall(self) -> float:
         return time.time()
 

@@ -131,7 +131,7 @@ class SurveyRun:
         clock, vehicle, config = self.d.clock, self.d.vehicle, self.d.config
         limit = config.vehicle.max_tracking_error_m
         while True:
-            await clock.sleep_until(clock.monotonic() + WATCH_PERIOD_S)
+            await clock.sleep(WATCH_PERIOD_S)
             if streamer.stopped.is_set():
                 # Stopped streams are judged by their stop reason: the trajectory clock runs
                 # on while telemetry is stale (link lost), which is no tracking error.

@@ -20,7 +20,7 @@ async def watchdog(daemon: Daemon, notifier: SystemdNotifier) -> None:
     clock = daemon.clock
     last_sent = -1
     while True:
-        await clock.sleep_until(clock.monotonic() + interval / 3.0)
+        await clock.sleep(interval / 3.0)
         streamer = daemon.streamer
         healthy = True
         if streamer is not None and not streamer.stopped.is_set():
