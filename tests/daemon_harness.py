@@ -20,7 +20,7 @@ from onboard.comms.server import ZenohBus
 from onboard.config import Config, config_from_dict
 from onboard.mission.daemon import Daemon
 from onboard.mission.supervise import supervise
-from onboard.record.writer import McapRecorder, mission_metadata
+from onboard.service.serve import mcap_recorder_factory
 from onboard.sim import SimulatedAutopilot
 from onboard.testing.ports import free_port
 from onboard.vehicle.link import MavsdkVehicle
@@ -114,17 +114,9 @@ async def running_daemon(
     loop = asyncio.get_running_loop()
     holder: list[Daemon] = []
 
-    def recorder(mission_id: str, metadata: Any) -> McapRecorder:
-        records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id)
-        records.update(metadata)
-        return McapRecorder(
-            config.record.directory,
-            mission_id,
-            records,
-            flush_interval_s=config.record.flush_interval_s,
-            loop=loop,
-            on_error=lambda error: holder[0]._recording_failed(error),
-        )
+    recorder = mcap_recorder_factory(
+        config, loop, on_error=lambda error: holder[0]._recording_failed(error)
+    )
 
     bus = ZenohBus.from_config(config)
     services: asyncio.Future[None] | None = None

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from analysis_flight import REQUEST as ANALYSIS_REQUEST
 
 from onboard.cameras import load_camera_library
 from onboard.config import config_from_dict
@@ -31,18 +32,9 @@ from onboard.testing.bus import CollectingBus
 from onboard.vehicle.clock import ManualClock
 from onboard.vehicle.fake import FakeVehicle
 
-#: 12 m x 12 m at 5 m with the GoPro: two lanes of two viewpoints, a few seconds of survey.
-TINY_SURVEY: dict[str, Any] = {
-    "name": "mission test",
-    "area_ned": [[4.0, -6.0], [16.0, -6.0], [16.0, 6.0], [4.0, 6.0]],
-    "camera": "gopro-hero8-wide",
-    "altitude_m": 5.0,
-    "overlap_front": 0.3,
-    "overlap_side": 0.3,
-    "limits": {"v_max": 1.5},
-    "end_action": "hold",
-    "start": True,
-}
+#: analysis_flight's 12 m x 12 m at 5 m with the GoPro: two lanes of two viewpoints, a few
+#: seconds of survey, ending in HOLD.
+TINY_SURVEY: dict[str, Any] = {**ANALYSIS_REQUEST, "name": "mission test"}
 LEG_ACCELERATION = 4.0  # m/s^2 of the fake plan's accelerate-then-brake legs
 UNIX_AT_START = 1_790_000_000.0
 
@@ -61,6 +53,22 @@ class VirtualClock(ManualClock):
 
     def wall_ns(self) -> int:
         return int(self.wall() * 1e9)
+
+
+def ground_vehicle(clock: Any, cls: type[FakeVehicle] = FakeVehicle, **options: Any) -> FakeVehicle:
+    """The scripted vehicle on the ground, camera triggering on, no home reported yet."""
+    defaults: dict[str, Any] = {
+        "position": (0.0, 0.0, 0.0),
+        "armed": False,
+        "in_air": False,
+        "params": {"TRIG_MODE": 1},
+        "telemetry_period_s": 0.05,
+    }
+    vehicle = cls(clock, **{**defaults, **options})
+    for name in ("home_lla", "health"):  # until FakeVehicle carries them (helper simveh)
+        if not hasattr(vehicle, name):
+            setattr(vehicle, name, None)
+    return vehicle
 
 
 def request(**changes: Any) -> bytes:
@@ -159,19 +167,7 @@ def rig(
             **sections,
         }
     )
-    vehicle = vehicle_fake
-    if vehicle is None:
-        vehicle = FakeVehicle(
-            clock,
-            position=(0.0, 0.0, 0.0),
-            armed=False,
-            in_air=False,
-            params={"TRIG_MODE": 1},
-            telemetry_period_s=0.05,
-        )
-    for name in ("home_lla", "health"):  # until FakeVehicle carries them (helper simveh)
-        if not hasattr(vehicle, name):
-            setattr(vehicle, name, None)
+    vehicle = vehicle_fake if vehicle_fake is not None else ground_vehicle(clock)
     bus = CollectingBus()
     recorders: list[MemoryRecorder] = []
 

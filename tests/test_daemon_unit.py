@@ -14,6 +14,7 @@ import msgspec
 import numpy as np
 import pytest
 from daemon_harness import request_json
+from mission_fakes import ground_vehicle
 
 from onboard.cameras import load_camera_library
 from onboard.config import config_from_dict
@@ -27,25 +28,6 @@ from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.fake import FakeVehicle
 
 
-def fake_vehicle(clock: Any, **options: Any) -> FakeVehicle:
-    """The scripted vehicle on the ground, camera triggering on, no home reported yet."""
-    vehicle = FakeVehicle(
-        clock,
-        **{
-            "position": (0.0, 0.0, 0.0),
-            "armed": False,
-            "in_air": False,
-            "params": {"TRIG_MODE": 1},
-            **options,
-        },
-    )
-    # Until FakeVehicle carries the protocol's home and health itself (helper simveh):
-    for name in ("home_lla", "health"):
-        if not hasattr(vehicle, name):
-            setattr(vehicle, name, None)
-    return vehicle
-
-
 async def _in_process_planner(job: PlanningJob, time_limit_s: float) -> dict[str, Any]:
     return await asyncio.to_thread(run_planning_job, job)
 
@@ -56,7 +38,7 @@ def _daemon(
     config = config_from_dict(
         {"vehicle": {"takeoff_altitude_m": 5.0}, "record": {"directory": str(tmp_path)}, **sections}
     )
-    vehicle = fake_vehicle(MonotonicClock())
+    vehicle = ground_vehicle(MonotonicClock(), telemetry_period_s=0.02)
     bus = CollectingBus()
     recorders: list[MemoryRecorder] = []
 

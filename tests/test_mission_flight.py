@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from mission_fakes import Rig, VirtualClock, request, rest_to_rest_plan, rig
+from mission_fakes import Rig, VirtualClock, ground_vehicle, request, rest_to_rest_plan, rig
 
 from onboard.comms.messages import Command
 from onboard.mission.planner import PlanningJob
@@ -24,17 +24,6 @@ from onboard.vehicle.fake import FakeVehicle
 from onboard.vehicle.protocol import CommandRefused, FlightMode
 
 S = MissionState
-
-
-def _ground_vehicle(cls: type[FakeVehicle], clock: VirtualClock) -> FakeVehicle:
-    return cls(
-        clock,
-        position=(0.0, 0.0, 0.0),
-        armed=False,
-        in_air=False,
-        params={"TRIG_MODE": 1},
-        telemetry_period_s=0.05,
-    )
 
 
 async def _tracking(r: Rig) -> None:
@@ -167,7 +156,7 @@ class _SlowTakeoff(FakeVehicle):
 
 async def test_abort_during_takeoff_gives_up_the_climb_holds_and_lands(tmp_path: Path) -> None:
     clock = VirtualClock()
-    r = rig(tmp_path, clock=clock, vehicle_fake=_ground_vehicle(_SlowTakeoff, clock))
+    r = rig(tmp_path, clock=clock, vehicle_fake=ground_vehicle(clock, _SlowTakeoff))
     assert (await r.daemon.on_survey(request(end_action="land"))).accepted
     await r.until_state(S.TAKEOFF)
     assert (await r.daemon.on_command(Command(command="abort"))).ok
@@ -194,7 +183,7 @@ class _RtlRefused(FakeVehicle):
 
 async def test_a_failed_end_action_falls_back_to_hold(tmp_path: Path) -> None:
     clock = VirtualClock()
-    r = rig(tmp_path, clock=clock, vehicle_fake=_ground_vehicle(_RtlRefused, clock))
+    r = rig(tmp_path, clock=clock, vehicle_fake=ground_vehicle(clock, _RtlRefused))
     assert (await r.daemon.on_survey(request(end_action="rtl"))).accepted
     await r.finished()
     message = "end action rtl failed: rtl refused: DENIED (no home position)"

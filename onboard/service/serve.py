@@ -12,7 +12,7 @@ import asyncio
 import gc
 import logging
 import signal
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
 
 from onboard.config import Config
@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from onboard.comms.server import ZenohBus
     from onboard.mission.daemon import Daemon
     from onboard.record.live import LiveView
-    from onboard.record.writer import McapRecorder
+    from onboard.record.writer import McapRecorder, RecordingError
     from onboard.vehicle.link import MavsdkVehicle
 
 log = logging.getLogger("onboard.daemon")
@@ -119,6 +119,31 @@ def _vehicle(config: Config) -> MavsdkVehicle:
     )
 
 
+def mcap_recorder_factory(
+    config: Config,
+    loop: asyncio.AbstractEventLoop,
+    on_error: Callable[[RecordingError], None] | None = None,
+) -> Callable[[str, Mapping[str, Mapping[str, str]]], McapRecorder]:
+    """One MCAP file per mission in ``record.directory``, with the mission's metadata; its
+    write failures go to ``on_error`` (the daemon's, which says so and may abort)."""
+    from onboard.record.writer import McapRecorder, mission_metadata
+
+    def recorder(mission_id: str, metadata: Mapping[str, Mapping[str, str]]) -> McapRecorder:
+        records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id)
+        records.update({name: dict(values) for name, values in metadata.items()})
+        return McapRecorder(
+            config.record.directory,
+            mission_id,
+            records,
+            flush_interval_s=config.record.flush_interval_s,
+            chunk_size=config.record.chunk_size,
+            on_error=on_error,
+            loop=loop,
+        )
+
+    return recorder
+
+
 def _daemon(
     config: Config,
     vehicle: MavsdkVehicle,
@@ -129,23 +154,14 @@ def _daemon(
     """The mission daemon on the real parts; its recordings report their failures to it."""
     from onboard.cameras import load_camera_library
     from onboard.mission.daemon import Daemon
-    from onboard.record.writer import McapRecorder, mission_metadata
 
     holder: list[Daemon] = []
 
-    def recorder(mission_id: str, metadata: Mapping[str, Mapping[str, str]]) -> McapRecorder:
-        records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id, extra=None)
-        records.update({name: dict(values) for name, values in metadata.items()})
-        return McapRecorder(
-            config.record.directory,
-            mission_id,
-            records,
-            flush_interval_s=config.record.flush_interval_s,
-            chunk_size=config.record.chunk_size,
-            on_error=lambda error: holder[0]._recording_failed(error) if holder else None,
-            loop=loop,
-        )
+    def failed(error: RecordingError) -> None:
+        if holder:
+            holder[0]._recording_failed(error)
 
+    recorder = mcap_recorder_factory(config, loop, on_error=failed)
     daemon = Daemon(
         config,
         vehicle=vehicle,
