@@ -281,3 +281,41 @@ async def test_preflight_refuses_a_path_beyond_the_geofence(tmp_path: Path) -> N
         r.daemon.last_error
     )
     assert r.states[-2:] == ["REJECTED", "IDLE"] and not r.vehicle.armed
+
+
+async def test_shutdown_mid_survey_ends_in_the_shutdown_action(tmp_path: Path) -> None:
+    r = rig(tmp_path, mission={"shutdown_action": "hold"})
+    assert (await r.daemon.on_survey(request(end_action="land"))).accepted
+    await _tracking(r)
+    await r.daemon.shutdown()
+    task = r.daemon._mission_task
+    assert task is not None and task.done() and task.exception() is None
+    assert r.daemon.last_error == "daemon stopping (SIGTERM)"
+    assert r.states[-3:] == ["SURVEY", "ABORTING", "IDLE"]
+    assert r.vehicle.hold_commands and r.vehicle.mode is FlightMode.HOLD and r.vehicle.in_air
+    assert r.daemon.mission is not None and r.daemon.mission.recorder is None  # closed
+
+
+async def test_telemetry_pumps_feed_the_recording_and_the_ground_with_the_home(
+    tmp_path: Path,
+) -> None:
+    r = rig(tmp_path)
+    r.vehicle.home_lla = (47.397742, 8.545594, 488.0)
+    assert (await r.daemon.on_survey(request())).accepted
+    pumps = asyncio.get_running_loop().create_task(r.daemon.pump_telemetry())
+    await r.finished()
+    pumps.cancel()
+    await asyncio.wait({pumps})
+    assert r.bus.telemetry and all(t.latitude_deg is not None for t in r.bus.telemetry)
+    assert r.bus.telemetry[-1].flight_mode == "HOLD"
+    topics = {topic for topic, _m, _t in r.recorders[0].messages}
+    assert {
+        "/telemetry/position_velocity_ned",
+        "/pose",
+        "/location",
+        "/telemetry/attitude",
+        "/telemetry/flight_mode",
+    } <= topics
+    # the request was resolved about the autopilot's home, so the one record carries it
+    (viewpoints,) = r.recorders[0].topic("/survey/viewpoints")
+    assert viewpoints.home_lat_deg == 47.397742  # type: ignore[attr-defined]

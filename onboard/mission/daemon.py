@@ -11,7 +11,6 @@ failed mission.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 from collections.abc import Mapping
 from typing import Literal
@@ -317,8 +316,10 @@ class Daemon:
             await self.flight.fly(mission)
         except asyncio.CancelledError:
             # Shutdown (SIGTERM) mid-mission: bring the vehicle to a safe state first.
-            with contextlib.suppress(Exception):
+            try:
                 await asyncio.shield(self.flight.safe_end(mission, "daemon stopping"))
+            except Exception:
+                log.exception("mission %s: the safe end at shutdown failed", mission.mission_id)
             raise
         except Exception as error:  # nothing escapes: a failed mission ends safely
             log.exception("mission %s failed", mission.mission_id)
@@ -356,8 +357,7 @@ class Daemon:
         assert self.mission is not None
         self.mission.end_action = self.config.mission.shutdown_action
         self.abort("daemon stopping (SIGTERM)")
-        with contextlib.suppress(asyncio.TimeoutError):
-            await asyncio.wait_for(asyncio.shield(task), timeout=SHUTDOWN_GRACE_S)
+        await asyncio.wait({task}, timeout=SHUTDOWN_GRACE_S)  # the task's own end, not ours
         if not task.done():
             task.cancel()
             # the mission's own end (HOLD first) runs inside the cancelled task; wait for it
