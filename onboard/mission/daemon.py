@@ -107,7 +107,6 @@ class Daemon:
     def streamer(self, streamer: SetpointStreamer | None) -> None:
         self._streamer = streamer
 
-    @property
     def home_lla(self) -> Vector3 | None:
         """The origin of PX4's local frame (its home), once the autopilot has reported it."""
         return self.vehicle.home_lla
@@ -252,7 +251,7 @@ class Daemon:
         """The request and what it resolves to, or the refusal naming the field."""
         try:
             request = request_decoder.decode_request(payload, self.config.zenoh.max_request_bytes)
-            return request, task_for_request(request, self.config, self.cameras, self.home_lla)
+            return request, task_for_request(request, self.config, self.cameras, self.home_lla())
         except request_decoder.RequestError as error:
             self.event("warning", f"survey request refused: {error}")
             return SurveyReply.refused(error.code, error.message, error.field)
@@ -299,7 +298,7 @@ class Daemon:
             return None
 
     def viewpoints_record(self, mission: Mission) -> msgspec.Struct:
-        home = mission.task.home if mission.task.home is not None else self.home_lla
+        home = mission.task.home if mission.task.home is not None else self.home_lla()
         return viewpoints_record(mission.mission_id, mission.task, home)
 
     def abort(self, reason: str) -> None:

@@ -214,7 +214,7 @@ class FlightSequence:
             return False
         if self._aborted(mission):
             return False
-        if mission.task.home is None and d.home_lla is not None:
+        if mission.task.home is None and d.home_lla() is not None:
             # The request came before the autopilot's home did: say now where the NED
             # viewpoints are on the map (the analysis and the geotags read the last record).
             d.record(d.viewpoints_record(mission))
