@@ -17,6 +17,8 @@ from typing import Any, Literal
 
 import msgspec
 
+from onboard.decoding import field_problem, join_path
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10 on the Jetson
@@ -58,7 +60,9 @@ def _is_loopback_host(host: str | None) -> bool:
         return False
 
 
-_MAVSDK_NETWORK_URL = re.compile(r"^(?:udpin|udpout|udp|tcpin|tcpout|tcp)://(?P<host>\[[^\]]*\]|[^:/]*)")
+_MAVSDK_NETWORK_URL = re.compile(
+    r"^(?:udpin|udpout|udp|tcpin|tcpout|tcp)://(?P<host>\[[^\]]*\]|[^:/]*)"
+)
 
 
 def mavlink_url_is_local(url: str) -> bool:
@@ -228,8 +232,11 @@ class Vehicle(_Section):
             "offboard_preroll_s",
             "must be > 1 s (PX4 refuses OFFBOARD without a second of setpoints)",
         )
-        _require(self.telemetry_timeout_s <= 1.0, "telemetry_timeout_s",
-                 "must be <= 1 s (PX4 fails safe after 1 s without setpoints)")
+        _require(
+            self.telemetry_timeout_s <= 1.0,
+            "telemetry_timeout_s",
+            "must be <= 1 s (PX4 fails safe after 1 s without setpoints)",
+        )
 
 
 class Camera(_Section):
@@ -294,8 +301,11 @@ class Record(_Section):
             "flush_interval_s",
             "must be in (0, 1] s (a power cut may lose at most a second)",
         )
-        _require(4096 <= self.chunk_size <= 64 * 1024 * 1024, "chunk_size",
-                 "must be in [4096, 67108864] bytes")
+        _require(
+            4096 <= self.chunk_size <= 64 * 1024 * 1024,
+            "chunk_size",
+            "must be in [4096, 67108864] bytes",
+        )
 
 
 class Zenoh(_Section):
@@ -347,10 +357,16 @@ class Zenoh(_Section):
             "'*' (every authenticated user) must be the only entry",
         )
         if self.access_control:
-            _require(bool(self.dictionary_file), "dictionary_file",
-                     "must name the file of authorised users when access_control is on")
-            _require(bool(self.operators), "operators",
-                     "must name at least one user when access_control is on (nobody could fly)")
+            _require(
+                bool(self.dictionary_file),
+                "dictionary_file",
+                "must name the file of authorised users when access_control is on",
+            )
+            _require(
+                bool(self.operators),
+                "operators",
+                "must name at least one user when access_control is on (nobody could fly)",
+            )
         else:
             # Anyone who can reach an open session can fly the drone: only on loopback, or
             # when someone wrote down that they meant it.
@@ -404,23 +420,15 @@ class Config(_Section):
         )
 
 
-_AT = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
-
-
 def _format_error(error: msgspec.ValidationError) -> str:
     """Turn msgspec's ``message - at `$.a.b``` into ``a.b.key: message``."""
-    match = _AT.match(str(error))
-    assert match is not None
-    message, path = match.group("msg"), (match.group("path") or "").lstrip(".")
-    unknown = re.match(r"Object contains unknown field `(?P<key>[^`]+)`", message)
-    if unknown:
-        key = ".".join(p for p in (path, unknown.group("key")) if p)
-        return f"{key}: unknown key"
-    inner = re.match(r"^(?P<key>[A-Za-z_][A-Za-z0-9_]*): (?P<rest>.*)$", message, re.S)
+    problem = field_problem(error)
+    if problem.kind == "unknown_field":
+        return f"{problem.field}: unknown key"
+    inner = re.match(r"^(?P<key>[A-Za-z_][A-Za-z0-9_]*): (?P<rest>.*)$", problem.message, re.S)
     if inner:  # raised by a section's __post_init__, which names its own key
-        key = ".".join(p for p in (path, inner.group("key")) if p)
-        return f"{key}: {inner.group('rest')}"
-    return f"{path or '(top level)'}: {message}"
+        return f"{join_path(problem.at, inner.group('key'))}: {inner.group('rest')}"
+    return f"{problem.at or '(top level)'}: {problem.message}"
 
 
 def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:

@@ -38,7 +38,6 @@ from onboard.comms.messages import (
     PlanPredictionRecord,
     PlanRecord,
     PositionVelocityNedRecord,
-    RequestError,
     SetpointRecord,
     StateTransition,
     Status,
@@ -48,11 +47,11 @@ from onboard.comms.messages import (
     TriggerRecord,
     ViewpointRecord,
     ViewpointsRecord,
-    decode_request,
     new_mission_id,
 )
 from onboard.comms.server import Bus
 from onboard.config import Config, G
+from onboard.mission.request import RequestError, decode_request, task_for_request
 from onboard.notify import SystemdNotifier
 from onboard.planning.planfile import trajectory_from_plan_json
 from onboard.planning.smoothing import smooth
@@ -64,7 +63,7 @@ from onboard.supervise import supervise
 from onboard.survey.camera import Camera
 from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.survey.geo import ned_to_geodetic
-from onboard.tasking import SurveyTask, task_for_request
+from onboard.tasking import SurveyTask
 from onboard.vehicle.camera import (
     CameraTrigger,
     TriggerEvent,

@@ -33,15 +33,14 @@ from daemon_harness import SMALL_SURVEY
 
 from onboard.cameras import load_camera_library
 from onboard.comms.client import GroundClient, NoReply
-from onboard.comms.messages import CommandReply, RequestError, SurveyReply, decode_request
+from onboard.comms.messages import CommandReply, SurveyReply
 from onboard.comms.server import ZenohBus
 from onboard.comms.zenoh_config import ground_config, make_config
 from onboard.config import Config, config_from_dict
 from onboard.daemon import Daemon, MissionState
+from onboard.mission.request import RequestError, admit_request
 from onboard.planning_job import PlanningJob, run_planning_job
 from onboard.record.writer import MemoryRecorder
-from onboard.survey.errors import GeofenceError, SurveyError
-from onboard.tasking import task_for_request
 from onboard.testing.ports import free_port
 from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.fake import FakeVehicle
@@ -665,13 +664,41 @@ def check_refusal(error: Any, case: Bad) -> None:
     assert case.says.lower() in error.message.lower(), error.message
 
 
+def _json_object(payload: bytes) -> bool:
+    try:
+        return isinstance(json.loads(payload), dict)
+    except ValueError:
+        return False
+
+
+def _grid_refusal(payload: bytes, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    """``onboard grid`` on the payload: exit 2 and the one line it printed."""
+    from onboard.cli import main
+
+    path = tmp_path / "request.json"
+    path.write_bytes(payload)
+    capsys.readouterr()
+    assert main(["grid", str(path), "--home", ",".join(map(str, HOME))]) == 2
+    return capsys.readouterr().err.strip()
+
+
 @pytest.mark.parametrize("case", SURVEY_CASES, ids=lambda case: case.id)
-async def test_bad_survey_request(rig: Rig, case: Bad) -> None:
+async def test_bad_survey_request(
+    rig: Rig, case: Bad, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The daemon's refusal, and the ground agrees: ``onboard grid`` on the same payload
+    exits 2 with the daemon's field and message (vertex caps, coordinate ranges, sizes).
+    A payload that is not a JSON object is refused by grid's file reader (intake) in its
+    own words before any decoding, so only JSON objects are compared."""
     payload = million_vertices() if case.payload == b"<million_vertices>" else case.payload
     reply = await rig.submit(payload)
     assert reply.accepted is False and reply.mission_id is None, reply
     check_refusal(reply.error, case)
     rig.assert_unchanged()
+    if case.payload == b"<million_vertices>" or _json_object(payload):
+        assert reply.error is not None
+        expected = f"{reply.error.field or 'request'}: {reply.error.message}"
+        assert _grid_refusal(payload, tmp_path, capsys) == expected
     await rig.assert_still_serving()
 
 
@@ -737,19 +764,16 @@ async def test_a_million_vertices_with_the_size_cap_at_its_maximum(
         await stop_rig(rig)
 
 
-def test_every_geofence_refusal_is_a_geofence_error() -> None:
-    """The survey room types its geofence refusals, so the daemon need not read messages."""
+def test_the_one_decoder_gives_every_refusal_the_daemon_sends() -> None:
+    """``mission.request.admit_request`` alone (no bus, no daemon) refuses each case with the
+    code, field and message the daemon replies: ``onboard grid`` runs the same function.
+    The survey room's geofence refusals come out as ``geofence``, without reading messages."""
     config = make_daemon_config(Path("/nonexistent"))
     for case in SURVEY_CASES:
-        try:
-            request = decode_request(case.payload, config.zenoh.max_request_bytes)
-            task_for_request(request, config, CAMERAS, HOME)
-        except RequestError:
-            assert case.code != "geofence", case.id
-        except SurveyError as error:
-            assert isinstance(error, GeofenceError) == (case.code == "geofence"), case.id
-        else:
-            assert case.payload == b"<million_vertices>", f"{case.id} was accepted"
+        payload = million_vertices() if case.payload == b"<million_vertices>" else case.payload
+        with pytest.raises(RequestError) as caught:
+            admit_request(payload, config, CAMERAS, HOME)
+        check_refusal(caught.value, case)
 
 
 async def test_user_text_cannot_turn_a_refusal_into_a_geofence_one(rig: Rig) -> None:

@@ -20,11 +20,11 @@ from onboard.comms.messages import (
     Status,
     SurveyReply,
     Telemetry,
-    decode_request,
 )
 from onboard.comms.server import ZenohBus
 from onboard.comms.zenoh_config import make_config
 from onboard.config import Config
+from onboard.mission.request import decode_request
 from onboard.testing.ports import free_port
 
 VEHICLE = "testdrone"

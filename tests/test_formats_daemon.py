@@ -18,7 +18,7 @@ from daemon_harness import running_daemon
 
 from onboard.cameras import load_camera_library
 from onboard.config import load_config
-from onboard.tasking import decode_request, task_for_request
+from onboard.mission.request import decode_request, task_for_request
 
 pytestmark = pytest.mark.slow
 

@@ -3,7 +3,7 @@
 A survey request goes ``decode_request`` -> ``task_for_request`` in the daemon's
 ``on_survey``; a PROBLEM.json goes ``problem_from_json`` -> ``make_problem`` in
 ``onboard plan``. Whatever bytes arrive, the only way out is an accepted result or the one
-clean error type of that path (``RequestError``/``SurveyError``, ``ProblemError``) with a
+clean error type of that path (``RequestError``, ``ProblemError``) with a
 field and a message the reply can carry: any other exception would become an ``internal``
 reply on Zenoh or a traceback on the CLI. Warnings are errors here, so a numpy or shapely
 overflow on hostile numbers counts as a failure too.
@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+from collections.abc import Callable
 from typing import Any
 
 import msgspec
@@ -28,12 +29,11 @@ from hypothesis import strategies as st
 from onboard.cameras import load_camera_library
 from onboard.comms.messages import (
     ERROR_CODES,
-    RequestError,
     SurveyReply,
     SurveyRequest,
-    decode_request,
 )
 from onboard.config import Config, load_config
+from onboard.mission.request import RequestError, admit_request, decode_request, task_for_request
 from onboard.planning.planfile import PROBLEM_FIELDS, problem_from_json
 from onboard.planning.problem import (
     MERGE_TOLERANCE_M,
@@ -41,9 +41,7 @@ from onboard.planning.problem import (
     ProblemError,
     make_problem,
 )
-from onboard.survey.errors import SurveyError
-from onboard.tasking import SurveyTask, task_for_request
-from onboard.tasking import decode_request as decode_for_grid
+from onboard.tasking import SurveyTask
 
 pytestmark = [pytest.mark.filterwarnings("error"), pytest.mark.timeout(120)]
 
@@ -316,12 +314,6 @@ def survey(payload: bytes, home: tuple[float, float, float] | None) -> SurveyTas
         assert json.loads(reply)["accepted"] is False
         _event(f"RequestError {error.code}")
         return None
-    except SurveyError as error:
-        assert isinstance(error.field, str) and error.field
-        assert isinstance(error.message, str) and error.message
-        msgspec.json.encode(SurveyReply.refused("invalid", error.message, error.field))
-        _event(f"SurveyError {error.field.split('[')[0]}")
-        return None
     # Accepted: the task must be something the planner can take as it is.
     _event("accepted")
     viewpoints = task.grid.viewpoints
@@ -404,16 +396,26 @@ def test_request_shaped_values_through_the_geometry(value: dict[str, Any], home:
     survey(to_json(value), home)
 
 
-def survey_for_grid(payload: bytes, home: tuple[float, float, float] | None) -> None:
-    """``onboard grid``'s path: tasking's own decoder (no ``validate_request``) straight
-    into ``task_for_request``, so the geometry must hold on its own; SurveyError only."""
+def _outcome(admit: Callable[[], object]) -> tuple[str, str | None, str] | None:
     try:
-        task_for_request(decode_for_grid(payload), CONFIG, CAMERAS, home)
-    except SurveyError as error:
-        assert isinstance(error.field, str) and error.field and error.message
-        _event(f"SurveyError {error.field.split('[')[0]}")
-    else:
-        _event("accepted")
+        admit()
+    except RequestError as error:
+        return error.code, error.field, error.message
+    return None
+
+
+def survey_for_grid(payload: bytes, home: tuple[float, float, float] | None) -> None:
+    """``onboard grid`` runs ``admit_request``; the daemon decodes, then resolves the task.
+    Whatever the bytes, the two must agree: the same refusal (code, field, message) or both
+    accept."""
+    ground = _outcome(lambda: admit_request(payload, CONFIG, CAMERAS, home))
+    air = _outcome(
+        lambda: task_for_request(
+            decode_request(payload, CONFIG.zenoh.max_request_bytes), CONFIG, CAMERAS, home
+        )
+    )
+    assert ground == air
+    _event("accepted" if ground is None else f"RequestError {ground[0]}")
 
 
 @settings(max_examples=300)

@@ -75,6 +75,49 @@ def test_bad_request_exits_2_with_one_line(
     assert not plot.exists()
 
 
+_TRIANGLE = [[47.0, 8.0], [47.001, 8.0], [47.001, 8.001]]
+
+
+@pytest.mark.parametrize(
+    ("body", "line"),
+    [
+        (  # the daemon's vertex cap: the ground used to grid this (slowly) and say yes
+            {"area_ned": [[i % 97, (i * 7) % 89] for i in range(10_001)], "altitude_m": 30},
+            "area_ned: 10001 vertices; at most 10000 accepted",
+        ),
+        (
+            {
+                "area_ned": [[0, 0], [50, 0], [50, 50]],
+                "altitude_m": 30,
+                "holes_ned": [[[1, 1], [2, 1], [2, 2]]] * 3334,
+            },
+            "holes_ned: 3334 holes, 10002 vertices in all; at most 10000 accepted",
+        ),
+        (  # the daemon's coordinate ranges, in its words and with its field path
+            {"area": [[91.0, 8.0], *_TRIANGLE], "altitude_m": 30},
+            "area[0][0]: latitude must be in [-90, 90] deg",
+        ),
+        (
+            {"area": [*_TRIANGLE, [47.0, 181.0]], "altitude_m": 30},
+            "area[3][1]: longitude must be in [-180, 180] deg",
+        ),
+        (
+            {"area": _TRIANGLE, "home": [47.0, -200.0, 400.0], "altitude_m": 30},
+            "home[1]: longitude must be in [-180, 180] deg",
+        ),
+    ],
+)
+def test_grid_refuses_what_the_daemon_refuses(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], body: dict[str, object], line: str
+) -> None:
+    """``onboard grid`` runs the daemon's decoder (``mission.request``): its caps and ranges,
+    with the reason the daemon replies (tests/test_bad_input.py compares the two live)."""
+    request = tmp_path / "request.json"
+    request.write_text(json.dumps(body))
+    assert main(["grid", str(request)]) == 2
+    assert capsys.readouterr().err.strip() == line
+
+
 def test_missing_file_and_bad_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["grid", str(tmp_path / "absent.json")]) == 2
     assert capsys.readouterr().err.startswith("request: cannot read")

@@ -12,17 +12,20 @@ from hypothesis import strategies as st
 
 from onboard.comms.messages import (
     ERROR_CODES,
-    MAX_POLYGON_VERTICES,
     Command,
     CommandReply,
     ErrorInfo,
-    RequestError,
     Status,
     SurveyReply,
     SurveyRequest,
+    new_mission_id,
+)
+from onboard.mission.request import (
+    MAX_POLYGON_VERTICES,
+    RequestError,
+    check_request,
     decode_command,
     decode_request,
-    new_mission_id,
 )
 from onboard.record.channels import struct_schema
 
@@ -114,9 +117,7 @@ def test_vertex_cap() -> None:
 def test_nan_given_from_python_is_refused() -> None:
     request = SurveyRequest(area_ned=[(0.0, 0.0), (1.0, float("nan")), (2.0, 2.0)], altitude_m=3.0)
     with pytest.raises(RequestError) as info:
-        from onboard.comms.messages import validate_request
-
-        validate_request(request)
+        check_request(request)
     assert (info.value.code, info.value.field) == ("invalid", "area_ned[1][1]")
 
 

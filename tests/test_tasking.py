@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import msgspec
 import numpy as np
@@ -12,8 +13,10 @@ import pytest
 from onboard.cameras import load_camera_library
 from onboard.comms.messages import CameraSpec, RequestLimits, SurveyRequest
 from onboard.config import Config, config_from_dict
-from onboard.survey.errors import SurveyError
-from onboard.tasking import decode_request, grid_for_request, resolve_camera, task_for_request
+from onboard.mission.request import RequestError, decode_request, task_for_request
+from onboard.survey.camera import Camera
+from onboard.survey.coverage import SurveyGrid
+from onboard.tasking import resolve_camera
 
 CAMERAS = load_camera_library()
 CONFIG = Config()
@@ -27,14 +30,23 @@ def _request(**kwargs: object) -> SurveyRequest:
     return SurveyRequest(**fields)  # type: ignore[arg-type]
 
 
+def grid_for_request(
+    request: SurveyRequest,
+    config: Config,
+    cameras: Mapping[str, Camera],
+    home_lla: tuple[float, float, float] | None = None,
+) -> SurveyGrid:
+    return task_for_request(request, config, cameras, home_lla).grid
+
+
 def _refused(
     request: SurveyRequest,
     field: str,
     match: str | None = None,
     config: Config = CONFIG,
     home: tuple[float, float, float] | None = None,
-) -> SurveyError:
-    with pytest.raises(SurveyError, match=match) as caught:
+) -> RequestError:
+    with pytest.raises(RequestError, match=match) as caught:
         task_for_request(request, config, CAMERAS, home)
     assert caught.value.field == field, caught.value
     return caught.value
@@ -110,7 +122,8 @@ def test_camera_spec_in_request() -> None:
     assert "must be > 0" in err.message
     _refused(
         _request(camera=CameraSpec(image_width_px=640, image_height_px=512, hfov_deg=45.0)),
-        "camera.vfov_deg",
+        "camera",
+        "or hfov_deg and vfov_deg",
     )
 
 
@@ -141,7 +154,7 @@ def test_unknown_camera_refused() -> None:
         ({"limits": RequestLimits(v_max=0.0)}, "limits.v_max"),
         ({"area_ned": [(0.0, 0.0), (10.0, 0.0)]}, "area_ned"),
         ({"area_ned": [(0.0, 0.0), (10.0, 10.0), (10.0, 0.0), (0.0, 10.0)]}, "area_ned"),
-        ({"area_ned": None}, "area_ned"),
+        ({"area_ned": None}, "area"),
         ({"area": [(47.0, 8.0), (47.1, 8.0), (47.1, 8.1)]}, "area"),
         ({"holes": [[(47.0, 8.0), (47.1, 8.0), (47.1, 8.1)]]}, "holes"),
     ],
@@ -223,17 +236,17 @@ def test_vehicle_home_wins_for_wgs84_area() -> None:
 
 
 def test_decode_request_names_the_field() -> None:
-    with pytest.raises(SurveyError) as caught:
+    with pytest.raises(RequestError) as caught:
         decode_request(b'{"area_ned": [[0,0],[1,0],[1,1]], "gsd_m": "fine"}')
-    assert caught.value.field == "gsd_m"
-    with pytest.raises(SurveyError) as caught:
+    assert (caught.value.code, caught.value.field) == ("malformed", "gsd_m")
+    with pytest.raises(RequestError) as caught:
         decode_request(b'{"area_ned": [[0,0],[1,0],[1,1]], "gsd": 0.02}')
     assert caught.value.field == "gsd" and "unknown field" in caught.value.message
-    with pytest.raises(SurveyError) as caught:
+    with pytest.raises(RequestError) as caught:
         decode_request(b'{"camera": {"hfov_deg": 80, "vfov_deg": 60}}')
-    assert caught.value.field == "camera"
-    with pytest.raises(SurveyError) as caught:
+    assert caught.value.field == "camera.image_width_px"
+    with pytest.raises(RequestError) as caught:
         decode_request(b'{"area_ned": [[0,0],[1,0]')
-    assert caught.value.field == "request"
+    assert caught.value.field is None and "not JSON" in caught.value.message
     request = decode_request(msgspec.json.encode(_request()))
     assert request.gsd_m == 0.02

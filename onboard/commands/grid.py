@@ -13,10 +13,20 @@ import argparse
 import json
 import os
 import sys
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from onboard.survey.errors import SurveyError
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.patches import Polygon as PolygonPatch
+
+    from onboard.comms.messages import SurveyRequest
+    from onboard.config import Config
+    from onboard.intake import LoadedRequest
+    from onboard.survey.camera import Camera
+    from onboard.survey.coverage import SurveyGrid
+    from onboard.tasking import SurveyTask
 
 EXIT_BAD_INPUT = 2
 
@@ -58,10 +68,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _parse_home(text: str) -> tuple[float, float, float]:
+    from onboard.mission.request import RequestError
+
     try:
         lat, lon, alt = (float(v) for v in text.split(","))
     except ValueError:
-        raise SurveyError("home", f"--home must be LAT,LON,ALT, got {text!r}") from None
+        raise RequestError("invalid", "home", f"--home must be LAT,LON,ALT, got {text!r}") from None
     return lat, lon, alt
 
 
@@ -71,7 +83,7 @@ def _fraction_text(seconds: float | None) -> str:
     return f"1/{1.0 / seconds:.0f} s" if seconds < 1.0 else f"{seconds:g} s"
 
 
-def _summary(task: Any) -> dict[str, Any]:
+def _summary(task: SurveyTask) -> dict[str, Any]:
     grid, camera, limits = task.grid, task.camera, task.limits
     return {
         "camera": camera.name,
@@ -114,7 +126,7 @@ def _quiet_print(text: str) -> None:
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - no traceback at interpreter exit
 
 
-def _table(task: Any, name: str | None) -> str:
+def _table(task: SurveyTask, name: str | None) -> str:
     grid, camera, limits = task.grid, task.camera, task.limits
     v_blur = (
         (
@@ -151,54 +163,64 @@ def _table(task: Any, name: str | None) -> str:
     return "\n".join(lines)
 
 
-def plot_grid(grid: Any, path: Path, title: str) -> None:
-    """Map view (east right, north up): area, every footprint, the flying order."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _patch(ring: Iterable[Sequence[float]], **style: Any) -> PolygonPatch:
+    """A (north, east) ring as a map patch (east right, north up)."""
     from matplotlib.patches import Polygon as PolygonPatch
 
-    fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
-    shell = list(grid.area.exterior.coords)
+    return PolygonPatch([(p[1], p[0]) for p in ring], closed=True, **style)
+
+
+def _draw_area(ax: Axes, grid: SurveyGrid) -> None:
+    green = "#2c7a1f"
+    shell = grid.area.exterior.coords
     ax.add_patch(
-        PolygonPatch(
-            [(e, n) for n, e in shell],
-            closed=True,
-            facecolor="#cde8c6",
-            edgecolor="#2c7a1f",
-            linewidth=2.0,
-            label="survey area",
-            zorder=1,
-        )
+        _patch(shell, facecolor="#cde8c6", edgecolor=green, linewidth=2.0, label="survey area")
     )
     for k, hole in enumerate(grid.area.interiors):
+        label = "hole" if k == 0 else None
         ax.add_patch(
-            PolygonPatch(
-                [(e, n) for n, e in hole.coords],
-                closed=True,
+            _patch(
+                hole.coords,
                 facecolor="white",
-                edgecolor="#2c7a1f",
+                edgecolor=green,
                 linewidth=1.5,
                 hatch="//",
-                label="hole" if k == 0 else None,
+                label=label,
                 zorder=2,
             )
         )
     alpha = 0.6 if grid.n_viewpoints <= 60 else 0.25  # many footprints: keep the area visible
     for k, footprint in enumerate(grid.footprint_polygons()):
+        label = "image footprint" if k == 0 else None
         ax.add_patch(
-            PolygonPatch(
-                [(e, n) for n, e in footprint.exterior.coords],
-                closed=True,
+            _patch(
+                footprint.exterior.coords,
                 fill=False,
                 edgecolor="#3b6fb6",
                 alpha=alpha,
                 linewidth=0.6,
-                label="image footprint" if k == 0 else None,
+                label=label,
                 zorder=3,
             )
         )
+
+
+def _mark(ax: Axes, east: float, north: float, marker: str, color: str, label: str) -> None:
+    ax.plot(
+        east,
+        north,
+        marker=marker,
+        markersize=10,
+        markerfacecolor="none",
+        markeredgecolor=color,
+        markeredgewidth=2,
+        linestyle="none",
+        label=label,
+        zorder=6,
+    )
+
+
+def _draw_order(ax: Axes, grid: SurveyGrid) -> None:
     vp = grid.viewpoints
     ax.plot(vp[:, 1], vp[:, 0], "-", color="#d95f02", linewidth=1.2, label="flying order", zorder=4)
     ax.scatter(
@@ -210,33 +232,23 @@ def plot_grid(grid: Any, path: Path, title: str) -> None:
         zorder=5,
         label="viewpoints (colour: order)",
     )
-    ax.plot(
-        vp[0, 1],
-        vp[0, 0],
-        marker="o",
-        markersize=10,
-        markerfacecolor="none",
-        markeredgecolor="green",
-        markeredgewidth=2,
-        linestyle="none",
-        label="first",
-        zorder=6,
-    )
-    ax.plot(
-        vp[-1, 1],
-        vp[-1, 0],
-        marker="s",
-        markersize=10,
-        markerfacecolor="none",
-        markeredgecolor="red",
-        markeredgewidth=2,
-        linestyle="none",
-        label="last",
-        zorder=6,
-    )
+    _mark(ax, vp[0, 1], vp[0, 0], "o", "green", "first")
+    _mark(ax, vp[-1, 1], vp[-1, 0], "s", "red", "last")
     ax.plot(
         0.0, 0.0, marker="^", markersize=10, color="black", linestyle="none", label="home", zorder=6
     )
+
+
+def plot_grid(grid: SurveyGrid, path: Path, title: str) -> None:
+    """Map view (east right, north up): area, every footprint, the flying order."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
+    _draw_area(ax, grid)
+    _draw_order(ax, grid)
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal")
@@ -249,7 +261,9 @@ def plot_grid(grid: Any, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def _load(args: argparse.Namespace, data: bytes, cameras: Any) -> Any:
+def _load(
+    args: argparse.Namespace, data: bytes, cameras: Mapping[str, Camera]
+) -> LoadedRequest | None:
     """The file as a request (intake), or None after printing why not (exit 2)."""
     from onboard.cameras import load_camera_aliases
     from onboard.config import ConfigError
@@ -274,7 +288,7 @@ def _load(args: argparse.Namespace, data: bytes, cameras: Any) -> Any:
         return None
 
 
-def _preview_home(loaded: Any) -> tuple[tuple[float, float, float] | None, str | None]:
+def _preview_home(loaded: LoadedRequest) -> tuple[tuple[float, float, float] | None, str | None]:
     """Where a previewed WGS-84 area file is drawn about when no home was given: QGC's
     planned home, else the area's first vertex (the drone itself uses its real home)."""
     if loaded.is_request_json or loaded.area.request.get("home") is not None:
@@ -288,17 +302,79 @@ def _preview_home(loaded: Any) -> tuple[tuple[float, float, float] | None, str |
     )
 
 
+def _read(args: argparse.Namespace) -> bytes | None:
+    try:
+        return sys.stdin.buffer.read() if str(args.request) == "-" else args.request.read_bytes()
+    except OSError as error:
+        print(f"request: cannot read {args.request}: {error.strerror}", file=sys.stderr)
+        return None
+
+
+def _admit(
+    args: argparse.Namespace, loaded: LoadedRequest, config: Config, cameras: Mapping[str, Camera]
+) -> tuple[SurveyRequest, SurveyTask] | None:
+    """The daemon's own decoder on what would be sent, or None after printing why not."""
+    from onboard.mission.request import RequestError, admit_request
+
+    try:
+        home = _parse_home(args.home) if args.home is not None else None
+        if home is None:
+            home, note = _preview_home(loaded)
+            if note is not None:
+                loaded.area.took.append(note)
+        return admit_request(loaded.payload, config, cameras, home)
+    except RequestError as error:
+        where = "" if loaded.is_request_json else f"{args.request}: "
+        print(f"{where}{error.field or 'request'}: {error.message}", file=sys.stderr)
+        return None
+
+
+def _report(
+    args: argparse.Namespace, loaded: LoadedRequest, task: SurveyTask, name: str | None
+) -> None:
+    from onboard.intake import report_lines
+
+    from_file = not loaded.is_request_json or bool(loaded.area.took)
+    if args.json:
+        summary = _summary(task)
+        if from_file:
+            summary["source"] = {
+                "file": str(args.request),
+                "format": loaded.area.format,
+                "took": loaded.area.took,
+                "ignored": loaded.area.ignored,
+            }
+        _quiet_print(json.dumps(summary, indent=2))
+        return
+    if from_file:
+        _quiet_print("\n".join([*report_lines(loaded.area, str(args.request)), ""]))
+    _quiet_print(_table(task, name))
+
+
+def _plot(args: argparse.Namespace, grid: SurveyGrid, name: str | None) -> int:
+    lanes = f"{grid.n_lanes} lane{'s' if grid.n_lanes != 1 else ''}"
+    title = (
+        f"{name or args.request.name}: {grid.n_viewpoints} viewpoints, {lanes}\n"
+        f"GSD {grid.gsd_m * 100:.2f} cm/px at {grid.altitude_m:.1f} m, overlap "
+        f"{grid.overlap_front:.0%} front / {grid.overlap_side:.0%} side, "
+        f"sweep {grid.sweep_angle_deg:.1f} deg"
+    )
+    try:
+        plot_grid(grid, args.plot, title)
+    except OSError as error:
+        print(f"plot: cannot write {args.plot}: {error.strerror}", file=sys.stderr)
+        return 1
+    if not args.json:
+        _quiet_print(f"\nplot written to {args.plot}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from onboard.cameras import load_camera_library
     from onboard.config import ConfigError, load_config
-    from onboard.intake import report_lines
-    from onboard.tasking import decode_request, task_for_request
 
-    try:
-        stdin = str(args.request) == "-"
-        data = sys.stdin.buffer.read() if stdin else args.request.read_bytes()
-    except OSError as error:
-        print(f"request: cannot read {args.request}: {error.strerror}", file=sys.stderr)
+    data = _read(args)
+    if data is None:
         return EXIT_BAD_INPUT
     try:
         config = load_config(args.config)
@@ -307,49 +383,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"config: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     loaded = _load(args, data, cameras)
-    if loaded is None:
+    admitted = None if loaded is None else _admit(args, loaded, config, cameras)
+    if loaded is None or admitted is None:
         return EXIT_BAD_INPUT
-    try:
-        home = _parse_home(args.home) if args.home is not None else None
-        if home is None:
-            home, note = _preview_home(loaded)
-            if note is not None:
-                loaded.area.took.append(note)
-        request = decode_request(loaded.payload)
-        task = task_for_request(request, config, cameras, home)
-    except SurveyError as error:
-        where = "" if loaded.is_request_json else f"{args.request}: "
-        print(f"{where}{error.field}: {error.message}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-
-    if args.json:
-        summary = _summary(task)
-        if not loaded.is_request_json or loaded.area.took:
-            summary["source"] = {
-                "file": str(args.request),
-                "format": loaded.area.format,
-                "took": loaded.area.took,
-                "ignored": loaded.area.ignored,
-            }
-        _quiet_print(json.dumps(summary, indent=2))
-    else:
-        if not loaded.is_request_json or loaded.area.took:
-            _quiet_print("\n".join([*report_lines(loaded.area, str(args.request)), ""]))
-        _quiet_print(_table(task, request.name))
-    if args.plot is not None:
-        grid = task.grid
-        lanes = f"{grid.n_lanes} lane{'s' if grid.n_lanes != 1 else ''}"
-        title = (
-            f"{request.name or args.request.name}: {grid.n_viewpoints} viewpoints, {lanes}\n"
-            f"GSD {grid.gsd_m * 100:.2f} cm/px at {grid.altitude_m:.1f} m, overlap "
-            f"{grid.overlap_front:.0%} front / {grid.overlap_side:.0%} side, "
-            f"sweep {grid.sweep_angle_deg:.1f} deg"
-        )
-        try:
-            plot_grid(grid, args.plot, title)
-        except OSError as error:
-            print(f"plot: cannot write {args.plot}: {error.strerror}", file=sys.stderr)
-            return 1
-        if not args.json:
-            _quiet_print(f"\nplot written to {args.plot}")
-    return 0
+    request, task = admitted
+    _report(args, loaded, task, request.name)
+    return 0 if args.plot is None else _plot(args, task.grid, request.name)

@@ -2,19 +2,17 @@
 
 msgspec structs: decoding is validation, so a malformed request never reaches the mission
 logic; ``forbid_unknown_fields`` turns a typo into a refusal instead of a silent default.
+The one decoder of what a ground station sends, and its error type, is
+``onboard.mission.request``.
 """
 
 from __future__ import annotations
 
-import math
-import re
 import secrets
 import time
-from typing import Literal, TypeVar
+from typing import Literal, get_args
 
 import msgspec
-
-T = TypeVar("T")
 
 
 class _Message(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, omit_defaults=False):
@@ -93,11 +91,7 @@ ErrorCode = Literal[
     "internal",  # a bug: the handler raised; the mission state is unchanged
     "unauthorized",  # refused by access control
 ]
-ERROR_CODES: tuple[str, ...] = ErrorCode.__args__  # type: ignore[attr-defined]
-
-MAX_POLYGON_VERTICES = 10_000
-"""A survey area is a field boundary, not a point cloud: 10 000 vertices is far above any
-real boundary and keeps a hostile request from costing the planner minutes."""
+ERROR_CODES: tuple[ErrorCode, ...] = get_args(ErrorCode)
 
 
 class _Outbound(msgspec.Struct, kw_only=True, omit_defaults=False):
@@ -111,19 +105,6 @@ class ErrorInfo(_Outbound, kw_only=True):
     code: ErrorCode
     field: str | None = None
     message: str
-
-
-class RequestError(ValueError):
-    """A request (or command) the daemon refuses; carries what the reply needs."""
-
-    def __init__(self, code: ErrorCode, field: str | None, message: str) -> None:
-        super().__init__(f"{field}: {message}" if field else message)
-        self.code: ErrorCode = code
-        self.field = field
-        self.message = message
-
-    def info(self) -> ErrorInfo:
-        return ErrorInfo(code=self.code, field=self.field, message=self.message)
 
 
 class SurveyReply(_Outbound, kw_only=True, omit_defaults=True):
@@ -143,7 +124,7 @@ class SurveyReply(_Outbound, kw_only=True, omit_defaults=True):
 
 
 CommandName = Literal["start", "abort", "status", "plan"]
-COMMAND_NAMES: tuple[str, ...] = CommandName.__args__  # type: ignore[attr-defined]
+COMMAND_NAMES: tuple[CommandName, ...] = get_args(CommandName)
 
 
 class Command(_Message, kw_only=True):
@@ -394,226 +375,6 @@ class StateTransition(_Outbound, kw_only=True):
     to_state: str
     reason: str
     mission_id: str | None = None
-
-
-# ---- decoding requests ------------------------------------------------------------------
-
-_AT = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
-_UNKNOWN = re.compile(r"Object contains unknown field `(?P<key>[^`]+)`")
-_MISSING = re.compile(r"Object missing required field `(?P<key>[^`]+)`")
-
-
-def _join(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else key
-
-
-def _from_validation_error(error: msgspec.ValidationError) -> RequestError:
-    """msgspec says ``Expected `float`, got `str` - at `$.area[1][0]```; the reply wants
-    the field path on its own."""
-    match = _AT.match(str(error))
-    message = match.group("msg") if match else str(error)
-    path = (match.group("path") or "").lstrip(".") if match else ""
-    unknown = _UNKNOWN.match(message)
-    if unknown:
-        return RequestError("malformed", _join(path, unknown.group("key")), "unknown field")
-    missing = _MISSING.match(message)
-    if missing:
-        return RequestError(
-            "malformed", _join(path, missing.group("key")), "required field missing"
-        )
-    if message.startswith("Number out of range"):
-        return RequestError("invalid", path or None, "number out of range")
-    return RequestError("malformed", path or None, message)
-
-
-def _decode_json(payload: bytes | bytearray | memoryview, max_bytes: int, type_: type[T]) -> T:
-    if len(payload) > max_bytes:
-        raise RequestError(
-            "too_large", None, f"payload is {len(payload)} bytes; at most {max_bytes} accepted"
-        )
-    data = bytes(payload)
-    try:
-        data.decode("utf-8")
-    except UnicodeDecodeError as error:
-        raise RequestError("malformed", None, f"not UTF-8 (byte {error.start})") from None
-    try:
-        return msgspec.json.decode(data, type=type_)
-    except msgspec.ValidationError as error:
-        raise _from_validation_error(error) from None
-    except msgspec.DecodeError as error:
-        raise RequestError("malformed", None, f"not JSON: {error}") from None
-
-
-def _check_finite(value: object, path: str) -> None:
-    """JSON has no NaN, but an overflowing literal or a non-JSON producer can smuggle one
-    in; a NaN limit or vertex would poison every comparison downstream."""
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise RequestError("invalid", path or None, "must be a finite number")
-    elif isinstance(value, (list, tuple)):
-        for i, item in enumerate(value):
-            _check_finite(item, f"{path}[{i}]")
-    elif isinstance(value, msgspec.Struct):
-        for name in value.__struct_fields__:
-            _check_finite(getattr(value, name), _join(path, name))
-
-
-def _require(ok: bool, field: str, message: str, code: ErrorCode = "invalid") -> None:
-    if not ok:
-        raise RequestError(code, field, message)
-
-
-def _check_polygon(points: list[tuple[float, float]], field: str, *, wgs84: bool) -> None:
-    _require(
-        len(points) <= MAX_POLYGON_VERTICES,
-        field,
-        f"{len(points)} vertices; at most {MAX_POLYGON_VERTICES} accepted",
-        "too_large",
-    )
-    _require(len(points) >= 3, field, "a polygon needs at least 3 vertices")
-    if wgs84:
-        for i, (lat, lon) in enumerate(points):
-            _require(-90.0 <= lat <= 90.0, f"{field}[{i}][0]", "latitude must be in [-90, 90] deg")
-            _require(
-                -180.0 <= lon <= 180.0, f"{field}[{i}][1]", "longitude must be in [-180, 180] deg"
-            )
-
-
-def _check_camera(camera: CameraSpec, field: str) -> None:
-    _require(camera.image_width_px > 0, f"{field}.image_width_px", "must be > 0 px")
-    _require(camera.image_height_px > 0, f"{field}.image_height_px", "must be > 0 px")
-    geometry = (camera.sensor_width_mm, camera.sensor_height_mm, camera.focal_length_mm)
-    fov = (camera.hfov_deg, camera.vfov_deg)
-    has_geometry = all(v is not None for v in geometry)
-    has_fov = all(v is not None for v in fov)
-    _require(
-        has_geometry or has_fov,
-        field,
-        "give sensor_width_mm, sensor_height_mm and focal_length_mm, or hfov_deg and vfov_deg",
-    )
-    for key in ("sensor_width_mm", "sensor_height_mm", "focal_length_mm", "shutter_s"):
-        value = getattr(camera, key)
-        _require(value is None or value > 0.0, f"{field}.{key}", "must be > 0")
-    for key in ("hfov_deg", "vfov_deg"):
-        value = getattr(camera, key)
-        _require(value is None or 0.0 < value < 180.0, f"{field}.{key}", "must be in (0, 180) deg")
-
-
-def _check_sizes(request: SurveyRequest) -> None:
-    """Vertex counts first: every later check walks the vertices in Python, and a hostile
-    10^6-vertex ring must be refused in microseconds, not after a second of scanning."""
-    for key in ("area", "area_ned"):
-        points = getattr(request, key)
-        if points is not None:
-            _require(
-                len(points) <= MAX_POLYGON_VERTICES,
-                key,
-                f"{len(points)} vertices; at most {MAX_POLYGON_VERTICES} accepted",
-                "too_large",
-            )
-    for key in ("holes", "holes_ned"):
-        holes = getattr(request, key)
-        if holes is not None:
-            total = sum(len(hole) for hole in holes)
-            _require(
-                len(holes) <= MAX_POLYGON_VERTICES and total <= MAX_POLYGON_VERTICES,
-                key,
-                f"{len(holes)} holes, {total} vertices in all; at most "
-                f"{MAX_POLYGON_VERTICES} accepted",
-                "too_large",
-            )
-
-
-def validate_request(request: SurveyRequest) -> None:
-    """Field checks that need no geometry: shape, ranges, one-of choices. The survey room
-    and the daemon check what needs the map (area size, geofence)."""
-    _check_sizes(request)
-    _check_finite(request, "")
-    _require(
-        (request.area is None) != (request.area_ned is None),
-        "area",
-        "give exactly one of area (WGS-84 [[lat, lon], ...]) or area_ned ([[n, e], ...] m)",
-    )
-    if request.area is not None:
-        _check_polygon(request.area, "area", wgs84=True)
-        _require(request.holes_ned is None, "holes_ned", "holes_ned goes with area_ned; use holes")
-    if request.area_ned is not None:
-        _check_polygon(request.area_ned, "area_ned", wgs84=False)
-        _require(request.holes is None, "holes", "holes goes with area; use holes_ned")
-    for key in ("holes", "holes_ned"):
-        holes = getattr(request, key)
-        if holes is None:
-            continue
-        total = sum(len(hole) for hole in holes)
-        _require(
-            total <= MAX_POLYGON_VERTICES,
-            key,
-            f"{total} vertices in all; at most {MAX_POLYGON_VERTICES} accepted",
-            "too_large",
-        )
-        for i, hole in enumerate(holes):
-            _check_polygon(hole, f"{key}[{i}]", wgs84=key == "holes")
-    if request.home is not None:
-        lat, lon, _alt = request.home
-        _require(-90.0 <= lat <= 90.0, "home[0]", "latitude must be in [-90, 90] deg")
-        _require(-180.0 <= lon <= 180.0, "home[1]", "longitude must be in [-180, 180] deg")
-    _require(
-        (request.gsd_m is None) != (request.altitude_m is None),
-        "gsd_m",
-        "give exactly one of gsd_m (m/px) or altitude_m (m above take-off)",
-    )
-    _require(request.gsd_m is None or request.gsd_m > 0.0, "gsd_m", "must be > 0 m/px")
-    _require(request.altitude_m is None or request.altitude_m > 0.0, "altitude_m", "must be > 0 m")
-    for key in ("overlap_front", "overlap_side"):
-        value = getattr(request, key)
-        _require(value is None or 0.0 <= value <= 0.95, key, "must be in [0, 0.95]")
-    _require(
-        request.max_blur_px is None or request.max_blur_px > 0.0, "max_blur_px", "must be > 0 px"
-    )
-    _require(request.shutter_s is None or request.shutter_s > 0.0, "shutter_s", "must be > 0 s")
-    if isinstance(request.camera, str):
-        _require(bool(request.camera.strip()), "camera", "must name a camera")
-    elif isinstance(request.camera, CameraSpec):
-        _check_camera(request.camera, "camera")
-    if request.limits is not None:
-        for key in ("u_max", "v_max"):
-            value = getattr(request.limits, key)
-            _require(value is None or value > 0.0, f"limits.{key}", "must be > 0")
-    if request.name is not None:
-        _require(len(request.name) <= 200, "name", "at most 200 characters")
-
-
-def decode_request(
-    payload: bytes | bytearray | memoryview, max_bytes: int = 1_048_576
-) -> SurveyRequest:
-    """A survey query's payload as a checked SurveyRequest, or RequestError naming the field."""
-    request = _decode_json(payload, max_bytes, SurveyRequest)
-    validate_request(request)
-    return request
-
-
-MAX_MISSION_ID_CHARS = 128
-
-
-class _AnyCommand(_Message, kw_only=True):
-    command: str
-    mission_id: str | None = None
-
-
-def decode_command(payload: bytes | bytearray | memoryview, max_bytes: int = 65_536) -> Command:
-    """A command query's payload; an unknown command name gets its own code."""
-    raw = _decode_json(payload, max_bytes, _AnyCommand)
-    if raw.command not in COMMAND_NAMES:
-        raise RequestError(
-            "unknown_command",
-            "command",
-            f"unknown command {raw.command[:40]!r}; one of {', '.join(COMMAND_NAMES)}",
-        )
-    if raw.mission_id is not None and len(raw.mission_id) > MAX_MISSION_ID_CHARS:
-        # Mission ids are ~23 characters; a longer one is never current, and refusing it here
-        # keeps a hostile string out of the replies and logs that would echo it.
-        raise RequestError("invalid", "mission_id", f"at most {MAX_MISSION_ID_CHARS} characters")
-    return Command(command=raw.command, mission_id=raw.mission_id)  # type: ignore[arg-type]
 
 
 def new_mission_id(now: float | None = None) -> str:

@@ -27,12 +27,11 @@ from onboard.comms.messages import (
     CommandReply,
     ErrorCode,
     Event,
-    RequestError,
     Status,
     SurveyReply,
     Telemetry,
-    decode_command,
 )
+from onboard.mission.request import MAX_COMMAND_BYTES, RequestError, decode_command
 
 log = logging.getLogger(__name__)
 _SHUTDOWN = "the daemon is shutting down"
@@ -392,7 +391,9 @@ class ZenohBus:
         payload = query.payload
         size = len(payload) if payload is not None else 0
         limit = (
-            self._max_request_bytes if kind == "survey" else min(self._max_request_bytes, 65_536)
+            self._max_request_bytes
+            if kind == "survey"
+            else min(self._max_request_bytes, MAX_COMMAND_BYTES)
         )
         if size > limit:
             self.stats["too_large"] += 1

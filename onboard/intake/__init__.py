@@ -2,7 +2,7 @@
 
 Each reader turns a file into the SurveyRequest our API takes (``load_request``), and
 says what it took and what it ignored; the request is then checked by the same
-validator as any other (``comms.messages.validate_request``). Kept out of ``survey/``:
+decoder as any other (``mission.request.decode_request``). Kept out of ``survey/``:
 reading files is I/O.
 """
 

@@ -3,7 +3,7 @@
 The format is told by the content (a zip is a KMZ, XML is KML, JSON with
 ``fileType: "Plan"`` is a QGroundControl plan, GeoJSON types are GeoJSON, any other JSON
 object is our own SurveyRequest), so ``-`` (stdin) works as well as a file name. The
-result is checked by the same validator the daemon runs (``comms.messages``), so a file
+result is checked by the same decoder the daemon runs (``mission.request``), so a file
 that would be refused in the air is refused on the ground, naming the field.
 """
 
@@ -18,6 +18,7 @@ from onboard.intake.kml import read_kml, read_kmz
 from onboard.intake.model import AreaFile, AreaFileError
 from onboard.intake.options import Overrides, apply_overrides
 from onboard.intake.qgc import is_qgc_plan, read_qgc_plan
+from onboard.mission.request import RequestError, decode_request
 from onboard.survey.camera import Camera
 
 REQUEST_FORMAT = "SurveyRequest JSON"
@@ -79,8 +80,6 @@ def load_request(
     daemon and ``onboard grid`` decode it themselves); area files are always re-encoded
     and checked here first.
     """
-    from onboard.comms.messages import RequestError, decode_request
-
     area = read_area_file(data, cameras, aliases)
     if area.format == REQUEST_FORMAT:
         if not overrides.any() and not start:

@@ -1,0 +1,1 @@
+"""The mission room: the one place that knows the order of events."""
