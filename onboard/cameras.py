@@ -1,4 +1,4 @@
-"""The camera library, ``config/cameras.toml``: names a request can use -> cameras.
+"""The camera library, ``cameras.toml``: names a request can use -> cameras.
 
 Kept out of ``survey/`` (which does no I/O). A library error names the file, the camera
 and the key, so a typo in the library cannot fly a wrong GSD.
@@ -6,21 +6,16 @@ and the key, so a typo in the library cannot fly a wrong GSD.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from onboard.config import REPO_CONFIG_DIR, ConfigError
+from onboard.config import ConfigError, read_library
+from onboard.resources import Traversable, resource
 from onboard.survey.camera import Camera
 from onboard.survey.errors import SurveyError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10 on the Jetson
-    import tomli as tomllib
-
-DEFAULT_CAMERA_LIBRARY_PATH = REPO_CONFIG_DIR / "cameras.toml"
+DEFAULT_CAMERA_LIBRARY_PATH = resource("cameras.toml")
 
 _FLOAT_KEYS = (
     "sensor_width_mm",
@@ -60,45 +55,37 @@ def camera_from_mapping(name: str, entry: Mapping[str, Any]) -> Camera:
     )
 
 
+def _library(path: str | Path | None) -> tuple[Path | Traversable, dict[str, dict[str, Any]]]:
+    where = Path(path) if path is not None else DEFAULT_CAMERA_LIBRARY_PATH
+    return where, read_library(where, "camera library", "camera", "camera keys")
+
+
 def load_camera_library(path: str | Path | None = None) -> dict[str, Camera]:
-    """Read the camera library (default: ``config/cameras.toml`` beside the package)."""
-    path = Path(path) if path is not None else DEFAULT_CAMERA_LIBRARY_PATH
-    try:
-        with path.open("rb") as handle:
-            data = tomllib.load(handle)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such camera library") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"{path}: not valid TOML ({error})") from None
+    """Read the camera library (default: the package's ``resources/cameras.toml``)."""
+    where, tables = _library(path)
     cameras: dict[str, Camera] = {}
-    for name, entry in data.items():
-        if not isinstance(entry, dict):
-            raise ConfigError(f"{path}: {name}: must be a table [{name}] of camera keys")
+    for name, entry in tables.items():
         try:
             cameras[name] = camera_from_mapping(name, entry)
         except SurveyError as error:
             key = error.field.removeprefix("camera.")
-            where = name if key == "camera" else f"{name}.{key}"
-            raise ConfigError(f"{path}: {where}: {error.message}") from None
-    if not cameras:
-        raise ConfigError(f"{path}: defines no camera")
+            at = name if key == "camera" else f"{name}.{key}"
+            raise ConfigError(f"{where}: {at}: {error.message}") from None
     return cameras
 
 
 def load_camera_aliases(path: str | Path | None = None) -> dict[str, str]:
     """Other tools' names for library cameras (``aliases = ["Sony DSC-RX1R II 35mm"]``):
     a QGroundControl plan names its camera by QGC's canonical name, not ours."""
-    path = Path(path) if path is not None else DEFAULT_CAMERA_LIBRARY_PATH
     cameras = load_camera_library(path)
-    with path.open("rb") as handle:
-        data = tomllib.load(handle)
+    where, tables = _library(path)
     aliases: dict[str, str] = {}
-    for name, entry in data.items():
+    for name, entry in tables.items():
         names = entry.get("aliases", [])
         if not isinstance(names, list) or not all(isinstance(a, str) and a for a in names):
-            raise ConfigError(f"{path}: {name}.aliases: must be a list of names")
+            raise ConfigError(f"{where}: {name}.aliases: must be a list of names")
         for alias in names:
             if alias in cameras or aliases.get(alias, name) != name:
-                raise ConfigError(f"{path}: {name}.aliases: {alias!r} already names a camera")
+                raise ConfigError(f"{where}: {name}.aliases: {alias!r} already names a camera")
             aliases[alias] = name
     return aliases

@@ -1,9 +1,10 @@
 """Typed daemon configuration.
 
-The documented defaults live in ``config/onboard.toml``; the struct defaults below mirror
-them (a test keeps the two equal), so an installed package without the checkout's
-``config/`` still flies the documented values. A user file is merged over the defaults key by key; anything unknown, mistyped or out
-of range is refused with the full key path, so a typo can never silently fly a default.
+The documented defaults live in ``onboard/resources/onboard.toml`` (package data, read
+through importlib.resources); the struct defaults below mirror them (a test keeps the two
+equal), so the documented values fly whether or not the file is read. A user file is
+merged over the defaults key by key; anything unknown, mistyped or out of range is refused
+with the full key path, so a typo can never silently fly a default.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any, Literal
 import msgspec
 
 from onboard.decoding import field_problem, join_path
+from onboard.resources import Traversable, resource
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -26,7 +28,9 @@ else:  # pragma: no cover - Python 3.10 on the Jetson
 
 G = 9.81
 REPO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
-DEFAULT_CONFIG_PATH = REPO_CONFIG_DIR / "onboard.toml"
+"""A checkout's config/: the drone's example config, the access-control notes and the
+Foxglove layout, for people and tests. The package reads nothing from it."""
+DEFAULT_CONFIG_PATH = resource("onboard.toml")
 
 
 class ConfigError(ValueError):
@@ -193,7 +197,11 @@ class Vehicle(_Section):
     allow_remote_mavlink: bool = False
 
     def __post_init__(self) -> None:
-        _require(bool(self.profile), "profile", "must name a profile of config/vehicles.toml")
+        _require(
+            bool(self.profile),
+            "profile",
+            "must name a profile of the vehicle library (vehicles.toml)",
+        )
         _require(
             re.match(r"^(udpin|udpout|udp|tcpin|tcpout|tcp|serial)://", self.connection_url)
             is not None,
@@ -448,14 +456,29 @@ def config_from_dict(data: dict[str, Any]) -> Config:
         raise ConfigError(_format_error(error)) from None
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def read_toml(path: Path | Traversable, what: str = "config file") -> dict[str, Any]:
+    """A TOML file as a dict; a missing or malformed file is a ConfigError naming it."""
     try:
         with path.open("rb") as handle:
             return tomllib.load(handle)
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
+        raise ConfigError(f"{path}: no such {what}") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML ({error})") from None
+
+
+def read_library(
+    path: Path | Traversable, what: str, entry: str, keys: str
+) -> dict[str, dict[str, Any]]:
+    """A library file (cameras, vehicle profiles): one TOML table ``[name]`` per ``entry``."""
+    tables: dict[str, dict[str, Any]] = {}
+    for name, table in read_toml(path, what).items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path}: {name}: must be a table [{name}] of {keys}")
+        tables[name] = table
+    if not tables:
+        raise ConfigError(f"{path}: defines no {entry}")
+    return tables
 
 
 def _check_vehicle(config: Config) -> Config:
@@ -469,12 +492,12 @@ def _check_vehicle(config: Config) -> Config:
 def load_config(path: str | Path | None = None) -> Config:
     """The defaults, with the user file at ``path`` merged over them.
 
-    Also checks ``vehicle.profile`` against the vehicle library (config/vehicles.toml).
+    Also checks ``vehicle.profile`` against the vehicle library (resources/vehicles.toml).
     """
-    base = _read_toml(DEFAULT_CONFIG_PATH) if DEFAULT_CONFIG_PATH.exists() else {}
+    base = read_toml(DEFAULT_CONFIG_PATH)
     if path is None:
         return _check_vehicle(config_from_dict(base))
-    user = _read_toml(Path(path))
+    user = read_toml(Path(path))
     try:
         return _check_vehicle(config_from_dict(_merge(base, user)))
     except ConfigError as error:

@@ -1,4 +1,4 @@
-"""The vehicle profiles, ``config/vehicles.toml``: the airframe the planner plans for.
+"""The vehicle profiles, ``vehicles.toml``: the airframe the planner plans for.
 
 Kept out of ``planning/`` (which does no I/O). A profile error names the file, the profile
 and the key; selecting a profile the library does not have lists the ones it does.
@@ -7,21 +7,16 @@ and the key; selecting a profile the library does not have lists the ones it doe
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from onboard.config import REPO_CONFIG_DIR, Config, ConfigError, G
+from onboard.config import Config, ConfigError, G, read_library
+from onboard.resources import Traversable, resource
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10 on the Jetson
-    import tomli as tomllib
-
-DEFAULT_VEHICLE_LIBRARY_PATH = REPO_CONFIG_DIR / "vehicles.toml"
+DEFAULT_VEHICLE_LIBRARY_PATH = resource("vehicles.toml")
 MAX_DRAG_PER_S = 10.0  # the planner's own bound (onboard.planning.problem.MAX_DRAG_PER_S)
 
 
@@ -118,29 +113,20 @@ def profile_from_mapping(name: str, entry: Mapping[str, Any]) -> VehicleProfile:
 
 
 @lru_cache(maxsize=4)
-def _load(path: Path) -> dict[str, VehicleProfile]:
-    try:
-        with path.open("rb") as handle:
-            data = tomllib.load(handle)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such vehicle library") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"{path}: not valid TOML ({error})") from None
+def _load(path: Path | Traversable) -> dict[str, VehicleProfile]:
     profiles: dict[str, VehicleProfile] = {}
-    for name, entry in data.items():
-        if not isinstance(entry, dict):
-            raise ConfigError(f"{path}: {name}: must be a table [{name}] of profile keys")
+    for name, entry in read_library(
+        path, "vehicle library", "vehicle profile", "profile keys"
+    ).items():
         try:
             profiles[name] = profile_from_mapping(name, entry)
         except ValueError as error:
             raise ConfigError(f"{path}: {name}.{error}") from None
-    if not profiles:
-        raise ConfigError(f"{path}: defines no vehicle profile")
     return profiles
 
 
 def load_vehicle_library(path: str | Path | None = None) -> dict[str, VehicleProfile]:
-    """Read the vehicle library (default: ``config/vehicles.toml`` beside the package)."""
+    """Read the vehicle library (default: the package's ``resources/vehicles.toml``)."""
     return dict(_load(Path(path) if path is not None else DEFAULT_VEHICLE_LIBRARY_PATH))
 
 

@@ -1,4 +1,4 @@
-"""Vehicle profiles (config/vehicles.toml): what the planner plans for, refused when wrong."""
+"""Vehicle profiles (onboard/resources/vehicles.toml): what the planner plans for, refused when wrong."""
 
 from __future__ import annotations
 

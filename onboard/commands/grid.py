@@ -40,13 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="SurveyRequest JSON, QGroundControl .plan, KML/KMZ or GeoJSON file ('-': stdin)",
     )
     parser.add_argument(
-        "--config", type=Path, default=None, help="config TOML merged over config/onboard.toml"
+        "--config", type=Path, default=None, help="config TOML merged over onboard/resources/onboard.toml"
     )
     parser.add_argument(
         "--cameras",
         type=Path,
         default=None,
-        help="camera library TOML (default: config/cameras.toml)",
+        help="camera library TOML (default: onboard/resources/cameras.toml)",
     )
     parser.add_argument(
         "--home",
