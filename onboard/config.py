@@ -24,7 +24,7 @@ from onboard.resources import Traversable, resource
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10 on the Jetson
-    import tomli as tomllib
+    import tomli as tomllib  # type: ignore[import-not-found]  # only installed on 3.10
 
 G = 9.81
 REPO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
@@ -95,7 +95,7 @@ class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     pass
 
 
-class Limits(_Section):
+class Limits(_Section, frozen=True):
     u_max: float = 16.0
     v_max: float = 10.0
     v_max_up: float = 3.0
@@ -114,7 +114,7 @@ class Limits(_Section):
         _require(0.0 <= self.min_thrust_up < G, "min_thrust_up", f"must be in [0, {G})")
 
 
-class Planner(_Section):
+class Planner(_Section, frozen=True):
     switching_points: int = 3
     time_limit_s: float = 60.0
     passage_speed_target: float = 0.9
@@ -146,7 +146,7 @@ class Planner(_Section):
         _require(0.0 < self.time_limit_s <= 3600.0, "time_limit_s", "must be in (0, 3600] s")
 
 
-class Survey(_Section):
+class Survey(_Section, frozen=True):
     max_area_m2: float = 4.0e6
     overlap_front: float = 0.75
     overlap_side: float = 0.65
@@ -162,7 +162,7 @@ class Survey(_Section):
         _require(bool(self.camera), "camera", "must name a camera")
 
 
-class Geofence(_Section):
+class Geofence(_Section, frozen=True):
     max_altitude_m: float = 120.0
     min_altitude_m: float = 5.0
     max_distance_m: float = 2000.0
@@ -182,7 +182,7 @@ class Geofence(_Section):
         _require(self.max_distance_m > 0.0, "max_distance_m", "must be > 0 m")
 
 
-class Vehicle(_Section):
+class Vehicle(_Section, frozen=True):
     profile: str = "px4-sih-quadx"
     connection_url: str = "udpin://127.0.0.1:14540"
     connect_timeout_s: float = 30.0
@@ -247,7 +247,7 @@ class Vehicle(_Section):
         )
 
 
-class Camera(_Section):
+class Camera(_Section, frozen=True):
     backend: Literal["mavlink-autopilot", "mavlink-camera", "none"] = "mavlink-autopilot"
     component_id: int = 100
     latency_s: float = 0.05
@@ -276,7 +276,7 @@ class Camera(_Section):
         )
 
 
-class Battery(_Section):
+class Battery(_Section, frozen=True):
     min_percent: float = 40.0
     endurance_s: float = 1500.0
     reserve_percent: float = 25.0
@@ -290,12 +290,12 @@ class Battery(_Section):
         _require(self.endurance_s > 0.0, "endurance_s", "must be > 0 s")
 
 
-class Mission(_Section):
+class Mission(_Section, frozen=True):
     end_action: Literal["hold", "land", "rtl"] = "land"
     shutdown_action: Literal["hold", "land", "rtl"] = "hold"
 
 
-class Record(_Section):
+class Record(_Section, frozen=True):
     directory: str = "/var/lib/onboard/recordings"
     flush_interval_s: float = 0.5
     chunk_size: int = 262144
@@ -316,7 +316,7 @@ class Record(_Section):
         )
 
 
-class Zenoh(_Section):
+class Zenoh(_Section, frozen=True):
     mode: Literal["peer", "client"] = "peer"
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
@@ -389,7 +389,7 @@ class Zenoh(_Section):
             )
 
 
-class Live(_Section):
+class Live(_Section, frozen=True):
     """The Foxglove live view (``onboard.record.live``): off unless asked for."""
 
     enabled: bool = False
@@ -406,7 +406,7 @@ class Live(_Section):
         _require(1 <= self.port <= 65535, "port", "must be in [1, 65535]")
 
 
-class Config(_Section):
+class Config(_Section, frozen=True):
     vehicle_id: str = "drone1"
     limits: Limits = Limits()
     planner: Planner = Planner()
@@ -460,11 +460,12 @@ def read_toml(path: Path | Traversable, what: str = "config file") -> dict[str, 
     """A TOML file as a dict; a missing or malformed file is a ConfigError naming it."""
     try:
         with path.open("rb") as handle:
-            return tomllib.load(handle)
+            data: dict[str, Any] = tomllib.load(handle)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such {what}") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML ({error})") from None
+    return data
 
 
 def read_library(

@@ -112,7 +112,6 @@ def profile_from_mapping(name: str, entry: Mapping[str, Any]) -> VehicleProfile:
     return VehicleProfile(name=name, model=model, tracking_lag_s=lag, **values)
 
 
-@lru_cache(maxsize=4)
 def _load(path: Path | Traversable) -> dict[str, VehicleProfile]:
     profiles: dict[str, VehicleProfile] = {}
     for name, entry in read_library(
@@ -127,7 +126,17 @@ def _load(path: Path | Traversable) -> dict[str, VehicleProfile]:
 
 def load_vehicle_library(path: str | Path | None = None) -> dict[str, VehicleProfile]:
     """Read the vehicle library (default: the package's ``resources/vehicles.toml``)."""
-    return dict(_load(Path(path) if path is not None else DEFAULT_VEHICLE_LIBRARY_PATH))
+    return dict(_default_library() if path is None else _file_library(Path(path)))
+
+
+@lru_cache(maxsize=1)
+def _default_library() -> dict[str, VehicleProfile]:
+    return _load(DEFAULT_VEHICLE_LIBRARY_PATH)
+
+
+@lru_cache(maxsize=4)
+def _file_library(path: Path) -> dict[str, VehicleProfile]:
+    return _load(path)
 
 
 def vehicle_profile(

@@ -40,7 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="SurveyRequest JSON, QGroundControl .plan, KML/KMZ or GeoJSON file ('-': stdin)",
     )
     parser.add_argument(
-        "--config", type=Path, default=None, help="config TOML merged over onboard/resources/onboard.toml"
+        "--config",
+        type=Path,
+        default=None,
+        help="config TOML merged over onboard/resources/onboard.toml",
     )
     parser.add_argument(
         "--cameras",

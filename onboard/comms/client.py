@@ -117,7 +117,7 @@ class GroundClient:
         self._subscribers.clear()
         if self._owns_session:
             with contextlib.suppress(Exception):
-                self._session.close()
+                self._session.close()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
 
     # ---- queries ---------------------------------------------------------------------
 

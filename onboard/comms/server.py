@@ -161,7 +161,7 @@ class _PendingQuery:
                 log.warning("could not reply on %s", self._key, exc_info=True)
             finally:
                 with contextlib.suppress(Exception):
-                    self._query.drop()
+                    self._query.drop()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
             return True
 
 
@@ -324,10 +324,10 @@ class ZenohBus:
         for entity in (self._token, self._status_pub, self._telemetry_pub, self._events_pub):
             if entity is not None:
                 with contextlib.suppress(Exception):
-                    entity.undeclare()
+                    entity.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
         if self._owns_session and self._session is not None:
             with contextlib.suppress(Exception):
-                self._session.close()
+                self._session.close()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
 
     # ---- publishing (event loop thread; never blocks) --------------------------------
 

@@ -296,7 +296,7 @@ def make_config(
     happens to share its Wi-Fi. ``extra`` maps Zenoh config key paths to JSON values and is
     applied last (``{"access_control": {...}, "transport/auth/usrpwd": {...}}``).
     """
-    config = zenoh.Config()
+    config: zenoh.Config = zenoh.Config()
     _insert(config, "mode", mode)
     _insert(config, "connect/endpoints", list(connect))
     _insert(config, "listen/endpoints", list(listen))

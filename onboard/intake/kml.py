@@ -32,6 +32,7 @@ def _placemarks(feature: Any, path: str) -> list[tuple[str, Any]]:
 
 
 def read_kml(data: bytes, source: str = "KML") -> AreaFile:
+    from fastkml import config as fastkml_config
     from fastkml import kml
     from lxml import etree
 
@@ -49,7 +50,10 @@ def read_kml(data: bytes, source: str = "KML") -> AreaFile:
         )
     ns = f"{{{name.namespace}}}" if name.namespace else ""
     try:
-        document = kml.KML.from_string(data, ns=ns, name_spaces={"kml": ns})
+        # the root already parsed without entities or network: fastkml reads that tree
+        document = kml.KML.class_from_element(
+            ns=ns, name_spaces={**fastkml_config.NAME_SPACES, "kml": ns}, element=root, strict=True
+        )
     except Exception as error:  # fastkml raises several types for a malformed document
         raise AreaFileError(source, f"not a readable KML document ({error})") from None
     result = AreaFile(format=source, request={})

@@ -45,7 +45,9 @@ def add_override_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group(
         "survey settings (override the file, or complete a KML/GeoJSON area)"
     )
-    group.add_argument("--camera", metavar="NAME", help="camera from onboard/resources/cameras.toml")
+    group.add_argument(
+        "--camera", metavar="NAME", help="camera from onboard/resources/cameras.toml"
+    )
     group.add_argument("--gsd", metavar="CM_PER_PX", help="ground sample distance, cm/px")
     group.add_argument("--altitude", metavar="M", help="altitude above take-off, m")
     group.add_argument("--overlap-front", metavar="PERCENT", help="front overlap, %%")

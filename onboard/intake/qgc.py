@@ -74,16 +74,17 @@ def _survey_items(doc: dict[str, Any]) -> tuple[list[tuple[int, dict[str, Any]]]
 def _geometry_match(spec: Mapping[str, float], cameras: Mapping[str, Camera]) -> str | None:
     """A library camera with the plan's sensor, image size and lens (within 1 %)."""
     for name, cam in cameras.items():
-        if None in (cam.sensor_width_mm, cam.sensor_height_mm, cam.focal_length_mm):
-            continue
+        width, height, focal = cam.sensor_width_mm, cam.sensor_height_mm, cam.focal_length_mm
+        if width is None or height is None or focal is None:
+            continue  # a field-of-view camera has no sensor to match
         pairs = (
-            (spec["sensor_width_mm"], cam.sensor_width_mm),
-            (spec["sensor_height_mm"], cam.sensor_height_mm),
-            (spec["focal_length_mm"], cam.focal_length_mm),
+            (spec["sensor_width_mm"], width),
+            (spec["sensor_height_mm"], height),
+            (spec["focal_length_mm"], focal),
             (spec["image_width_px"], cam.image_width_px),
             (spec["image_height_px"], cam.image_height_px),
         )
-        if all(abs(a - b) <= 0.01 * abs(b) for a, b in pairs):  # type: ignore[operator]
+        if all(abs(a - b) <= 0.01 * abs(b) for a, b in pairs):
             return name
     return None
 

@@ -323,10 +323,10 @@ def _order(
         distance[done] = np.inf
         index, corner = np.unravel_index(int(np.argmin(distance)), distance.shape)
         done[index] = True
-        reverse_lanes, forward = corner >= 2, corner % 2 == 0
+        reverse_lanes, forward = bool(corner >= 2), bool(corner % 2 == 0)
         lanes = cells[index][::-1] if reverse_lanes else cells[index]
         for segment in lanes:
-            plan.append((segment, bool(forward)))
+            plan.append((segment, forward))
             forward = not forward
         last, last_forward = plan[-1]
         position = np.array([last.u_hi if last_forward else last.u_lo, last.w])
