@@ -334,6 +334,34 @@ async def test_ground_station_vanishing_mid_query(endpoint: str, daemon: Daemon)
         bus.close()
 
 
+def test_a_dead_event_loop_is_answered_not_serving(endpoint: str) -> None:
+    """The daemon's loop is gone but Zenoh still delivers queries: every query is answered
+    ``not_ready`` from the Zenoh thread (never a 10 s timeout), and no handler runs."""
+    daemon = Daemon()
+    loop = asyncio.new_event_loop()
+    bus = make_bus(endpoint, status_period_s=0.0)
+    bus.start(loop, daemon.on_survey, daemon.on_command)
+    loop.close()
+    try:
+        with GroundClient([endpoint], vehicle_id=VEHICLE, timeout_s=3.0) as client:
+            survey = client.submit(GOOD)
+            assert survey.error is not None and not survey.accepted
+            assert (survey.error.code, survey.error.message) == (
+                "not_ready",
+                "the daemon is not serving",
+            )
+            command = client.command("status")
+            assert command.error is not None and not command.ok
+            assert (command.error.code, command.error.message) == (
+                "not_ready",
+                "the daemon is not serving",
+            )
+    finally:
+        bus.close()
+    assert daemon.surveys == [] and daemon.commands == []
+    assert bus.stats["answered"] == 0 and bus.stats["internal"] == 0
+
+
 async def test_no_daemon_means_no_reply(client: GroundClient, endpoint: str) -> None:
     with (
         GroundClient([endpoint], vehicle_id="nobody", timeout_s=0.5) as other,

@@ -35,6 +35,7 @@ from onboard.mission.request import MAX_COMMAND_BYTES, RequestError, decode_comm
 
 log = logging.getLogger(__name__)
 _SHUTDOWN = "the daemon is shutting down"
+_NOT_SERVING = "the daemon is not serving"
 
 SurveyHandler = Callable[[bytes], Awaitable[SurveyReply]]
 CommandHandler = Callable[[Command], Awaitable[CommandReply]]
@@ -173,6 +174,105 @@ def _refusal(
     return msgspec.json.encode(CommandReply.refused(command, code, message, field))
 
 
+class _Publishers:
+    """Status, telemetry and events on one session, and the 1 Hz status heartbeat.
+
+    A put never blocks (congestion control DROP) and never raises: a dead link must not
+    take the mission with it.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        *,
+        status_period_s: float,
+        telemetry_rate_hz: float,
+        clock: Callable[[], float],
+        wall_clock: Callable[[], float],
+    ) -> None:
+        drop = zenoh.CongestionControl.DROP  # never block the caller on a slow link
+        json = zenoh.Encoding.APPLICATION_JSON
+        self._status = session.declare_publisher(
+            keys.status, encoding=json, congestion_control=drop, priority=zenoh.Priority.DATA_HIGH
+        )
+        self._telemetry = session.declare_publisher(
+            keys.telemetry, encoding=json, congestion_control=drop, express=True
+        )
+        self._events = session.declare_publisher(
+            keys.events, encoding=json, congestion_control=drop
+        )
+        self._status_period_s = status_period_s
+        self._telemetry_period_s = 1.0 / telemetry_rate_hz if telemetry_rate_hz > 0 else 0.0
+        self._clock = clock
+        self._wall_clock = wall_clock
+        self._last_status: Status | None = None
+        self._last_telemetry_at = -float("inf")
+        self._heartbeat: asyncio.TimerHandle | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._closed = False
+
+    def start_heartbeat(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        if self._status_period_s > 0:
+            self._heartbeat = loop.call_later(self._status_period_s, self._beat)
+
+    def status(self, status: Status) -> None:
+        self._last_status = status
+        self._put(self._status, status)
+
+    def telemetry(self, telemetry: Telemetry) -> None:
+        now = self._clock()
+        if now - self._last_telemetry_at < self._telemetry_period_s * 0.95:
+            return
+        self._last_telemetry_at = now
+        self._put(self._telemetry, telemetry)
+
+    def event(self, event: Event) -> None:
+        self._put(self._events, event)
+
+    def close(self) -> None:
+        self._closed = True
+        if self._heartbeat is not None:
+            self._heartbeat.cancel()
+        for publisher in (self._status, self._telemetry, self._events):
+            with contextlib.suppress(Exception):
+                publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
+
+    def _put(self, publisher: zenoh.Publisher, message: msgspec.Struct) -> None:
+        if self._closed:
+            return
+        try:
+            publisher.put(msgspec.json.encode(message))
+        except Exception:  # a dead link must not take the mission with it
+            log.warning("publish on %s failed", publisher.key_expr, exc_info=True)
+
+    def _beat(self) -> None:
+        """Republish the last status (time refreshed) so a quiet mission still shows 1 Hz."""
+        if self._closed or self._loop is None:
+            return
+        if self._last_status is not None:
+            self._put(
+                self._status, msgspec.structs.replace(self._last_status, time=self._wall_clock())
+            )
+        self._heartbeat = self._loop.call_later(self._status_period_s, self._beat)
+
+
+def _command_from(query: zenoh.Query, data: bytes) -> Command:
+    """The JSON payload, or ``?command=status`` in the selector for quick CLI use."""
+    if data.strip():
+        return decode_command(data)
+    parameters = query.parameters
+    name = parameters.get("command") if parameters is not None else None
+    if not name:
+        raise RequestError("malformed", "command", "no payload and no ?command= parameter")
+    body: dict[str, str] = {"command": name}
+    mission_id = parameters.get("mission_id")
+    if mission_id:
+        body["mission_id"] = mission_id
+    return decode_command(msgspec.json.encode(body))
+
+
 class ZenohBus:
     """``Bus`` over a real Zenoh session.
 
@@ -211,7 +311,7 @@ class ZenohBus:
         self._handler_timeout_s = handler_timeout_s
         self._max_in_flight = max_in_flight
         self._status_period_s = status_period_s
-        self._telemetry_period_s = 1.0 / telemetry_rate_hz if telemetry_rate_hz > 0 else 0.0
+        self._telemetry_rate_hz = telemetry_rate_hz
         self._clock = clock
         self._wall_clock = wall_clock
         self._limiter = QueryLimiter(max_query_rate_hz, query_burst, clock)
@@ -222,13 +322,8 @@ class ZenohBus:
         self._on_survey: SurveyHandler | None = None
         self._on_command: CommandHandler | None = None
         self._entities: list[Any] = []
-        self._status_pub: zenoh.Publisher | None = None
-        self._telemetry_pub: zenoh.Publisher | None = None
-        self._events_pub: zenoh.Publisher | None = None
+        self._publishers: _Publishers | None = None
         self._token: zenoh.LivelinessToken | None = None
-        self._last_status: Status | None = None
-        self._heartbeat: asyncio.TimerHandle | None = None
-        self._last_telemetry_at = -float("inf")
         self._closed = False
         self.stats = {"busy": 0, "too_large": 0, "timeout": 0, "internal": 0, "answered": 0}
 
@@ -272,23 +367,13 @@ class ZenohBus:
             assert self._config is not None
             self._session = zenoh.open(self._config)
         session = self._session
-        drop = zenoh.CongestionControl.DROP  # never block the caller on a slow link
-        self._status_pub = session.declare_publisher(
-            self.keys.status,
-            encoding=zenoh.Encoding.APPLICATION_JSON,
-            congestion_control=drop,
-            priority=zenoh.Priority.DATA_HIGH,
-        )
-        self._telemetry_pub = session.declare_publisher(
-            self.keys.telemetry,
-            encoding=zenoh.Encoding.APPLICATION_JSON,
-            congestion_control=drop,
-            express=True,
-        )
-        self._events_pub = session.declare_publisher(
-            self.keys.events,
-            encoding=zenoh.Encoding.APPLICATION_JSON,
-            congestion_control=drop,
+        self._publishers = _Publishers(
+            session,
+            self.keys,
+            status_period_s=self._status_period_s,
+            telemetry_rate_hz=self._telemetry_rate_hz,
+            clock=self._clock,
+            wall_clock=self._wall_clock,
         )
         self._entities = [
             session.declare_queryable(
@@ -299,8 +384,7 @@ class ZenohBus:
             ),
         ]
         self._token = session.liveliness().declare_token(self.keys.alive)
-        if self._status_period_s > 0:
-            self._heartbeat = loop.call_later(self._status_period_s, self._beat)
+        self._publishers.start_heartbeat(loop)
 
     def close(self) -> None:
         """Stop answering, finish every query still open, withdraw the liveliness token.
@@ -312,8 +396,8 @@ class ZenohBus:
                 return
             self._closed = True
             pending = list(self._pending)
-        if self._heartbeat is not None:
-            self._heartbeat.cancel()
+        if self._publishers is not None:
+            self._publishers.close()
         for entity in self._entities:
             with contextlib.suppress(Exception):
                 entity.undeclare()
@@ -321,10 +405,9 @@ class ZenohBus:
             query.finish(_refusal(query.kind, query.command, "not_ready", _SHUTDOWN))
         for task in list(self._tasks):
             task.cancel()
-        for entity in (self._token, self._status_pub, self._telemetry_pub, self._events_pub):
-            if entity is not None:
-                with contextlib.suppress(Exception):
-                    entity.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
+        if self._token is not None:
+            with contextlib.suppress(Exception):
+                self._token.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
         if self._owns_session and self._session is not None:
             with contextlib.suppress(Exception):
                 self._session.close()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
@@ -332,38 +415,17 @@ class ZenohBus:
     # ---- publishing (event loop thread; never blocks) --------------------------------
 
     def publish_status(self, status: Status) -> None:
-        self._last_status = status
-        self._put(self._status_pub, status)
+        if self._publishers is not None and not self._closed:
+            self._publishers.status(status)
 
     def publish_telemetry(self, telemetry: Telemetry) -> None:
         """Throttled to ``telemetry_rate_hz``: call it as often as telemetry arrives."""
-        now = self._clock()
-        if now - self._last_telemetry_at < self._telemetry_period_s * 0.95:
-            return
-        self._last_telemetry_at = now
-        self._put(self._telemetry_pub, telemetry)
+        if self._publishers is not None and not self._closed:
+            self._publishers.telemetry(telemetry)
 
     def publish_event(self, event: Event) -> None:
-        self._put(self._events_pub, event)
-
-    def _put(self, publisher: zenoh.Publisher | None, message: msgspec.Struct) -> None:
-        if publisher is None or self._closed:
-            return
-        try:
-            publisher.put(msgspec.json.encode(message))
-        except Exception:  # a dead link must not take the mission with it
-            log.warning("publish on %s failed", publisher.key_expr, exc_info=True)
-
-    def _beat(self) -> None:
-        """Republish the last status (time refreshed) so a quiet mission still shows 1 Hz."""
-        if self._closed or self._loop is None:
-            return
-        if self._last_status is not None:
-            self._put(
-                self._status_pub,
-                msgspec.structs.replace(self._last_status, time=self._wall_clock()),
-            )
-        self._heartbeat = self._loop.call_later(self._status_period_s, self._beat)
+        if self._publishers is not None and not self._closed:
+            self._publishers.event(event)
 
     # ---- queries ---------------------------------------------------------------------
 
@@ -378,6 +440,14 @@ class ZenohBus:
             self.stats["internal"] += 1
             pending.finish(_refusal(kind, pending.command, "internal", f"internal error: {error}"))
 
+    def _size_refusal(self, kind: _Kind, size: int) -> bytes | None:
+        limit = self._max_request_bytes
+        if kind == "command":
+            limit = min(limit, MAX_COMMAND_BYTES)
+        if size <= limit:
+            return None
+        return _refusal(kind, "", "too_large", f"payload is {size} bytes; at most {limit} accepted")
+
     def _admit(self, kind: _Kind, query: zenoh.Query, pending: _PendingQuery) -> None:
         """Size, then a command's shape (its name decides its budget), then the budgets.
 
@@ -386,29 +456,20 @@ class ZenohBus:
         (up to ``max_request_bytes``) is copied only once it is admitted.
         """
         if self._closed or self._loop is None:
-            pending.finish(_refusal(kind, "", "not_ready", "the daemon is not serving"))
+            pending.finish(_refusal(kind, "", "not_ready", _NOT_SERVING))
             return
         payload = query.payload
-        size = len(payload) if payload is not None else 0
-        limit = (
-            self._max_request_bytes
-            if kind == "survey"
-            else min(self._max_request_bytes, MAX_COMMAND_BYTES)
-        )
-        if size > limit:
+        too_large = self._size_refusal(kind, len(payload) if payload is not None else 0)
+        if too_large is not None:
             self.stats["too_large"] += 1
-            pending.finish(
-                _refusal(
-                    kind, "", "too_large", f"payload is {size} bytes; at most {limit} accepted"
-                )
-            )
+            pending.finish(too_large)
             return
         data = b""
         command: Command | None = None
         if kind == "command":
             data = payload.to_bytes() if payload is not None else b""
             try:
-                command = self._command_from(query, data)
+                command = _command_from(query, data)
             except RequestError as error:
                 pending.finish(_refusal(kind, "", error.code, error.message, error.field))
                 return
@@ -441,22 +502,7 @@ class ZenohBus:
             if not isinstance(error, RuntimeError):
                 raise  # _on_query answers ``internal``
             # the loop is closed
-            pending.finish(_refusal(kind, "", "not_ready", "the daemon is not serving"))
-
-    @staticmethod
-    def _command_from(query: zenoh.Query, data: bytes) -> Command:
-        """The JSON payload, or ``?command=status`` in the selector for quick CLI use."""
-        if data.strip():
-            return decode_command(data)
-        parameters = query.parameters
-        name = parameters.get("command") if parameters is not None else None
-        if not name:
-            raise RequestError("malformed", "command", "no payload and no ?command= parameter")
-        body: dict[str, str] = {"command": name}
-        mission_id = parameters.get("mission_id")
-        if mission_id:
-            body["mission_id"] = mission_id
-        return decode_command(msgspec.json.encode(body))
+            pending.finish(_refusal(kind, "", "not_ready", _NOT_SERVING))
 
     def _dispatch(
         self, kind: _Kind, pending: _PendingQuery, data: bytes, command: Command | None
