@@ -166,6 +166,16 @@ class Credentials:
 # ---- access control -----------------------------------------------------------------------
 
 
+def _allow(rule_id: str, messages: list[str], flow: str, key_exprs: list[str]) -> dict[str, Any]:
+    return {
+        "id": rule_id,
+        "messages": messages,
+        "flows": [flow],
+        "permission": "allow",
+        "key_exprs": key_exprs,
+    }
+
+
 def acl_rules(
     vehicle_id: str, operators: Sequence[str], observers: Sequence[str]
 ) -> dict[str, Any]:
@@ -183,55 +193,20 @@ def acl_rules(
     control = [keys.survey, keys.command]
     streams = [keys.status, keys.telemetry, keys.events]
     rules = [
-        {
-            "id": "query survey and command",
-            "messages": ["query"],
-            "flows": ["ingress"],
-            "permission": "allow",
-            "key_exprs": control,
-        },
-        {
-            "id": "reply on survey and command",
-            "messages": ["reply"],
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": control,
-        },
-        {
-            "id": "announce survey and command",
-            "messages": ["declare_queryable"],
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": control,
-        },
-        {
-            "id": "subscribe to status, telemetry, events",
-            "messages": ["declare_subscriber"],
-            "flows": ["ingress"],
-            "permission": "allow",
-            "key_exprs": streams,
-        },
-        {
-            "id": "publish status, telemetry, events",
-            "messages": ["put"],
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": streams,
-        },
-        {
-            "id": "announce liveliness",
-            "messages": ["liveliness_token"],
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": [keys.alive],
-        },
-        {
-            "id": "ask for liveliness",
-            "flows": ["ingress"],
-            "permission": "allow",
-            "messages": ["liveliness_query", "declare_liveliness_subscriber"],
-            "key_exprs": [ALL_ALIVE, keys.alive],
-        },
+        _allow("query survey and command", ["query"], "ingress", control),
+        _allow("reply on survey and command", ["reply"], "egress", control),
+        _allow("announce survey and command", ["declare_queryable"], "egress", control),
+        _allow(
+            "subscribe to status, telemetry, events", ["declare_subscriber"], "ingress", streams
+        ),
+        _allow("publish status, telemetry, events", ["put"], "egress", streams),
+        _allow("announce liveliness", ["liveliness_token"], "egress", [keys.alive]),
+        _allow(
+            "ask for liveliness",
+            ["liveliness_query", "declare_liveliness_subscriber"],
+            "ingress",
+            [ALL_ALIVE, keys.alive],
+        ),
     ]
     fly = [rule["id"] for rule in rules[:3]]
     watch = [rule["id"] for rule in rules[3:]]

@@ -192,33 +192,20 @@ def _altitude(
     result.took.append(f"altitude: DistanceToSurface {distance:g} m above take-off")
 
 
-def read_qgc_plan(
-    doc: dict[str, Any],
-    cameras: Mapping[str, Camera],
-    aliases: Mapping[str, str],
-) -> AreaFile:
-    """A parsed ``.plan`` -> request of its first Survey item (see the module doc)."""
-    result = AreaFile(format="QGroundControl plan", request={})
-    surveys, n_items = _survey_items(doc)
-    if not surveys:
-        raise AreaFileError(
-            "mission.items",
-            f"no usable polygon: none of the {n_items} items is a Survey "
-            '(type "ComplexItem", complexItemType "survey")',
-        )
-    index, item = surveys[0]
-    where = f"mission.items[{index}]"
-    mission = doc["mission"]
-    home = None
+def _planned_home(
+    mission: Mapping[str, Any], result: AreaFile
+) -> tuple[float, float, float] | None:
     planned = mission.get("plannedHomePosition")
     if (
         isinstance(planned, list)
         and len(planned) >= 3
         and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in planned[:3])
     ):
-        home = (float(planned[0]), float(planned[1]), float(planned[2]))
-        result.home = home
+        result.home = (float(planned[0]), float(planned[1]), float(planned[2]))
+    return result.home
 
+
+def _survey_polygon(item: Mapping[str, Any], where: str, result: AreaFile) -> None:
     polygon = item.get("polygon")
     if not isinstance(polygon, list):
         raise AreaFileError(f"{where}.polygon", "no usable polygon: the Survey item has none")
@@ -231,16 +218,15 @@ def read_qgc_plan(
     shape = Polygon(ring) if len(ring) >= 3 else Polygon()
     choose_polygon([(f"{where}.polygon", shape)], f"{where}.polygon", result)
 
-    tsci = item.get("TransectStyleComplexItem")
-    if not isinstance(tsci, dict):
-        raise AreaFileError(f"{where}.TransectStyleComplexItem", "missing (QGC 4.x writes it)")
-    calc = tsci.get("CameraCalc")
-    if not isinstance(calc, dict):
-        raise AreaFileError(f"{where}.TransectStyleComplexItem.CameraCalc", "missing")
-    calc_where = f"{where}.TransectStyleComplexItem.CameraCalc"
-    _camera(calc, calc_where, cameras, aliases, result)
-    _altitude(calc, tsci, calc_where, home, result)
 
+def _overlaps_and_angle(
+    calc: Mapping[str, Any],
+    item: Mapping[str, Any],
+    calc_where: str,
+    where: str,
+    result: AreaFile,
+) -> float | None:
+    """What QGC's CameraCalc and the item's angle say of the pattern; the angle, if any."""
     manual = calc.get("CameraName") == MANUAL_CAMERA
     for ours, theirs in (("overlap_front", "FrontalOverlap"), ("overlap_side", "SideOverlap")):
         value = _number(calc, theirs, calc_where)
@@ -265,7 +251,16 @@ def read_qgc_plan(
         result.ignored.append(
             f"MinTriggerInterval {interval:g} s: not enforced; check the camera keeps up"
         )
+    return angle
 
+
+def _ignored_transect_options(
+    tsci: Mapping[str, Any],
+    item: Mapping[str, Any],
+    where: str,
+    angle: float | None,
+    result: AreaFile,
+) -> None:
     turnaround = _number(tsci, "TurnAroundDistance", where)
     if turnaround:
         result.ignored.append(
@@ -289,18 +284,58 @@ def read_qgc_plan(
         result.ignored.append(
             "QGC's transects and mission items: the drone computes its own viewpoints"
         )
+
+
+def _ignored_plan_parts(
+    doc: Mapping[str, Any],
+    surveys: list[tuple[int, dict[str, Any]]],
+    n_items: int,
+    result: AreaFile,
+) -> None:
     others = n_items - len(surveys)
     if others:
         result.ignored.append(
             f"{others} other mission item{'s' if others != 1 else ''} (take-off, waypoints, "
             "commands): only the survey is flown"
         )
-    for index2, _ in surveys[1:]:
-        result.ignored.append(f"mission.items[{index2}]: a second survey; submit it separately")
+    for index, _ in surveys[1:]:
+        result.ignored.append(f"mission.items[{index}]: a second survey; submit it separately")
     fence = doc.get("geoFence")
     if isinstance(fence, dict) and (fence.get("polygons") or fence.get("circles")):
         result.ignored.append("geoFence: the drone uses its configured geofence")
     rally = doc.get("rallyPoints")
     if isinstance(rally, dict) and rally.get("points"):
         result.ignored.append("rallyPoints")
+
+
+def read_qgc_plan(
+    doc: dict[str, Any],
+    cameras: Mapping[str, Camera],
+    aliases: Mapping[str, str],
+) -> AreaFile:
+    """A parsed ``.plan`` -> request of its first Survey item (see the module doc)."""
+    result = AreaFile(format="QGroundControl plan", request={})
+    surveys, n_items = _survey_items(doc)
+    if not surveys:
+        raise AreaFileError(
+            "mission.items",
+            f"no usable polygon: none of the {n_items} items is a Survey "
+            '(type "ComplexItem", complexItemType "survey")',
+        )
+    index, item = surveys[0]
+    where = f"mission.items[{index}]"
+    home = _planned_home(doc["mission"], result)
+    _survey_polygon(item, where, result)
+    tsci = item.get("TransectStyleComplexItem")
+    if not isinstance(tsci, dict):
+        raise AreaFileError(f"{where}.TransectStyleComplexItem", "missing (QGC 4.x writes it)")
+    calc = tsci.get("CameraCalc")
+    if not isinstance(calc, dict):
+        raise AreaFileError(f"{where}.TransectStyleComplexItem.CameraCalc", "missing")
+    calc_where = f"{where}.TransectStyleComplexItem.CameraCalc"
+    _camera(calc, calc_where, cameras, aliases, result)
+    _altitude(calc, tsci, calc_where, home, result)
+    angle = _overlaps_and_angle(calc, item, calc_where, where, result)
+    _ignored_transect_options(tsci, item, where, angle, result)
+    _ignored_plan_parts(doc, surveys, n_items, result)
     return result
