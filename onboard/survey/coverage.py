@@ -200,6 +200,10 @@ def check_overlap(value: float, field: str) -> float:
     return float(value)
 
 
+def _check_overlaps(front: float, side: float) -> tuple[float, float]:
+    return check_overlap(front, "overlap_front"), check_overlap(side, "overlap_side")
+
+
 def normalize_sweep_angle(sweep_angle_deg: float) -> float:
     if not isinstance(sweep_angle_deg, (int, float)) or not math.isfinite(sweep_angle_deg):
         raise SurveyError("sweep_angle_deg", f"must be a finite number, got {sweep_angle_deg!r}")
@@ -339,6 +343,17 @@ class _Pattern:
     viewpoints_ne: FloatArray
     lane_index: IntArray
 
+    def viewpoints_at(self, altitude_m: float) -> FloatArray:
+        """(N, 3) NED at ``altitude_m`` above home, read-only (a grid is a value)."""
+        down = np.full(len(self.viewpoints_ne), -altitude_m)
+        viewpoints: FloatArray = np.column_stack([self.viewpoints_ne, down])
+        viewpoints.setflags(write=False)
+        return viewpoints
+
+    def read_only_lanes(self) -> IntArray:
+        self.lane_index.setflags(write=False)
+        return self.lane_index
+
 
 def _pattern(
     polygon: Polygon,
@@ -409,6 +424,15 @@ def _candidate_angles(polygon: Polygon, across: float, lane_spacing: float) -> l
     return [angle for lanes, _, angle in scored if lanes == fewest][:4]
 
 
+def _sweep_angles(
+    polygon: Polygon, sweep_angle_deg: float | None, across: float, lane_spacing: float
+) -> list[float]:
+    """The requested angle, or (None) every angle worth trying."""
+    if sweep_angle_deg is None:
+        return _candidate_angles(polygon, across, lane_spacing)
+    return [normalize_sweep_angle(sweep_angle_deg)]
+
+
 def survey_grid(
     area: Polygon,
     camera: Camera,
@@ -433,8 +457,7 @@ def survey_grid(
     """
     if not isinstance(area, Polygon) or not area.is_valid or area.area <= ZERO_AREA_M2:
         raise SurveyError(area_field, "must be a valid polygon with area (use area_polygon)")
-    overlap_front = check_overlap(overlap_front, "overlap_front")
-    overlap_side = check_overlap(overlap_side, "overlap_side")
+    overlap_front, overlap_side = _check_overlaps(overlap_front, overlap_side)
     check_blur(max_blur_px)
     shutter = camera.shutter_s if shutter_s is None else shutter_s
     check_shutter(shutter)
@@ -443,37 +466,12 @@ def survey_grid(
     across, along = (width, height) if landscape else (height, width)
     lane_spacing = across * (1.0 - overlap_side)
     trigger_spacing = along * (1.0 - overlap_front)
-
-    if sweep_angle_deg is None:
-        candidates = _candidate_angles(area, across, lane_spacing)
-    else:
-        candidates = [normalize_sweep_angle(sweep_angle_deg)]
-    best: _Pattern | None = None
-    for angle in candidates:
-        pattern = _pattern(
-            area,
-            angle,
-            across,
-            along,
-            lane_spacing,
-            trigger_spacing,
-            start_ne,
-            max_viewpoints,
-            area_field,
-        )
-        if best is None or (
-            (int(pattern.lane_index[-1]), len(pattern.lane_index))
-            < (int(best.lane_index[-1]), len(best.lane_index))
-        ):
-            best = pattern
-    assert best is not None
-
-    viewpoints = np.column_stack(
-        [best.viewpoints_ne, np.full(len(best.viewpoints_ne), -altitude_m)]
+    args = (across, along, lane_spacing, trigger_spacing, start_ne, max_viewpoints, area_field)
+    candidates = _sweep_angles(area, sweep_angle_deg, across, lane_spacing)
+    best = min(
+        (_pattern(area, angle, *args) for angle in candidates),
+        key=lambda p: (int(p.lane_index[-1]), len(p.lane_index)),
     )
-    viewpoints.setflags(write=False)
-    lane_index = best.lane_index
-    lane_index.setflags(write=False)
     yaw = best.sweep_angle_deg if landscape else (best.sweep_angle_deg + 90.0) % 360.0
     return SurveyGrid(
         altitude_m=float(altitude_m),
@@ -491,7 +489,7 @@ def survey_grid(
         v_blur=None if shutter is None else v_blur(gsd, max_blur_px, shutter),
         max_blur_px=float(max_blur_px),
         shutter_s=shutter,
-        viewpoints=viewpoints,
-        lane_index=lane_index,
+        viewpoints=best.viewpoints_at(altitude_m),
+        lane_index=best.read_only_lanes(),
         area=area,
     )
