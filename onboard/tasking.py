@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TypedDict
 
 import msgspec
 import numpy as np
@@ -22,6 +23,7 @@ from onboard.config import Config, G
 from onboard.survey.camera import Camera, check_blur, check_shutter
 from onboard.survey.coverage import (
     MAX_COORDINATE_M,
+    FloatArray,
     SurveyGrid,
     area_polygon,
     check_overlap,
@@ -171,32 +173,62 @@ def _area(request: SurveyRequest, home_lla: Home | None) -> _Area:
     return _Area(outer, holes, "area_ned", "holes_ned", frame_home)
 
 
+def _farthest(points: FloatArray) -> tuple[int, float]:
+    """The point farthest from home (horizontally) and its distance, m."""
+    distance = np.hypot(points[:, 0], points[:, 1])
+    i = int(distance.argmax())
+    return i, float(distance[i])
+
+
 def _check_reach(
     polygon: Polygon, camera: Camera, altitude: float, field: str, fence: float
 ) -> None:
     """Every vertex must be seen by some picture taken inside the geofence."""
     width, height = camera.footprint(altitude)
-    reach = fence + 0.5 * math.hypot(width, height)
     vertices = np.asarray(polygon.exterior.coords)
-    far = np.hypot(vertices[:, 0], vertices[:, 1])
-    if far.max() > reach:
-        i = int(far.argmax())
+    i, far = _farthest(vertices)
+    if far > fence + 0.5 * math.hypot(width, height):
         raise GeofenceError(
             field,
-            f"vertex at ({vertices[i, 0]:.1f}, {vertices[i, 1]:.1f}) m is {far[i]:.0f} m from "
+            f"vertex at ({vertices[i, 0]:.1f}, {vertices[i, 1]:.1f}) m is {far:.0f} m from "
             f"home: no picture within geofence.max_distance_m = {fence:g} m can see it",
         )
 
 
 def _check_viewpoints(grid: SurveyGrid, field: str, fence: float) -> None:
-    distance = np.hypot(grid.viewpoints[:, 0], grid.viewpoints[:, 1])
-    if distance.max() > fence:
-        i = int(distance.argmax())
+    i, far = _farthest(grid.viewpoints)
+    if far > fence:
+        n, e = grid.viewpoints[i, 0], grid.viewpoints[i, 1]
         raise GeofenceError(
             field,
-            f"viewpoint {i} at ({grid.viewpoints[i, 0]:.1f}, {grid.viewpoints[i, 1]:.1f}) m is "
-            f"{distance[i]:.0f} m from home, beyond geofence.max_distance_m = {fence:g} m",
+            f"viewpoint {i} at ({n:.1f}, {e:.1f}) m is {far:.0f} m from home, beyond "
+            f"geofence.max_distance_m = {fence:g} m",
         )
+
+
+class _PatternOptions(TypedDict):
+    """What of the picture pattern comes from the request or, failing that, the config."""
+
+    overlap_front: float
+    overlap_side: float
+    shutter_s: float | None
+    max_blur_px: float
+
+
+def _pattern_options(request: SurveyRequest, config: Config, camera: Camera) -> _PatternOptions:
+    survey = config.survey
+    shutter = request.shutter_s if request.shutter_s is not None else camera.shutter_s
+    check_shutter(shutter, "shutter_s")
+    max_blur = _or(request.max_blur_px, survey.max_blur_px)
+    check_blur(max_blur)
+    return _PatternOptions(
+        overlap_front=check_overlap(
+            _or(request.overlap_front, survey.overlap_front), "overlap_front"
+        ),
+        overlap_side=check_overlap(_or(request.overlap_side, survey.overlap_side), "overlap_side"),
+        shutter_s=shutter,
+        max_blur_px=max_blur,
+    )
 
 
 def _or(value: float | None, default: float) -> float:
@@ -213,14 +245,8 @@ def resolve_task(
     ``GeofenceError``) names the field otherwise. Call ``mission.request.task_for_request``,
     which checks the fields first and gives the one error type.
     """
-    survey = config.survey
     camera = resolve_camera(request.camera, config, cameras)
-    shutter = request.shutter_s if request.shutter_s is not None else camera.shutter_s
-    check_shutter(shutter, "shutter_s")
-    max_blur = _or(request.max_blur_px, survey.max_blur_px)
-    check_blur(max_blur)
-    overlap_front = check_overlap(_or(request.overlap_front, survey.overlap_front), "overlap_front")
-    overlap_side = check_overlap(_or(request.overlap_side, survey.overlap_side), "overlap_side")
+    options = _pattern_options(request, config, camera)
     sweep = (
         None if request.sweep_angle_deg is None else normalize_sweep_angle(request.sweep_angle_deg)
     )
@@ -232,7 +258,7 @@ def resolve_task(
         area.holes,
         field=area.field,
         holes_field=area.holes_field,
-        max_area_m2=survey.max_area_m2,
+        max_area_m2=config.survey.max_area_m2,
     )
     fence = config.geofence.max_distance_m
     _check_reach(polygon, camera, altitude, area.field, fence)
@@ -240,12 +266,9 @@ def resolve_task(
         polygon,
         camera,
         altitude_m=altitude,
-        overlap_front=overlap_front,
-        overlap_side=overlap_side,
         sweep_angle_deg=sweep,
-        shutter_s=shutter,
-        max_blur_px=max_blur,
         area_field=area.field,
+        **options,
     )
     _check_viewpoints(grid, area.field, fence)
     return SurveyTask(

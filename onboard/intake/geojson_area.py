@@ -8,10 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from shapely.geometry import shape
-
 from onboard.intake.model import AreaFile, AreaFileError
-from onboard.intake.polygons import choose_polygon, polygon_parts
+from onboard.intake.polygons import choose_polygon, labelled_polygons
 
 GEOJSON_TYPES = frozenset(
     {
@@ -43,8 +41,6 @@ def read_geojson(text: str, source: str = "GeoJSON") -> AreaFile:
         errors = obj.errors() if hasattr(obj, "errors") else "unknown"
         raise AreaFileError(source, f"no usable polygon: not valid GeoJSON ({errors})")
     result = AreaFile(format="GeoJSON", request={})
-    candidates = []
-    skipped: list[str] = []
     features: list[tuple[str, Any]]
     if obj["type"] == "FeatureCollection":
         features = [
@@ -54,16 +50,7 @@ def read_geojson(text: str, source: str = "GeoJSON") -> AreaFile:
         features = [(_feature_label(obj, None), obj.get("geometry"))]
     else:
         features = [(obj["type"], obj)]
-    for label, geometry in features:
-        if geometry is None:
-            skipped.append(f"{label}: no geometry")
-            continue
-        polygons, others = polygon_parts(shape(geometry))
-        for k, polygon in enumerate(polygons):
-            suffix = f" part {k + 1}" if len(polygons) > 1 else ""
-            candidates.append((f"{label}{suffix}", polygon))
-        if others:
-            skipped.append(f"{label}: {', '.join(others)} (not an area)")
+    candidates, skipped = labelled_polygons(features)
     if not candidates:
         detail = f" ({'; '.join(skipped)})" if skipped else ""
         raise AreaFileError(

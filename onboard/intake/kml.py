@@ -11,10 +11,8 @@ import io
 import zipfile
 from typing import Any
 
-from shapely.geometry import shape
-
 from onboard.intake.model import AreaFile, AreaFileError
-from onboard.intake.polygons import choose_polygon, polygon_parts
+from onboard.intake.polygons import choose_polygon, labelled_polygons
 
 MAX_KML_BYTES = 50_000_000
 """A field boundary is kilobytes; a zip bomb in a KMZ must not exhaust the ground station."""
@@ -29,6 +27,11 @@ def _placemarks(feature: Any, path: str) -> list[tuple[str, Any]]:
             found.append((label, child))
         found.extend(_placemarks(child, label))
     return found
+
+
+def _geo_interface(placemark: Any) -> dict[str, Any] | None:
+    geometry = getattr(placemark, "geometry", None)
+    return None if geometry is None else dict(geometry.__geo_interface__)
 
 
 def read_kml(data: bytes, source: str = "KML") -> AreaFile:
@@ -57,19 +60,10 @@ def read_kml(data: bytes, source: str = "KML") -> AreaFile:
     except Exception as error:  # fastkml raises several types for a malformed document
         raise AreaFileError(source, f"not a readable KML document ({error})") from None
     result = AreaFile(format=source, request={})
-    candidates = []
-    skipped: list[str] = []
-    for label, placemark in _placemarks(document, ""):
-        geometry = getattr(placemark, "geometry", None)
-        if geometry is None:
-            skipped.append(f"placemark {label!r}: no geometry")
-            continue
-        polygons, others = polygon_parts(shape(geometry.__geo_interface__))
-        for k, polygon in enumerate(polygons):
-            suffix = f" part {k + 1}" if len(polygons) > 1 else ""
-            candidates.append((f"placemark {label!r}{suffix}", polygon))
-        if others:
-            skipped.append(f"placemark {label!r}: {', '.join(others)} (not an area)")
+    candidates, skipped = labelled_polygons(
+        (f"placemark {label!r}", _geo_interface(placemark))
+        for label, placemark in _placemarks(document, "")
+    )
     if not candidates:
         detail = f" ({'; '.join(skipped)})" if skipped else ""
         raise AreaFileError(source, f"no usable polygon: no Placemark has a Polygon{detail}")

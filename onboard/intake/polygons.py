@@ -8,10 +8,10 @@ and the others are reported as ignored, never merged.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
-from shapely.geometry import GeometryCollection, MultiPolygon, Polygon
+from shapely.geometry import GeometryCollection, MultiPolygon, Polygon, shape
 from shapely.geometry.base import BaseGeometry
 from shapely.validation import explain_validity
 
@@ -32,6 +32,26 @@ def polygon_parts(geometry: BaseGeometry) -> tuple[list[Polygon], list[str]]:
         elif not geom.is_empty:
             others.append(geom.geom_type)
     return polygons, others
+
+
+def labelled_polygons(
+    geometries: Iterable[tuple[str, Mapping[str, Any] | None]],
+) -> tuple[list[tuple[str, Polygon]], list[str]]:
+    """Each labelled GeoJSON-like geometry (``__geo_interface__``) -> its polygons, labelled
+    (``part 2`` when it has several), and a line for each thing that is not an area."""
+    candidates: list[tuple[str, Polygon]] = []
+    skipped: list[str] = []
+    for label, geometry in geometries:
+        if geometry is None:
+            skipped.append(f"{label}: no geometry")
+            continue
+        polygons, others = polygon_parts(shape(geometry))
+        for k, polygon in enumerate(polygons):
+            suffix = f" part {k + 1}" if len(polygons) > 1 else ""
+            candidates.append((f"{label}{suffix}", polygon))
+        if others:
+            skipped.append(f"{label}: {', '.join(others)} (not an area)")
+    return candidates, skipped
 
 
 def _ring_latlon(coords: Iterable[Any]) -> list[list[float]]:

@@ -37,6 +37,7 @@ from shapely.geometry import MultiPoint, Polygon
 
 from onboard.survey.camera import Camera, check_blur, check_shutter, v_blur
 from onboard.survey.errors import SurveyError
+from onboard.survey.geo import pairs
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -115,12 +116,7 @@ def footprint_polygon(
 
 # -- input checks ---------------------------------------------------------------------------
 def _ring(points: Sequence[Sequence[float]], field: str) -> np.ndarray:
-    try:
-        ring = np.asarray(points, dtype=float)
-    except (TypeError, ValueError):
-        raise SurveyError(field, "must be a list of [north, east] pairs in metres") from None
-    if ring.ndim != 2 or ring.shape[1] != 2:
-        raise SurveyError(field, "must be a list of [north, east] pairs in metres")
+    ring = pairs(points, field, "must be a list of [north, east] pairs in metres")
     bad = np.flatnonzero(~np.isfinite(ring).all(axis=1))
     if bad.size:
         i = int(bad[0])

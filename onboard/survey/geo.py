@@ -64,6 +64,17 @@ def ned_to_geodetic(ned: FloatArray, home: Home) -> FloatArray:
     return np.stack(np.broadcast_arrays(lat, lon, alt), axis=-1).astype(float)
 
 
+def pairs(points: Sequence[Sequence[float]], field: str, message: str) -> FloatArray:
+    """``points`` as an (N, 2) float array, or ``SurveyError(field, message)``."""
+    try:
+        array = np.asarray(points, dtype=float)
+    except (TypeError, ValueError):
+        raise SurveyError(field, message) from None
+    if array.ndim != 2 or array.shape[1] != 2:
+        raise SurveyError(field, message)
+    return array
+
+
 def latlon_ring_to_ne(
     ring: Sequence[Sequence[float]], home: Home, field: str
 ) -> list[tuple[float, float]]:
@@ -72,12 +83,7 @@ def latlon_ring_to_ne(
     The vertices are put at the home altitude: the survey is planned over flat ground at
     take-off level, and the curvature drop (~2 m at 5 km) only shows in the ignored ``d``.
     """
-    try:
-        points = np.asarray(ring, dtype=float)
-    except (TypeError, ValueError):
-        raise SurveyError(field, "must be a list of [lat_deg, lon_deg] pairs") from None
-    if points.ndim != 2 or points.shape[1] != 2:
-        raise SurveyError(field, "must be a list of [lat_deg, lon_deg] pairs")
+    points = pairs(ring, field, "must be a list of [lat_deg, lon_deg] pairs")
     for i, (lat, lon) in enumerate(points):
         if not (math.isfinite(lat) and math.isfinite(lon)):
             raise SurveyError(field, f"vertex {i} is not finite: [{lat!r}, {lon!r}]")
