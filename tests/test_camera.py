@@ -11,8 +11,8 @@ from onboard.config import ConfigError
 from onboard.survey.camera import Camera, v_blur
 from onboard.survey.errors import SurveyError
 
-MAVIC3E = Camera.from_sensor(
-    "dji-mavic3e-wide",
+MAVIC3E = Camera(
+    name="dji-mavic3e-wide",
     sensor_width_mm=17.3,
     sensor_height_mm=13.0,
     focal_length_mm=12.29,

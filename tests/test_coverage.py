@@ -29,8 +29,8 @@ GOPRO = Camera.from_fov(
     image_height_px=3000,
     shutter_s=0.001,
 )
-MAVIC3E = Camera.from_sensor(
-    "dji-mavic3e-wide",
+MAVIC3E = Camera(
+    name="dji-mavic3e-wide",
     sensor_width_mm=17.3,
     sensor_height_mm=13.0,
     focal_length_mm=12.29,

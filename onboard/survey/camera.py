@@ -50,7 +50,7 @@ def check_blur(max_blur_px: float, field: str = "max_blur_px") -> None:
 
 @dataclass(frozen=True)
 class Camera:
-    """A nadir camera. Build with :meth:`from_sensor` or :meth:`from_fov`.
+    """A nadir camera: give the sensor fields or the field-of-view ones (:meth:`from_fov`).
 
     ``shutter_s`` is the default exposure time used for ``v_blur`` when a request gives none
     (``None``: unknown, so no blur bound can be derived). For a thermal microbolometer it is
@@ -116,30 +116,6 @@ class Camera:
             _positive(self.hfov_deg, "camera.hfov_deg", "deg", MAX_FOV_DEG)
             _positive(self.vfov_deg, "camera.vfov_deg", "deg", MAX_FOV_DEG)
         check_shutter(self.shutter_s, "camera.shutter_s")
-
-    @classmethod
-    def from_sensor(
-        cls,
-        name: str,
-        *,
-        sensor_width_mm: float,
-        sensor_height_mm: float,
-        focal_length_mm: float,
-        image_width_px: int,
-        image_height_px: int,
-        shutter_s: float | None = None,
-        model: str = "",
-    ) -> Camera:
-        return cls(
-            name=name,
-            image_width_px=image_width_px,
-            image_height_px=image_height_px,
-            sensor_width_mm=sensor_width_mm,
-            sensor_height_mm=sensor_height_mm,
-            focal_length_mm=focal_length_mm,
-            shutter_s=shutter_s,
-            model=model,
-        )
 
     @classmethod
     def from_fov(
