@@ -18,6 +18,7 @@ from pathlib import Path
 import msgspec
 import pytest
 import zenoh
+from waiting import wait_for
 
 from onboard.commands import credentials as credentials_command
 from onboard.commands.credentials import add_user, remove_user, write_credentials
@@ -43,7 +44,6 @@ from onboard.testing.ports import free_port
 
 VEHICLE = "acldrone"
 GOOD = {"area_ned": [[0, 0], [100, 0], [100, 80], [0, 80]], "altitude_m": 40.0}
-
 
 
 class Daemon:
@@ -217,8 +217,13 @@ async def _admin_space_seen(
     the prefix of the station's own (local) admin space."""
     session = zenoh.open(ground_config([site.endpoint], mode=mode, credentials=credentials))
     try:
-        await asyncio.sleep(0.5)  # a peer connects in the background
         daemon_zid = str(bus.session.zid())
+
+        def linked() -> bool:  # the session connects in the background
+            info = session.info
+            return daemon_zid in {str(z) for z in (*info.routers_zid(), *info.peers_zid())}
+
+        await wait_for(linked, 10.0, "the station's link to the drone")
         keys = [
             key
             for selector in ("@/**", f"@/{daemon_zid}/**")

@@ -260,8 +260,7 @@ async def test_busy_when_too_many_in_flight(endpoint: str, daemon: Daemon) -> No
     try:
         with GroundClient([endpoint], vehicle_id=VEHICLE) as client:
             slow = asyncio.ensure_future(client.asubmit(GOOD))
-            while not daemon.surveys:
-                await asyncio.sleep(0.01)
+            await wait_for(lambda: bool(daemon.surveys), 10.0, "the survey at its handler")
             second = await client.asubmit(GOOD)
             assert second.error is not None and second.error.code == "busy"
             release.set()
@@ -299,8 +298,7 @@ async def test_close_finishes_queries_in_flight(endpoint: str, daemon: Daemon) -
     bus.start(asyncio.get_running_loop(), daemon.on_survey, daemon.on_command)
     with GroundClient([endpoint], vehicle_id=VEHICLE, timeout_s=8.0) as client:
         pending = asyncio.ensure_future(client.asubmit(GOOD))
-        while not daemon.surveys:
-            await asyncio.sleep(0.01)
+        await wait_for(lambda: bool(daemon.surveys), 10.0, "the survey at its handler")
         started = time.monotonic()
         bus.close()
         reply = await pending
@@ -321,8 +319,7 @@ async def test_ground_station_vanishing_mid_query(endpoint: str, daemon: Daemon)
     try:
         gone = GroundClient([endpoint], vehicle_id=VEHICLE, timeout_s=1.0)
         lost = asyncio.ensure_future(gone.asubmit(GOOD))
-        while not daemon.surveys:
-            await asyncio.sleep(0.01)
+        await wait_for(lambda: bool(daemon.surveys), 10.0, "the survey at its handler")
         gone.close()
         with pytest.raises(NoReply):
             await lost
