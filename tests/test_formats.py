@@ -406,7 +406,7 @@ def test_plan_values_are_checked_by_the_request_validator(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     plan = _plan()
-    _calc(plan)["FrontalOverlap"] = 99  # 0.99 > 0.95: comms.messages.validate_request says so
+    _calc(plan)["FrontalOverlap"] = 99  # 0.99 > 0.95: mission.request.check_request says so
     line = _refused(capsys, str(_write_plan(tmp_path, plan)))
     assert "overlap_front: must be in [0, 0.95]" in line
 
