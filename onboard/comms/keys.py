@@ -6,7 +6,7 @@ Defined once so the daemon, the CLI, the README and the access-control rules agr
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 PREFIX = "onboard"
 _VEHICLE_ID = re.compile(r"[A-Za-z0-9_\-]{1,64}")
@@ -21,40 +21,26 @@ def check_vehicle_id(vehicle_id: str) -> str:
 
 @dataclass(frozen=True)
 class Keys:
-    """The keys of one vehicle; ``Keys("drone1").survey == "onboard/drone1/survey"``."""
+    """The keys of one vehicle; ``Keys("drone1").survey == "onboard/drone1/survey"``.
+
+    ``survey`` and ``command`` are the daemon's queryables, ``status``, ``telemetry`` and
+    ``events`` its publishers, ``alive`` its liveliness token; each is ``root/<its name>``.
+    """
 
     vehicle_id: str
+    root: str = field(init=False)
+    survey: str = field(init=False)
+    command: str = field(init=False)
+    status: str = field(init=False)
+    telemetry: str = field(init=False)
+    events: str = field(init=False)
+    alive: str = field(init=False)
 
     def __post_init__(self) -> None:
-        check_vehicle_id(self.vehicle_id)
-
-    @property
-    def root(self) -> str:
-        return f"{PREFIX}/{self.vehicle_id}"
-
-    @property
-    def survey(self) -> str:
-        return f"{self.root}/survey"
-
-    @property
-    def command(self) -> str:
-        return f"{self.root}/command"
-
-    @property
-    def status(self) -> str:
-        return f"{self.root}/status"
-
-    @property
-    def telemetry(self) -> str:
-        return f"{self.root}/telemetry"
-
-    @property
-    def events(self) -> str:
-        return f"{self.root}/events"
-
-    @property
-    def alive(self) -> str:
-        return f"{self.root}/alive"
+        root = f"{PREFIX}/{check_vehicle_id(self.vehicle_id)}"
+        object.__setattr__(self, "root", root)  # frozen: the keys follow from the id alone
+        for leaf in ("survey", "command", "status", "telemetry", "events", "alive"):
+            object.__setattr__(self, leaf, f"{root}/{leaf}")
 
 
 ALL_ALIVE = f"{PREFIX}/*/alive"
