@@ -72,7 +72,6 @@ def test_a_flood_of_aborts_is_bounded_too() -> None:
 # ---- through real Zenoh -----------------------------------------------------------------
 
 
-
 class Daemon:
     def __init__(self) -> None:
         self.aborted = threading.Event()
