@@ -188,7 +188,7 @@ def check_param_value(name: str, value: float) -> None:
 def encode_param_value(ptype: int, value: float) -> float:
     """The float carried in PARAM_VALUE: PX4 encodes INT32 bytewise (PARAM_ENCODE_BYTEWISE)."""
     if ptype == MAV_PARAM_TYPE_INT32:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
     return float(value)
 
 

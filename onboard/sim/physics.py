@@ -78,20 +78,18 @@ class Multicopter:
     @property
     def position(self) -> Vec3:
         """What PX4 reports and controls on: the estimate when one is modelled."""
-        if self._estimating:
-            return self.estimator.position
-        return self.body.position
+        est = self._estimate_in_use()
+        return est.position if est is not None else self.body.position
 
     @property
     def velocity(self) -> Vec3:
-        if self._estimating:
-            return self.estimator.velocity
-        return self.body.velocity
+        est = self._estimate_in_use()
+        return est.velocity if est is not None else self.body.velocity
 
-    @property
-    def _estimating(self) -> bool:
+    def _estimate_in_use(self) -> GnssInsEstimator | None:
+        """The estimator when the controllers fly on its estimate (in the air, once ready)."""
         est = self.estimator
-        return est is not None and est.ready and not self.body.on_ground
+        return est if est is not None and est.ready and not self.body.on_ground else None
 
     @property
     def true_position(self) -> Vec3:
@@ -167,10 +165,11 @@ class Multicopter:
         thr = self.position_control.update(
             sp.position, sp.velocity, sp.acceleration, self.position, self.velocity, dt
         )
-        if self._estimating:
+        est = self._estimate_in_use()
+        if est is not None:
             # The attitude loop closes on the estimated attitude: the true thrust is off
             # the commanded one by the estimate's tilt error.
-            tn, te = self.estimator.tilt_error  # type: ignore[union-attr]
+            tn, te = est.tilt_error
             thr = (thr[0] - tn * abs(thr[2]), thr[1] - te * abs(thr[2]), thr[2])
         qd, collective = attitude_setpoint(thr, yaw_sp)
         rate_sp = attitude_control(b.q, qd, self.params)
