@@ -42,9 +42,9 @@ from onboard.planning_job import PlanningJob, run_planning_job
 from onboard.record.writer import MemoryRecorder
 from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.tasking import task_for_request
+from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.testing.ports import free_port
 from onboard.vehicle.clock import MonotonicClock
-from onboard.vehicle.fake import FakeVehicle
 from onboard.worker import WorkerError
 
 pytestmark = pytest.mark.timeout(120)
@@ -586,7 +586,7 @@ async def start_rig(
     drone: zenoh.Session, client: GroundClient, config: Config, plans: dict[str, Any]
 ) -> Rig:
     vehicle = FakeVehicle(MonotonicClock(), position=(0.0, 0.0, 0.0), armed=False, in_air=False)
-    vehicle.home_lla = HOME  # type: ignore[attr-defined]  # as MavsdkVehicle reports it
+    vehicle.home_lla = HOME  # as MavsdkVehicle reports it
     recorders: list[MemoryRecorder] = []
 
     def recorder_factory(mission_id: str, metadata: Any) -> MemoryRecorder:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import pytest
 
+from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.vehicle.camera import (
     MAV_CMD_DO_DIGICAM_CONTROL,
     MAV_CMD_IMAGE_START_CAPTURE,
@@ -24,7 +25,6 @@ from onboard.vehicle.camera import (
     planned_viewpoints,
 )
 from onboard.vehicle.clock import ManualClock
-from onboard.vehicle.fake import FakeVehicle
 from onboard.vehicle.protocol import FlightMode, TelemetrySnapshot, Vector3
 from onboard.vehicle.streamer import SetpointStreamer, StopReason
 

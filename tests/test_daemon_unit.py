@@ -22,8 +22,8 @@ from onboard.daemon import Daemon, MissionState
 from onboard.planning.smoothing import PolynomialTrajectory
 from onboard.planning_job import PlanningJob, run_planning_job
 from onboard.record.writer import MemoryRecorder
+from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.vehicle.clock import MonotonicClock
-from onboard.vehicle.fake import FakeVehicle
 
 
 class CollectingBus:
@@ -167,12 +167,12 @@ async def test_a_home_that_arrives_after_the_request_is_recorded_before_arming(
     viewpoints are recorded again, with that home, once preflight has it (make demo lost
     its geotags to this race)."""
     daemon, vehicle, _ = _daemon(tmp_path)
-    assert getattr(vehicle, "home_lla", None) is None
+    vehicle.home_lla = None  # the autopilot's HOME_POSITION has not arrived yet
     assert (await daemon.on_survey(request_json().encode())).accepted
     mission = daemon.mission
     assert mission is not None and mission.task.home is None
     home = (47.397742, 8.545594, 488.0)
-    vehicle.home_lla = home  # type: ignore[attr-defined]  # the fake has no home of its own
+    vehicle.home_lla = home
     while daemon.state not in (MissionState.ARMING, MissionState.TAKEOFF, MissionState.SURVEY):
         assert daemon.state != MissionState.IDLE, daemon.last_error
         await asyncio.sleep(0.01)

@@ -474,8 +474,8 @@ def _fake_daemon(tmp_path: Path, live: Any) -> tuple[Any, _Bus, list[Any]]:
     from onboard.config import config_from_dict
     from onboard.daemon import Daemon
     from onboard.record.writer import MemoryRecorder
+    from onboard.testing.fake_vehicle import FakeVehicle
     from onboard.vehicle.clock import MonotonicClock
-    from onboard.vehicle.fake import FakeVehicle
 
     recorders: list[MemoryRecorder] = []
 

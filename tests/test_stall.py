@@ -18,8 +18,8 @@ from test_daemon_unit import _daemon, _run_to_end
 from test_streamer import PERIOD, LineTrajectory, _setup
 
 from onboard.daemon import MissionState
+from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.vehicle.clock import MonotonicClock
-from onboard.vehicle.fake import FakeVehicle
 from onboard.vehicle.protocol import FlightMode
 from onboard.vehicle.streamer import (
     DeadlineGrid,

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.vehicle.clock import ManualClock
-from onboard.vehicle.fake import FakeVehicle
 from onboard.vehicle.protocol import FlightMode, TelemetrySnapshot
 from onboard.vehicle.streamer import (
     DeadlineGrid,

@@ -269,6 +269,15 @@ class Vehicle(Protocol):
     @property
     def telemetry(self) -> TelemetrySnapshot: ...
 
+    @property
+    def home_lla(self) -> tuple[float, float, float] | None:
+        """Home (the origin of PX4's local NED frame): latitude, longitude (deg), altitude
+        AMSL (m); ``None`` until the autopilot's HOME_POSITION has arrived."""
+
+    @property
+    def health(self) -> Health | None:
+        """The autopilot's latest health report; ``None`` before the first."""
+
     async def connect(self) -> None: ...
 
     async def wait_healthy(self) -> Health: ...

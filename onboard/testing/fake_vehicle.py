@@ -4,6 +4,9 @@ the camera triggers and the daemon's state machine.
 It is not a simulator: it tracks setpoints perfectly, changes mode when told, and models a
 link that can go down (setpoints lost, commands time out, telemetry goes silent). Time is
 the injected clock's, so a test with ``ManualClock`` is deterministic.
+
+It has a home from the start (PX4 SITL's default), as a connected autopilot does once
+healthy; ``home_lla=None`` scripts the autopilot whose HOME_POSITION has not arrived.
 """
 
 from __future__ import annotations
@@ -30,6 +33,10 @@ from onboard.vehicle.protocol import (
 )
 
 
+#: PX4 SITL's default home (latitude, longitude in degrees, altitude AMSL in metres).
+SITL_HOME: tuple[float, float, float] = (47.3977429, 8.5455903, 489.3)
+
+
 @dataclass(frozen=True)
 class SentSetpoint:
     time_s: float
@@ -53,8 +60,10 @@ class FakeVehicle:
         command_timeout_s: float = 1.0,
         params: dict[str, int] | None = None,
         track_setpoints: bool = True,
+        home_lla: tuple[float, float, float] | None = SITL_HOME,
     ) -> None:
         self.clock = clock
+        self.home_lla = home_lla
         self.position = position
         self.velocity: Vector3 = (0.0, 0.0, 0.0)
         self.yaw_deg = 0.0
@@ -121,6 +130,12 @@ class FakeVehicle:
             last_telemetry_s=last,
         )
 
+    @property
+    def health(self) -> Health:
+        """Position estimates always good; home OK once ``home_lla`` is set."""
+        home = self.home_lla is not None
+        return Health(True, True, home_position_ok=home, armable=True)
+
     async def _command(self, what: str) -> None:
         if not self.link_up:
             await self.clock.sleep_until(self.clock.monotonic() + self.command_timeout_s)
@@ -132,7 +147,7 @@ class FakeVehicle:
 
     async def wait_healthy(self) -> Health:
         await self._command("health")
-        return Health(True, True, True, True)
+        return self.health
 
     async def arm(self) -> None:
         await self._command("arm")
