@@ -36,6 +36,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from onboard.vehicle.checks import require_positive
 from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.protocol import (
     PILOT_MODES,
@@ -293,6 +294,50 @@ def _sample(trajectory: Trajectory, t: float) -> tuple[Vector3, Vector3, Vector3
     )
 
 
+Stop = tuple[StopReason, str]
+
+
+def start_refusal(
+    snap: TelemetrySnapshot, now: float, p0: Vector3, rules: StopRules, max_offset_m: float
+) -> str | None:
+    """Why streaming must not start from ``snap`` (None: it may): stale telemetry, a
+    vehicle on the ground or disarmed, a pilot's mode, or a trajectory starting too far."""
+    last = snap.last_telemetry_s
+    if not math.isfinite(last) or now - last > rules.telemetry_timeout_s:
+        return "no fresh telemetry: will not start streaming blind"
+    if not snap.armed or not snap.in_air:
+        return "the vehicle must be armed and in the air (take off first)"
+    if snap.flight_mode in PILOT_MODES or snap.flight_mode == FlightMode.OFFBOARD:
+        return (
+            f"vehicle is in {snap.flight_mode.value}: not taking it from the pilot "
+            "(expected HOLD after take-off)"
+        )
+    position = snap.position_ned
+    offset = math.dist(p0, position) if all(math.isfinite(c) for c in position) else math.inf
+    if offset > max_offset_m:
+        return (
+            f"trajectory starts {offset:.2f} m from the vehicle "
+            f"(limit {max_offset_m:g} m): plan from the measured hover point"
+        )
+    return None
+
+
+@dataclass
+class _Run:
+    """One flight's loop state: the grid, the deadline index, the OFFBOARD watch."""
+
+    trajectory: Trajectory
+    duration: float
+    yaw_deg: float
+    watch: OffboardWatch
+    grid: DeadlineGrid
+    preroll_ticks: int
+    last_tick_s: float
+    k: int = 0
+    t_traj: float = 0.0
+    start_task: asyncio.Task[None] | None = None
+
+
 # --------------------------------------------------------------------------------------
 # The streamer.
 # --------------------------------------------------------------------------------------
@@ -321,12 +366,8 @@ class SetpointStreamer:
             raise ValueError(f"rate_hz: must be in (2, 200] Hz (PX4 needs > 2 Hz), got {rate_hz}")
         if not (math.isfinite(preroll_s) and preroll_s > 1.0):
             raise ValueError(f"preroll_s: must be > 1 s (PX4 needs a second), got {preroll_s}")
-        if not (math.isfinite(hold_timeout_s) and hold_timeout_s > 0.0):
-            raise ValueError(f"hold_timeout_s: must be > 0 s, got {hold_timeout_s}")
-        if not (math.isfinite(hold_retry_s) and hold_retry_s > 0.0):
-            raise ValueError(f"hold_retry_s: must be > 0 s, got {hold_retry_s}")
-        if not (math.isfinite(max_start_offset_m) and max_start_offset_m > 0.0):
-            raise ValueError(f"max_start_offset_m: must be > 0 m, got {max_start_offset_m}")
+        require_positive("s", hold_timeout_s=hold_timeout_s, hold_retry_s=hold_retry_s)
+        require_positive("m", max_start_offset_m=max_start_offset_m)
         self._vehicle = vehicle
         self._clock: Clock = clock if clock is not None else MonotonicClock()
         self.period = 1.0 / rate_hz
@@ -335,6 +376,7 @@ class SetpointStreamer:
         self.hold_timeout_s = hold_timeout_s
         self.hold_retry_s = hold_retry_s
         self.hold_on_mode_left = hold_on_mode_left
+        self._hold_policy = HoldPolicy(hold_timeout_s, hold_retry_s, hold_on_mode_left)
         self.max_start_offset_m = max_start_offset_m
         self._on_setpoint = on_setpoint
         self._on_stop = on_stop
@@ -390,9 +432,39 @@ class SetpointStreamer:
     # -- the loop -----------------------------------------------------------------------
 
     async def run(self, trajectory: Trajectory, yaw_deg: float | None = None) -> StreamResult:
+        """Fly ``trajectory``: pre-roll, OFFBOARD, track, then HOLD (or hand over) on the
+        first stop rule. StreamerError, with nothing sent, if it cannot start safely."""
         if self._used:
             raise StreamerError("a streamer flies once; build a new one for a new flight")
         self._used = True
+        run = self._prepare(trajectory, yaw_deg)
+        self.state = StreamerState.PREROLL
+        try:
+            reason, detail = await self._loop(run)
+        except asyncio.CancelledError:
+            self._latch_stop(StopReason.ABORTED, "streamer task cancelled")
+            await self._settle_start(run.start_task)
+            with contextlib.suppress(VehicleError, asyncio.TimeoutError):
+                await asyncio.wait_for(self._vehicle.stop_offboard(), timeout=self.hold_retry_s * 4)
+            raise
+        except Exception as error:  # a bug or a fake misbehaving: still stop safely
+            log.exception("setpoint streamer failed")
+            reason, detail = StopReason.ERROR, f"{type(error).__name__}: {error}"
+        stopped_at = self._clock.monotonic()
+        self._latch_stop(reason, detail)
+        await self._settle_start(run.start_task)
+        hold = await hold_after_stop(self._vehicle, self._clock, reason, self._hold_policy)
+        return StreamResult(
+            reason=reason,
+            detail=detail,
+            stopped_at_s=stopped_at,
+            t_traj_at_stop=run.t_traj,
+            stats=self.stats(),
+            hold=hold,
+        )
+
+    def _prepare(self, trajectory: Trajectory, yaw_deg: float | None) -> _Run:
+        """The flight's plan, or StreamerError if starting would not be safe."""
         snap = self._vehicle.telemetry
         now = self._clock.monotonic()
         duration = float(trajectory.duration)
@@ -402,122 +474,89 @@ class SetpointStreamer:
             p0, _, _ = _sample(trajectory, 0.0)
         except ValueError as error:
             raise StreamerError(f"trajectory start: {error}") from None
-        if not math.isfinite(snap.last_telemetry_s) or (
-            now - snap.last_telemetry_s > self.rules.telemetry_timeout_s
-        ):
-            raise StreamerError("no fresh telemetry: will not start streaming blind")
-        if not snap.armed or not snap.in_air:
-            raise StreamerError("the vehicle must be armed and in the air (take off first)")
-        if snap.flight_mode in PILOT_MODES or snap.flight_mode == FlightMode.OFFBOARD:
-            raise StreamerError(
-                f"vehicle is in {snap.flight_mode.value}: not taking it from the pilot "
-                "(expected HOLD after take-off)"
-            )
-        offset = (
-            math.dist(p0, snap.position_ned)
-            if all(math.isfinite(c) for c in snap.position_ned)
-            else math.inf
-        )
-        if offset > self.max_start_offset_m:
-            raise StreamerError(
-                f"trajectory starts {offset:.2f} m from the vehicle "
-                f"(limit {self.max_start_offset_m:g} m): plan from the measured hover point"
-            )
+        refusal = start_refusal(snap, now, p0, self.rules, self.max_start_offset_m)
+        if refusal is not None:
+            raise StreamerError(refusal)
         if yaw_deg is None:
             yaw_deg = snap.yaw_deg if math.isfinite(snap.yaw_deg) else 0.0
-        yaw = float(yaw_deg)
-
-        watch = OffboardWatch(initial_mode=snap.flight_mode)
         grid = DeadlineGrid(self._clock.monotonic(), self.period)
-        preroll_ticks = math.ceil(self.preroll_s / self.period)
-        start_task: asyncio.Task[None] | None = None
-        self.state = StreamerState.PREROLL
-        k = 0
-        reason: StopReason | None = None
-        detail = ""
-        t_traj = 0.0
-        last_tick = grid.t0
-        try:
-            while True:
-                self._due_s = grid.deadline(k)
-                await self._clock.sleep_until(self._due_s)
-                now = self._clock.monotonic()
-                stall = check_stall(grid, k, now, last_tick, self.rules)
-                if stall is not None:
-                    reason, detail = stall
-                    break
-                last_tick = now
-                k, missed = grid.catch_up(k, now)
-                if missed:
-                    self._missed += missed
-                    self._longest_skip = max(self._longest_skip, missed)
-                    continue  # sleep to the next future deadline instead of sending late
-                deadline = grid.deadline(k)
-
-                if start_task is not None and start_task.done() and watch.ack_time_s is None:
-                    error = start_task.exception()
-                    if error is not None:
-                        reason, detail = StopReason.ERROR, f"offboard start failed: {error}"
-                        break
-                    watch.ack_time_s = now
-                    self.tracking_origin_s = deadline
-                    self.state = StreamerState.TRACKING
-                    self.tracking_started.set()
-
-                if self._abort_detail is not None:
-                    reason, detail = StopReason.ABORTED, self._abort_detail
-                    break
-                verdict = check_stop(self._vehicle.telemetry, now, watch, self.rules)
-                if verdict is not None:
-                    reason, detail = verdict
-                    break
-
-                if self.tracking_origin_s is not None:
-                    t_traj = min(deadline - self.tracking_origin_s, duration)
-                    phase = "track"
-                else:
-                    t_traj, phase = 0.0, "preroll"
-                try:
-                    position, velocity, acceleration = _sample(trajectory, t_traj)
-                except ValueError as error:
-                    reason, detail = StopReason.ERROR, f"trajectory at t={t_traj:.3f} s: {error}"
-                    break
-                try:
-                    await self._send(phase, t_traj, position, velocity, acceleration, yaw, deadline)
-                except VehicleError as error:
-                    reason, detail = StopReason.ERROR, f"setpoint send failed: {error}"
-                    break
-                if phase == "track" and t_traj >= duration:
-                    reason, detail = StopReason.COMPLETED, f"trajectory flown ({duration:.2f} s)"
-                    break
-                if start_task is None and k >= preroll_ticks:
-                    self.state = StreamerState.STARTING
-                    watch.start_requested = True
-                    start_task = asyncio.create_task(self._vehicle.start_offboard())
-                k += 1
-        except asyncio.CancelledError:
-            self._latch_stop(StopReason.ABORTED, "streamer task cancelled")
-            await self._settle_start(start_task)
-            with contextlib.suppress(VehicleError, asyncio.TimeoutError):
-                await asyncio.wait_for(self._vehicle.stop_offboard(), timeout=self.hold_retry_s * 4)
-            raise
-        except Exception as error:  # a bug or a fake misbehaving: still stop safely
-            log.exception("setpoint streamer failed")
-            reason, detail = StopReason.ERROR, f"{type(error).__name__}: {error}"
-
-        assert reason is not None
-        stopped_at = self._clock.monotonic()
-        self._latch_stop(reason, detail)
-        await self._settle_start(start_task)
-        hold = await self._hold_after(reason)
-        return StreamResult(
-            reason=reason,
-            detail=detail,
-            stopped_at_s=stopped_at,
-            t_traj_at_stop=t_traj,
-            stats=self.stats(),
-            hold=hold,
+        return _Run(
+            trajectory=trajectory,
+            duration=duration,
+            yaw_deg=float(yaw_deg),
+            watch=OffboardWatch(initial_mode=snap.flight_mode),
+            grid=grid,
+            preroll_ticks=math.ceil(self.preroll_s / self.period),
+            last_tick_s=grid.t0,
         )
+
+    async def _loop(self, run: _Run) -> Stop:
+        while True:
+            stop = await self._tick(run)
+            if stop is not None:
+                return stop
+
+    async def _tick(self, run: _Run) -> Stop | None:
+        """One deadline: wait for it, check the stop rules, send; a stop ends the flight."""
+        self._due_s = run.grid.deadline(run.k)
+        await self._clock.sleep_until(self._due_s)
+        now = self._clock.monotonic()
+        stall = check_stall(run.grid, run.k, now, run.last_tick_s, self.rules)
+        if stall is not None:
+            return stall
+        run.last_tick_s = now
+        run.k, missed = run.grid.catch_up(run.k, now)
+        if missed:
+            self._missed += missed
+            self._longest_skip = max(self._longest_skip, missed)
+            return None  # sleep to the next future deadline instead of sending late
+        deadline = run.grid.deadline(run.k)
+        stop = self._check(run, now, deadline)
+        if stop is None:
+            stop = await self._send_due(run, deadline)
+        if stop is None:
+            if run.start_task is None and run.k >= run.preroll_ticks:
+                self.state = StreamerState.STARTING
+                run.watch.start_requested = True
+                run.start_task = asyncio.create_task(self._vehicle.start_offboard())
+            run.k += 1
+        return stop
+
+    def _check(self, run: _Run, now: float, deadline: float) -> Stop | None:
+        """OFFBOARD's ack (tracking starts on this deadline), an abort, the stop rules."""
+        task = run.start_task
+        if task is not None and task.done() and run.watch.ack_time_s is None:
+            failure = task.exception()
+            if failure is not None:
+                return StopReason.ERROR, f"offboard start failed: {failure}"
+            run.watch.ack_time_s = now
+            self.tracking_origin_s = deadline
+            self.state = StreamerState.TRACKING
+            self.tracking_started.set()
+        if self._abort_detail is not None:
+            return StopReason.ABORTED, self._abort_detail
+        return check_stop(self._vehicle.telemetry, now, run.watch, self.rules)
+
+    async def _send_due(self, run: _Run, deadline: float) -> Stop | None:
+        """The setpoint of this deadline (the hover point during the pre-roll)."""
+        if self.tracking_origin_s is not None:
+            run.t_traj = min(deadline - self.tracking_origin_s, run.duration)
+            phase = "track"
+        else:
+            run.t_traj, phase = 0.0, "preroll"
+        try:
+            position, velocity, acceleration = _sample(run.trajectory, run.t_traj)
+        except ValueError as error:
+            return StopReason.ERROR, f"trajectory at t={run.t_traj:.3f} s: {error}"
+        try:
+            await self._send(
+                phase, run.t_traj, position, velocity, acceleration, run.yaw_deg, deadline
+            )
+        except VehicleError as error:
+            return StopReason.ERROR, f"setpoint send failed: {error}"
+        if phase == "track" and run.t_traj >= run.duration:
+            return StopReason.COMPLETED, f"trajectory flown ({run.duration:.2f} s)"
+        return None
 
     # -- internals ----------------------------------------------------------------------
 
@@ -582,31 +621,43 @@ class SetpointStreamer:
         with contextlib.suppress(Exception, asyncio.CancelledError):
             await asyncio.wait_for(asyncio.shield(start_task), timeout=self.hold_timeout_s)
 
-    async def _hold_after(self, reason: StopReason) -> HoldOutcome:
-        if reason == StopReason.MODE_LEFT_OFFBOARD and not self.hold_on_mode_left:
-            # The pilot or PX4's failsafe has the vehicle: end our (and the link's own)
-            # setpoints without touching the mode.
-            try:
-                await asyncio.wait_for(
-                    self._vehicle.release_offboard(), timeout=self.hold_timeout_s
-                )
-            except (VehicleError, asyncio.TimeoutError) as error:
-                log.error("could not release offboard after a take-over: %s", error)
-                return HoldOutcome(False, False, 0, None, str(error) or "timeout")
-            return HoldOutcome(False, False, 0, None, None)
-        give_up = self._clock.monotonic() + self.hold_timeout_s
-        attempts = 0
-        last_error: str | None = None
-        while True:
-            attempts += 1
-            try:
-                await self._vehicle.stop_offboard()
-            except VehicleError as error:
-                last_error = str(error)
-                log.warning("HOLD after stop not acknowledged (attempt %d): %s", attempts, error)
-            else:
-                return HoldOutcome(True, True, attempts, self._clock.monotonic(), last_error)
-            if self._clock.monotonic() + self.hold_retry_s > give_up:
-                log.error("HOLD never acknowledged after %d attempts", attempts)
-                return HoldOutcome(True, False, attempts, None, last_error)
-            await self._clock.sleep_until(self._clock.monotonic() + self.hold_retry_s)
+
+@dataclass(frozen=True)
+class HoldPolicy:
+    """After a stop: HOLD retried every ``retry_s`` for ``timeout_s``; a mode left for a
+    pilot or PX4's failsafe is left alone unless ``on_mode_left``."""
+
+    timeout_s: float
+    retry_s: float
+    on_mode_left: bool
+
+
+async def hold_after_stop(
+    vehicle: Vehicle, clock: Clock, reason: StopReason, policy: HoldPolicy
+) -> HoldOutcome:
+    """Command HOLD until acknowledged (or release the vehicle to whoever took it)."""
+    if reason == StopReason.MODE_LEFT_OFFBOARD and not policy.on_mode_left:
+        # The pilot or PX4's failsafe has the vehicle: end our (and the link's own)
+        # setpoints without touching the mode.
+        try:
+            await asyncio.wait_for(vehicle.release_offboard(), timeout=policy.timeout_s)
+        except (VehicleError, asyncio.TimeoutError) as error:
+            log.error("could not release offboard after a take-over: %s", error)
+            return HoldOutcome(False, False, 0, None, str(error) or "timeout")
+        return HoldOutcome(False, False, 0, None, None)
+    give_up = clock.monotonic() + policy.timeout_s
+    attempts = 0
+    last_error: str | None = None
+    while True:
+        attempts += 1
+        try:
+            await vehicle.stop_offboard()
+        except VehicleError as error:
+            last_error = str(error)
+            log.warning("HOLD after stop not acknowledged (attempt %d): %s", attempts, error)
+        else:
+            return HoldOutcome(True, True, attempts, clock.monotonic(), last_error)
+        if clock.monotonic() + policy.retry_s > give_up:
+            log.error("HOLD never acknowledged after %d attempts", attempts)
+            return HoldOutcome(True, False, attempts, None, last_error)
+        await clock.sleep_until(clock.monotonic() + policy.retry_s)
