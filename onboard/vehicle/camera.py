@@ -44,11 +44,12 @@ import logging
 import math
 import statistics
 import time
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, SupportsFloat
 
 from onboard.vehicle import trigger_geometry as geo
+from onboard.vehicle.checks import require_range
 from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.protocol import Clock, TelemetrySnapshot, Vector3, Vehicle, VehicleError
 
@@ -109,11 +110,11 @@ class PlannedViewpoint:
         return self.planned_speed < STOP_SPEED_M_S
 
 
-def _vec3(value: Any, name: str) -> Vector3:
+def _vec3(value: Iterable[SupportsFloat], name: str) -> Vector3:
     out = tuple(float(v) for v in value)
     if len(out) != 3 or not all(math.isfinite(v) for v in out):
         raise ValueError(f"{name}: must be 3 finite numbers, got {out}")
-    return out  # type: ignore[return-value]
+    return (out[0], out[1], out[2])
 
 
 def planned_viewpoints(
@@ -183,16 +184,11 @@ class TriggerRules:
     miss_tolerance_m: float = 0.5
 
     def __post_init__(self) -> None:
-        for name, low, high in (
-            ("latency_s", 0.0, 2.0),
-            ("link_latency_s", 0.0, 0.5),
-            ("tracking_lag_s", 0.0, 2.0),
-            ("crossing_window_s", 0.2, 10.0),
-            ("miss_tolerance_m", 0.01, 10.0),
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and low <= value <= high):
-                raise ValueError(f"{name}: must be in [{low:g}, {high:g}], got {value}")
+        require_range("latency_s", self.latency_s, 0.0, 2.0, "s")
+        require_range("link_latency_s", self.link_latency_s, 0.0, 0.5, "s")
+        require_range("tracking_lag_s", self.tracking_lag_s, 0.0, 2.0, "s")
+        require_range("crossing_window_s", self.crossing_window_s, 0.2, 10.0, "s")
+        require_range("miss_tolerance_m", self.miss_tolerance_m, 0.01, 10.0, "m")
 
 
 @dataclass(frozen=True)
@@ -604,6 +600,16 @@ class _TelemetryFeed:
             self.noticed(self._clock.monotonic(), until)
 
 
+@dataclass(frozen=True)
+class _Due:
+    """One viewpoint being taken: its window on this flight and the lag it assumed."""
+
+    vp: PlannedViewpoint
+    origin: float  # monotonic time of trajectory t = 0
+    window: Window
+    lag: float
+
+
 class CameraTrigger:
     """Fires one trigger per viewpoint, in order, where the vehicle crosses it."""
 
@@ -642,7 +648,7 @@ class CameraTrigger:
         self.lag_samples: list[float] = []
         self._unmatched: list[int] = []
         self._feed: _TelemetryFeed | None = None
-        self._taking: tuple[PlannedViewpoint, Window, float] | None = None
+        self._taking: _Due | None = None
 
     @property
     def measured_lag_s(self) -> float:
@@ -720,7 +726,8 @@ class CameraTrigger:
         """Decide on every sample (and when asked to be woken) until fired or missed."""
         lag = self.measured_lag_s
         window = trigger_window(origin, vp.t_viewpoint, lag, self.rules)
-        self._taking = (vp, window, lag)
+        due = _Due(vp, origin, window, lag)
+        self._taking = due
         while True:
             now = self._clock.monotonic()
             if now < feed.resync_until:
@@ -737,14 +744,12 @@ class CameraTrigger:
                 if decision.method == "crossing":
                     self.lag_samples.append(now + self.latency_s - origin - vp.t_viewpoint)
                 firing.append(
-                    asyncio.create_task(
-                        self._fire(vp, origin, window, lag, decision.method, decision.reason)
-                    )
+                    asyncio.create_task(self._fire(due, decision.method, decision.reason))
                 )
                 # Let the command go out before the next viewpoint is looked at.
                 await asyncio.sleep(0)
                 return
-            self._missed(vp, origin, window, lag, decision.reason, now)
+            self._missed(due, decision.reason, now)
             return
 
     def _missed_at_stop(self, source: TrajectoryClockSource, origin: float) -> None:
@@ -753,9 +758,8 @@ class CameraTrigger:
         reason. Viewpoints not yet due get no record: the survey ended before them."""
         taking, self._taking = self._taking, None
         now = self._clock.monotonic()
-        if taking is None or now < taking[1].fallback_at:
+        if taking is None or now < taking.window.fallback_at:
             return
-        vp, window, lag = taking
         detail = getattr(source, "stop_detail", "") or getattr(
             source.stop_reason, "value", source.stop_reason
         )
@@ -763,11 +767,13 @@ class CameraTrigger:
         stalls = [gap for when, gap in self.stalls if now - when <= 1.0]
         if stalls:
             reason = f"daemon or link stalled {max(stalls):.2f} s, then {reason}"
-        self._missed(vp, origin, window, lag, reason, now)
+        self._missed(taking, reason, now)
 
-    async def _wait_or_stopped(self, waiting: object, source: TrajectoryClockSource) -> bool:
+    async def _wait_or_stopped(
+        self, waiting: Awaitable[object], source: TrajectoryClockSource
+    ) -> bool:
         """True when ``waiting`` finished; False if the streamer stopped abnormally first."""
-        wait_task = asyncio.ensure_future(waiting)  # type: ignore[arg-type]
+        wait_task = asyncio.ensure_future(waiting)
         stop_task = asyncio.ensure_future(source.stopped.wait())
         try:
             while True:
@@ -806,64 +812,65 @@ class CameraTrigger:
             except Exception:
                 log.exception("trigger recorder failed")
 
-    def _missed(
+    def _event(
         self,
-        vp: PlannedViewpoint,
-        origin: float,
-        window: Window,
-        lag: float,
+        due: _Due,
+        fired_by: FiredBy,
+        fired: float,
+        exposure: float,
+        outcome: tuple[bool | None, str, float],
         reason: str,
-        now: float,
-    ) -> None:
-        position, velocity, speed, age = measured_state(
-            self._vehicle.telemetry, now, self.rules.link_latency_s
-        )
-        along, across = self._offsets(vp, position)
-        log.warning("viewpoint %d missed: %s", vp.index, reason)
-        self._emit(
-            TriggerEvent(
-                index=vp.index,
-                backend=self.backend.name,
-                fired_by="missed",
-                t_viewpoint=vp.t_viewpoint,
-                t_fire_planned=window.fallback_at - origin,
-                t_fire_actual=now - origin,
-                t_exposure=math.nan,
-                fired_monotonic_s=now,
-                fired_utc_s=self._utc(),
-                position_ned=position,
-                velocity_ned=velocity,
-                speed=speed,
-                telemetry_age_s=age,
-                accepted=False,
-                result=f"missed: {reason}",
-                ack_latency_s=math.nan,
-                viewpoint_ned=vp.position_ned,
-                planned_velocity_ned=vp.velocity_ned,
-                along_m=along,
-                across_m=across,
-                lag_s=lag,
-                reason=reason,
-            )
+        utc: float | None = None,
+        snap: TelemetrySnapshot | None = None,
+    ) -> TriggerEvent:
+        """The record of one viewpoint: ``snap`` (default: the latest telemetry) measured
+        at ``exposure`` (the command at ``fired``); ``outcome`` is the ack (accepted,
+        result, ack latency)."""
+        at = exposure if math.isfinite(exposure) else fired
+        snap = self._vehicle.telemetry if snap is None else snap
+        position, velocity, speed, age = measured_state(snap, at, self.rules.link_latency_s)
+        along, across = self._offsets(due.vp, position)
+        accepted, result, ack_latency_s = outcome
+        return TriggerEvent(
+            index=due.vp.index,
+            backend=self.backend.name,
+            fired_by=fired_by,
+            t_viewpoint=due.vp.t_viewpoint,
+            t_fire_planned=due.window.fallback_at - due.origin,
+            t_fire_actual=fired - due.origin,
+            t_exposure=exposure - due.origin,
+            fired_monotonic_s=fired,
+            fired_utc_s=self._utc() if utc is None else utc,
+            position_ned=position,
+            velocity_ned=velocity,
+            speed=speed,
+            telemetry_age_s=age,
+            accepted=accepted,
+            result=result,
+            ack_latency_s=ack_latency_s,
+            viewpoint_ned=due.vp.position_ned,
+            planned_velocity_ned=due.vp.velocity_ned,
+            along_m=along,
+            across_m=across,
+            lag_s=due.lag,
+            reason=reason,
         )
 
-    async def _fire(
-        self,
-        vp: PlannedViewpoint,
-        origin: float,
-        window: Window,
-        lag: float,
-        method: FiredBy,
-        reason: str,
-    ) -> None:
+    def _missed(self, due: _Due, reason: str, now: float) -> None:
+        log.warning("viewpoint %d missed: %s", due.vp.index, reason)
+        outcome = (False, f"missed: {reason}", math.nan)
+        self._emit(self._event(due, "missed", now, math.nan, outcome, reason))
+
+    async def _fire(self, due: _Due, method: FiredBy, reason: str) -> None:
+        index = due.vp.index
         fired = self._clock.monotonic()
         utc = self._utc()
-        self._unmatched.append(vp.index)
+        self._unmatched.append(index)
         acked_at: list[float] = []
 
         async def command() -> tuple[bool | None, str]:
             try:
-                return await self.backend.fire(vp.index)
+                return await self.backend.fire(index)
             finally:
                 acked_at.append(self._clock.monotonic())
 
@@ -872,41 +879,15 @@ class CameraTrigger:
         # position and speed matter (coverage and blur), so measure it then.
         exposure = fired + self.latency_s
         await self._clock.sleep_until(exposure)
-        position, velocity, speed, age = measured_state(
-            self._vehicle.telemetry, exposure, self.rules.link_latency_s
-        )
+        measured_at = self._vehicle.telemetry
         try:
             accepted, result = await sending
         except VehicleError as error:
             accepted, result = False, f"failed: {error}"
-            log.warning("trigger %d failed: %s", vp.index, error)
-        along, across = self._offsets(vp, position)
-        self._emit(
-            TriggerEvent(
-                index=vp.index,
-                backend=self.backend.name,
-                fired_by=method,
-                t_viewpoint=vp.t_viewpoint,
-                t_fire_planned=window.fallback_at - origin,
-                t_fire_actual=fired - origin,
-                t_exposure=exposure - origin,
-                fired_monotonic_s=fired,
-                fired_utc_s=utc,
-                position_ned=position,
-                velocity_ned=velocity,
-                speed=speed,
-                telemetry_age_s=age,
-                accepted=accepted,
-                result=result,
-                ack_latency_s=(acked_at[0] if acked_at else self._clock.monotonic()) - fired,
-                viewpoint_ned=vp.position_ned,
-                planned_velocity_ned=vp.velocity_ned,
-                along_m=along,
-                across_m=across,
-                lag_s=lag,
-                reason=reason,
-            )
-        )
+            log.warning("trigger %d failed: %s", index, error)
+        ack_latency_s = (acked_at[0] if acked_at else self._clock.monotonic()) - fired
+        outcome = (accepted, result, ack_latency_s)
+        self._emit(self._event(due, method, fired, exposure, outcome, reason, utc, measured_at))
 
     async def _collect_feedback(self) -> None:
         stream = self.backend.feedback()

@@ -33,8 +33,9 @@ import itertools
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import SupportsFloat
 
 from onboard.vehicle.checks import require_positive
 from onboard.vehicle.clock import MonotonicClock
@@ -278,8 +279,8 @@ SetpointRecorder = Callable[[SetpointRecord], None]
 StopListener = Callable[[StopReason, str], None]
 
 
-def _vec3(values: object, what: str) -> Vector3:
-    x, y, z = (float(v) for v in values)  # type: ignore[attr-defined]
+def _vec3(values: Iterable[SupportsFloat], what: str) -> Vector3:
+    x, y, z = (float(v) for v in values)
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"{what} is not finite: {(x, y, z)}")
     return (x, y, z)
