@@ -25,7 +25,7 @@ from onboard.vehicle.camera import (
     planned_viewpoints,
 )
 from onboard.vehicle.clock import ManualClock
-from onboard.vehicle.protocol import FlightMode, TelemetrySnapshot, Vector3
+from onboard.vehicle.protocol import CommandTimeout, FlightMode, TelemetrySnapshot, Vector3
 from onboard.vehicle.streamer import SetpointStreamer, StopReason
 
 Motion = Callable[[float], tuple[Vector3, Vector3]]
@@ -455,3 +455,61 @@ async def test_mavlink_camera_backend_numbers_each_capture() -> None:
         (MAV_CMD_IMAGE_START_CAPTURE, 1.0, 2.0, 100),
         (MAV_CMD_IMAGE_START_CAPTURE, 1.0, 3.0, 100),
     ]
+
+
+class FailingBackend:
+    """A backend whose command for some viewpoints fails the way a link does, or with a bug."""
+
+    name = "failing"
+
+    def __init__(self, fail: dict[int, BaseException]) -> None:
+        self.fail = fail
+        self.fired: list[int] = []
+
+    async def preflight(self) -> None:
+        return None
+
+    async def fire(self, index: int) -> tuple[bool | None, str]:
+        self.fired.append(index)
+        if index in self.fail:
+            raise self.fail[index]
+        return True, "MAV_RESULT 0"
+
+    def feedback(self) -> None:
+        return None
+
+
+async def test_a_backend_that_raises_is_recorded_failed_and_the_next_viewpoints_still_fire() -> (
+    None
+):
+    """The command for viewpoint 1 times out in the link: its event says so (not accepted,
+    the error quoted) with the position it would have had, and viewpoint 2 fires as usual."""
+    clock = ManualClock()
+    vehicle = MovingVehicle(clock)
+    backend = FailingBackend({1: CommandTimeout("command 203", 1.0)})
+    camera = CameraTrigger(vehicle, backend, clock=clock)
+    line = Line()
+    reason, events, _ = await _fly(clock, vehicle, camera, line, [1.0, 2.0, 3.0])
+    assert reason is StopReason.COMPLETED
+    assert backend.fired == [0, 1, 2]
+    assert [e.index for e in events] == [0, 1, 2]
+    assert [e.accepted for e in events] == [True, False, True]
+    failed = events[1]
+    assert failed.fired_by == "crossing" and not failed.missed
+    assert failed.result.startswith("failed: ") and "no answer within 1 s" in failed.result
+    assert abs(failed.along_m) < 0.15  # measured at its exposure like any other
+
+
+async def test_a_backend_bug_is_not_swallowed() -> None:
+    """Not a VehicleError: the trigger run raises it, for the mission to abort on, rather
+    than flying on with a camera that silently stopped."""
+    clock = ManualClock()
+    vehicle = MovingVehicle(clock)
+    camera = CameraTrigger(vehicle, FailingBackend({0: RuntimeError("driver bug")}), clock=clock)
+    line = Line()
+    streamer = SetpointStreamer(vehicle, clock=clock)
+    run = asyncio.create_task(camera.run(streamer, planned_viewpoints(line, [1.0, 2.0])))
+    result = await streamer.run(line)
+    assert result.reason is StopReason.COMPLETED
+    with pytest.raises(RuntimeError, match="driver bug"):
+        await run

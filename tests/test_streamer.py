@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 from dataclasses import dataclass
 
@@ -10,7 +11,7 @@ import pytest
 
 from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.vehicle.clock import ManualClock
-from onboard.vehicle.protocol import FlightMode, TelemetrySnapshot
+from onboard.vehicle.protocol import FlightMode, SetpointError, TelemetrySnapshot
 from onboard.vehicle.streamer import (
     DeadlineGrid,
     OffboardWatch,
@@ -250,6 +251,7 @@ async def test_offboard_refused_never_tracks() -> None:
         ({"position": (5.0, 0.0, -10.0)}, "from the vehicle"),
         ({"in_air": False}, "in the air"),
         ({"mode": FlightMode.POSCTL}, "pilot"),
+        ({"armed": False}, "armed"),
     ],
 )
 async def test_refuses_to_start_and_sends_nothing(change: dict[str, object], message: str) -> None:
@@ -286,3 +288,99 @@ async def test_flies_the_planners_trajectory_type() -> None:
     assert last.position == pytest.approx((2.0, 0.0, -10.0))
     mid = next(r for r in records if r.phase == "track" and math.isclose(r.t_traj, 0.5))
     assert mid.acceleration == pytest.approx((2.0, 0.0, 0.0))  # u + g
+
+
+async def test_refuses_to_start_on_stale_telemetry_and_sends_nothing() -> None:
+    clock, vehicle, streamer, records = _setup()
+    vehicle.drop_link()
+    clock.advance(0.6)  # telemetry_timeout_s is 0.5
+    vehicle.restore_link()
+    vehicle.telemetry_period_s = 1.0  # the next sample is not due yet: the latest is 0.6 s old
+    with pytest.raises(StreamerError, match="no fresh telemetry"):
+        await streamer.run(LineTrajectory())
+    assert not vehicle.setpoints and not records and not vehicle.offboard_starts
+
+
+async def test_cancelled_stops_for_good_and_commands_hold() -> None:
+    """The task flying the streamer is cancelled (the mission's supervisor ends it): no
+    setpoint after that, the stop latched as an abort, HOLD commanded, and the cancellation
+    itself propagates."""
+    clock, vehicle, streamer, _ = _setup()
+    flight = asyncio.create_task(streamer.run(LineTrajectory(duration=10.0)))
+    t_cancel = clock.monotonic() + 2.5
+    clock.call_at(t_cancel, flight.cancel)
+    with pytest.raises(asyncio.CancelledError):
+        await flight
+    assert streamer.stop_reason is StopReason.ABORTED and "cancelled" in streamer.stop_detail
+    assert streamer.stopped.is_set()
+    assert max(s.time_s for s in vehicle.setpoints) <= t_cancel
+    assert vehicle.hold_commands and vehicle.hold_commands[0] >= t_cancel
+    assert vehicle.mode is FlightMode.HOLD
+
+
+async def test_a_send_failure_stops_and_holds() -> None:
+    clock, vehicle, streamer, records = _setup()
+    send = vehicle.send_setpoint
+    t_fail = clock.monotonic() + 2.0
+    attempts: list[float] = []
+
+    async def failing(*args: object) -> None:
+        attempts.append(clock.monotonic())
+        if clock.monotonic() >= t_fail:
+            raise SetpointError("setpoint not sent: CONNECTION_ERROR")
+        await send(*args)  # type: ignore[arg-type]
+
+    vehicle.send_setpoint = failing  # type: ignore[method-assign]
+    result = await streamer.run(LineTrajectory(duration=10.0))
+    assert result.reason is StopReason.ERROR
+    assert "setpoint send failed" in result.detail and "CONNECTION_ERROR" in result.detail
+    assert len([t for t in attempts if t >= t_fail]) == 1, "no send after the failure"
+    assert all(r.sent_monotonic_s < t_fail for r in records)
+    assert result.hold.commanded and result.hold.acked and vehicle.mode is FlightMode.HOLD
+
+
+@dataclass(frozen=True)
+class NanAfter(LineTrajectory):
+    """The line, then NaN from ``bad_from_s`` on (a solver's garbage, a bad resample)."""
+
+    bad_from_s: float = 1.0
+
+    def sample(self, t: float) -> _Sample:
+        if t >= self.bad_from_s:
+            nan = (math.nan, math.nan, math.nan)
+            return _Sample(nan, (self.speed, 0.0, 0.0), (0.0, 0.0, 0.0))
+        return super().sample(t)
+
+
+async def test_a_non_finite_sample_is_never_sent_and_stops_with_hold() -> None:
+    _clock, vehicle, streamer, records = _setup()
+    result = await streamer.run(NanAfter(duration=5.0, bad_from_s=1.0))
+    assert result.reason is StopReason.ERROR
+    assert "trajectory at t=1.000 s" in result.detail and "not finite" in result.detail
+    assert records and all(math.isfinite(c) for r in records for c in r.position)
+    assert max(r.t_traj for r in records) < 1.0
+    assert all(math.isfinite(c) for s in vehicle.setpoints for c in s.position)
+    assert result.hold.acked and vehicle.mode is FlightMode.HOLD
+
+
+async def test_hold_never_acknowledged_gives_up_after_hold_timeout_and_says_so() -> None:
+    """The link dies as the streamer is aborted: HOLD is retried every ``hold_retry_s``
+    until ``hold_timeout_s``, then the result says it was commanded but never acked."""
+    clock, vehicle, streamer, _ = _setup(hold_timeout_s=3.0, hold_retry_s=0.5)
+
+    def link_dies_and_abort() -> None:
+        vehicle.drop_link()
+        streamer.abort("battery low")
+
+    clock.call_at(clock.monotonic() + 2.5, link_dies_and_abort)
+    result = await streamer.run(LineTrajectory(duration=10.0))
+    assert result.reason is StopReason.ABORTED
+    hold = result.hold
+    assert hold.commanded and not hold.acked and hold.acked_at_s is None
+    # each attempt waits vehicle.command_timeout_s (1 s), then 0.5 s before the next; no
+    # attempt starts after hold_timeout_s: at 0, 1.5 and 3.0 s
+    starts = [t - vehicle.hold_attempts[0] for t in vehicle.hold_attempts]
+    assert hold.attempts == 3 and starts == pytest.approx([0.0, 1.5, 3.0])
+    assert hold.last_error is not None and "no answer" in hold.last_error
+    assert vehicle.hold_commands == []
+    assert clock.monotonic() - result.stopped_at_s <= 3.0 + 1.0 + 1e-9
