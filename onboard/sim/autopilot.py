@@ -22,7 +22,6 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Sequence
-from types import TracebackType
 from typing import cast
 
 from onboard.sim import faults, mav
@@ -86,7 +85,7 @@ class SimulatedAutopilot:
         self._ctx = SimContext(p, values, Multicopter(values, estimator=estimator), self._link.tx)
         self._lock = threading.RLock()
         self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = threading.Thread(target=self._run, name="px4-sim", daemon=True)
         self.rx_error: BaseException | None = None
         self._wire(self._ctx)
 
@@ -130,30 +129,24 @@ class SimulatedAutopilot:
 
     def start(self) -> SimulatedAutopilot:
         """Boot: the first heartbeat goes out now; returns at once."""
-        if self._thread is not None:
+        if self._thread.ident is not None:
             raise RuntimeError("SimulatedAutopilot already started")
         self._link.open_clock()
-        self._thread = threading.Thread(target=self._run, name="px4-sim", daemon=True)
         self._thread.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread is not None:
+        if self._thread.ident is not None:
             self._thread.join(timeout=5.0)
         self._link.close()
 
     def __enter__(self) -> SimulatedAutopilot:
-        if self._thread is None:
+        if self._thread.ident is None:
             self.start()
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.stop()
 
     # ------------------------------------------------------------------ fault injection

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 from onboard.sim import mav
 from onboard.sim import modes as px4modes
@@ -35,25 +36,19 @@ def int_params(msg: mav.CommandInt) -> Params:
     return (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
 
 
+@dataclass
 class CommandHandler:
     """Acks and acts on commands (see the module docstring); ``log`` holds every one."""
 
-    def __init__(
-        self,
-        ctx: SimContext,
-        flight: FlightLogic,
-        offboard: OffboardInput,
-        telemetry: TelemetryStream,
-        camera: SimCamera,
-        local_port: int,
-    ) -> None:
-        self._ctx = ctx
-        self._flight = flight
-        self._offboard = offboard
-        self._telemetry = telemetry
-        self._camera = camera
-        self._local_port = local_port
-        self.log: list[CommandRecord] = []
+    ctx: SimContext
+    flight: FlightLogic
+    offboard: OffboardInput
+    telemetry: TelemetryStream
+    camera: SimCamera
+    local_port: int
+    log: list[CommandRecord] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
         self._handlers: dict[int, Callable[[Params], int | None]] = {
             mav.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
             mav.MAV_CMD_REQUEST_MESSAGE: self._request_message,
@@ -70,7 +65,7 @@ class CommandHandler:
         }
 
     def for_us(self, target_system: int, target_component: int) -> bool:
-        p = self._ctx.params
+        p = self.ctx.params
         return target_system in (0, p.system_id) and target_component in (0, p.component_id)
 
     def on_command_long(self, msg: mav.CommandLong) -> None:
@@ -87,35 +82,35 @@ class CommandHandler:
         self._ack(msg, cmd, result, p)
         # Replies that follow the ack (PX4 answers REQUEST_MESSAGE after acking it).
         if cmd == mav.MAV_CMD_REQUEST_MESSAGE and result == mav.MAV_RESULT_ACCEPTED:
-            self._telemetry.send_now(as_int(p[0]))
+            self.telemetry.send_now(as_int(p[0]))
         elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and result == 0:
-            send_autopilot_version(self._ctx, self._local_port)
+            send_autopilot_version(self.ctx, self.local_port)
         elif cmd == mav.MAV_CMD_DO_DIGICAM_CONTROL and result == 0 and p[4] == 1:
-            self._camera.trigger()
+            self.camera.trigger()
 
     def _ack(self, msg: mav.Message, command: int, result: int | None, params: Params) -> None:
         src_system, src_component = msg.get_srcSystem(), msg.get_srcComponent()
         self.log.append(
-            CommandRecord(self._ctx.t, command, params, result, src_system, src_component)
+            CommandRecord(self.ctx.t, command, params, result, src_system, src_component)
         )
         if result is not None:
-            self._ctx.tx.command_ack_send(command, result, 0, 0, src_system, src_component)
+            self.ctx.tx.command_ack_send(command, result, 0, 0, src_system, src_component)
 
     # ------------------------------------------------------------------ the commands
 
     def _set_message_interval(self, p: Params) -> int:
-        return self._telemetry.set_interval(as_int(p[0]), p[1])
+        return self.telemetry.set_interval(as_int(p[0]), p[1])
 
     def _request_message(self, p: Params) -> int:
         msg_id = as_int(p[0])
-        if not self._telemetry.can_send(msg_id):
+        if not self.telemetry.can_send(msg_id):
             return mav.MAV_RESULT_UNSUPPORTED
-        if msg_id == mav.MSG_HOME_POSITION and not self._ctx.local_ok():
+        if msg_id == mav.MSG_HOME_POSITION and not self.ctx.local_ok():
             return mav.MAV_RESULT_TEMPORARILY_REJECTED
         return mav.MAV_RESULT_ACCEPTED
 
     def _arm_disarm(self, p: Params) -> int:
-        ctx, f = self._ctx, self._ctx.flight
+        ctx, f = self.ctx, self.ctx.flight
         force = as_int(p[1]) == FORCE_MAGIC
         if p[0] >= 0.5:
             if f.armed:
@@ -126,24 +121,24 @@ class CommandHandler:
                 return mav.MAV_RESULT_DENIED
             if not (ctx.armable() or force):
                 return mav.MAV_RESULT_TEMPORARILY_REJECTED
-            self._flight.set_armed(True)
+            self.flight.set_armed(True)
             return mav.MAV_RESULT_ACCEPTED
         if not f.armed:
             return mav.MAV_RESULT_ACCEPTED
         if not f.landed and not force:
             return mav.MAV_RESULT_DENIED
-        self._flight.set_armed(False)
+        self.flight.set_armed(False)
         return mav.MAV_RESULT_ACCEPTED
 
     def _set_mode(self, main: int, sub: int) -> int:
-        ctx = self._ctx
+        ctx = self.ctx
         name = px4modes.mode_from_custom(main, sub)
         if name is None or name not in px4modes.FLOWN_MODES:
             return mav.MAV_RESULT_DENIED
         if name == "OFFBOARD":
             if ctx.faults.refuse_offboard:
                 return mav.MAV_RESULT_DENIED
-            if ctx.t - self._offboard.last_rx_s > ctx.p("COM_OF_LOSS_T"):
+            if ctx.t - self.offboard.last_rx_s > ctx.p("COM_OF_LOSS_T"):
                 return mav.MAV_RESULT_TEMPORARILY_REJECTED
         if name == "POSCTL" and not ctx.flight.rc_present:
             return mav.MAV_RESULT_TEMPORARILY_REJECTED  # no manual control input
@@ -154,11 +149,11 @@ class CommandHandler:
         return self._enter(name)
 
     def _enter(self, mode: str) -> int:
-        self._flight.set_mode(mode, user=True)
+        self.flight.set_mode(mode, user=True)
         return mav.MAV_RESULT_ACCEPTED
 
     def _takeoff(self, p: Params) -> int:
-        ctx = self._ctx
+        ctx = self.ctx
         if not ctx.flight.armed:
             return mav.MAV_RESULT_DENIED
         alt = ctx.p("MIS_TAKEOFF_ALT")
@@ -168,24 +163,24 @@ class CommandHandler:
         return self._enter("TAKEOFF")
 
     def _reposition(self, p: Params) -> int:
-        ctx = self._ctx
+        ctx = self.ctx
         lat, lon, alt = p[4], p[5], p[6]
         if not ctx.flight.armed or ctx.flight.landed:
             return mav.MAV_RESULT_DENIED
         cur = ctx.vehicle.position
         n, e = ctx.ned(lat, lon) if math.isfinite(lat) and math.isfinite(lon) else cur[:2]
         d = -(alt - ctx.params.home_alt_m) if math.isfinite(alt) else cur[2]
-        self._flight.set_mode("HOLD", user=True)
+        self.flight.set_mode("HOLD", user=True)
         ctx.flight.hold_target = (float(n), float(e), float(d))
         return mav.MAV_RESULT_ACCEPTED
 
     def _change_speed(self, p: Params) -> int:
-        ctx = self._ctx
+        ctx = self.ctx
         if p[1] > 0:
             ctx.param_values["MPC_XY_CRUISE"] = min(p[1], ctx.p("MPC_XY_VEL_MAX"))
         return mav.MAV_RESULT_ACCEPTED
 
     def _camera_command(self, _p: Params) -> int | None:
-        if not self._camera.running():
+        if not self.camera.running():
             return None  # camera_trigger is not running: nobody answers
         return mav.MAV_RESULT_ACCEPTED

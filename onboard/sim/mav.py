@@ -7,7 +7,7 @@ common.xml field names, so the rest of ``onboard.sim`` is checked like any other
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Final, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -100,7 +100,9 @@ class SetPositionTargetLocalNed(Message, Protocol):
     yaw: float
 
 
-class CommandLong(Message, Protocol):
+class Command(Message, Protocol):
+    """What COMMAND_LONG and COMMAND_INT share."""
+
     target_system: int
     target_component: int
     command: int
@@ -108,21 +110,17 @@ class CommandLong(Message, Protocol):
     param2: float
     param3: float
     param4: float
+
+
+class CommandLong(Command, Protocol):
     param5: float
     param6: float
     param7: float
 
 
-class CommandInt(Message, Protocol):
-    target_system: int
-    target_component: int
-    command: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
+class CommandInt(Command, Protocol):
+    x: int  # latitude, degE7
+    y: int  # longitude, degE7
     z: float
 
 
@@ -153,181 +151,39 @@ class MissionRequest(Message, Protocol):
     mission_type: int
 
 
+# Field types of the ``*_send`` methods below, in MAVLink's field order (common.xml):
+# N an integer field, F a float field, Fs / Ns an array of them.
+N = int
+F = float
+Fs = Sequence[float]
+Ns = Sequence[int]
+
+
 class Sender(Protocol):
-    """The ``*_send`` methods of ``pymavlink``'s ``MAVLink`` the simulator calls."""
+    """The ``*_send`` methods of pymavlink's ``MAVLink`` that the simulator calls, each
+    taking its message's fields in common.xml's order (extensions left at their default)."""
 
     def send(self, mavmsg: object) -> None: ...
-    def heartbeat_send(
-        self, type: int, autopilot: int, base_mode: int, custom_mode: int, system_status: int
-    ) -> None: ...
-    def timesync_send(self, tc1: int, ts1: int) -> None: ...
-    def ping_send(
-        self, time_usec: int, seq: int, target_system: int, target_component: int
-    ) -> None: ...
-    def mission_count_send(
-        self, target_system: int, target_component: int, count: int, mission_type: int
-    ) -> None: ...
-    def mission_ack_send(
-        self, target_system: int, target_component: int, type: int, mission_type: int
-    ) -> None: ...
-    def command_ack_send(
-        self,
-        command: int,
-        result: int,
-        progress: int,
-        result_param2: int,
-        target_system: int,
-        target_component: int,
-    ) -> None: ...
-    def statustext_send(self, severity: int, text: bytes) -> None: ...
-    def param_value_send(
-        self,
-        param_id: bytes,
-        param_value: float,
-        param_type: int,
-        param_count: int,
-        param_index: int,
-    ) -> None: ...
-    def camera_trigger_send(self, time_usec: int, seq: int) -> None: ...
-    def camera_image_captured_send(
-        self,
-        time_boot_ms: int,
-        time_utc: int,
-        camera_id: int,
-        lat: int,
-        lon: int,
-        alt: int,
-        relative_alt: int,
-        q: Sequence[float],
-        image_index: int,
-        capture_result: int,
-        file_url: bytes,
-    ) -> None: ...
-    def local_position_ned_send(
-        self, time_boot_ms: int, x: float, y: float, z: float, vx: float, vy: float, vz: float
-    ) -> None: ...
-    def odometry_send(
-        self,
-        time_usec: int,
-        frame_id: int,
-        child_frame_id: int,
-        x: float,
-        y: float,
-        z: float,
-        q: Sequence[float],
-        vx: float,
-        vy: float,
-        vz: float,
-        rollspeed: float,
-        pitchspeed: float,
-        yawspeed: float,
-        pose_covariance: Sequence[float],
-        velocity_covariance: Sequence[float],
-        reset_counter: int,
-        estimator_type: int,
-        quality: int,
-    ) -> None: ...
-    def attitude_send(
-        self,
-        time_boot_ms: int,
-        roll: float,
-        pitch: float,
-        yaw: float,
-        rollspeed: float,
-        pitchspeed: float,
-        yawspeed: float,
-    ) -> None: ...
-    def attitude_quaternion_send(
-        self,
-        time_boot_ms: int,
-        q1: float,
-        q2: float,
-        q3: float,
-        q4: float,
-        rollspeed: float,
-        pitchspeed: float,
-        yawspeed: float,
-    ) -> None: ...
-    def global_position_int_send(
-        self,
-        time_boot_ms: int,
-        lat: int,
-        lon: int,
-        alt: int,
-        relative_alt: int,
-        vx: int,
-        vy: int,
-        vz: int,
-        hdg: int,
-    ) -> None: ...
-    def gps_raw_int_send(
-        self,
-        time_usec: int,
-        fix_type: int,
-        lat: int,
-        lon: int,
-        alt: int,
-        eph: int,
-        epv: int,
-        vel: int,
-        cog: int,
-        satellites_visible: int,
-    ) -> None: ...
-    def autopilot_version_send(
-        self,
-        capabilities: int,
-        flight_sw_version: int,
-        middleware_sw_version: int,
-        os_sw_version: int,
-        board_version: int,
-        flight_custom_version: Sequence[int],
-        middleware_custom_version: Sequence[int],
-        os_custom_version: Sequence[int],
-        vendor_id: int,
-        product_id: int,
-        uid: int,
-    ) -> None: ...
-    def sys_status_send(
-        self,
-        onboard_control_sensors_present: int,
-        onboard_control_sensors_enabled: int,
-        onboard_control_sensors_health: int,
-        load: int,
-        voltage_battery: int,
-        current_battery: int,
-        battery_remaining: int,
-        drop_rate_comm: int,
-        errors_comm: int,
-        errors_count1: int,
-        errors_count2: int,
-        errors_count3: int,
-        errors_count4: int,
-    ) -> None: ...
-    def battery_status_send(
-        self,
-        id: int,
-        battery_function: int,
-        type: int,
-        temperature: int,
-        voltages: Sequence[int],
-        current_battery: int,
-        current_consumed: int,
-        energy_consumed: int,
-        battery_remaining: int,
-    ) -> None: ...
-    def extended_sys_state_send(self, vtol_state: int, landed_state: int) -> None: ...
-    def home_position_send(
-        self,
-        latitude: int,
-        longitude: int,
-        altitude: int,
-        x: float,
-        y: float,
-        z: float,
-        q: Sequence[float],
-        approach_x: float,
-        approach_y: float,
-        approach_z: float,
-        time_usec: int,
-    ) -> None: ...
-    def system_time_send(self, time_unix_usec: int, time_boot_ms: int) -> None: ...
+
+    heartbeat_send: Callable[[N, N, N, N, N], None]
+    timesync_send: Callable[[N, N], None]
+    ping_send: Callable[[N, N, N, N], None]
+    mission_count_send: Callable[[N, N, N, N], None]
+    mission_ack_send: Callable[[N, N, N, N], None]
+    command_ack_send: Callable[[N, N, N, N, N, N], None]
+    statustext_send: Callable[[N, bytes], None]
+    param_value_send: Callable[[bytes, F, N, N, N], None]
+    camera_trigger_send: Callable[[N, N], None]
+    camera_image_captured_send: Callable[[N, N, N, N, N, N, N, Fs, N, N, bytes], None]
+    local_position_ned_send: Callable[[N, F, F, F, F, F, F], None]
+    odometry_send: Callable[[N, N, N, F, F, F, Fs, F, F, F, F, F, F, Fs, Fs, N, N, N], None]
+    attitude_send: Callable[[N, F, F, F, F, F, F], None]
+    attitude_quaternion_send: Callable[[N, F, F, F, F, F, F, F], None]
+    global_position_int_send: Callable[[N, N, N, N, N, N, N, N, N], None]
+    gps_raw_int_send: Callable[[N, N, N, N, N, N, N, N, N, N], None]
+    autopilot_version_send: Callable[[N, N, N, N, N, Ns, Ns, Ns, N, N, N], None]
+    sys_status_send: Callable[[N, N, N, N, N, N, N, N, N, N, N, N, N], None]
+    battery_status_send: Callable[[N, N, N, N, Ns, N, N, N, N], None]
+    extended_sys_state_send: Callable[[N, N], None]
+    home_position_send: Callable[[N, N, N, F, F, F, Fs, F, F, F, N], None]
+    system_time_send: Callable[[N, N], None]

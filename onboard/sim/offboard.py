@@ -47,19 +47,9 @@ class OffboardInput:
         pos: Vec3 = (msg.x, msg.y, msg.z)
         vel: Vec3 = (msg.vx, msg.vy, msg.vz)
         acc: Vec3 = (msg.afx, msg.afy, msg.afz)
-        self.log.append(
-            SetpointRecord(
-                time_s=ctx.t,
-                type_mask=m,
-                coordinate_frame=frame,
-                position=pos,
-                velocity=vel,
-                acceleration=acc,
-                yaw=msg.yaw,
-                source_system=msg.get_srcSystem(),
-                source_component=msg.get_srcComponent(),
-            )
-        )
+        # As received, fields in the message's order (the frame's own, ignore bits and all).
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        self.log.append(SetpointRecord(ctx.t, m, frame, pos, vel, acc, msg.yaw, *source))
         if frame == mav.MAV_FRAME_BODY_NED:
             vel = _rotate_yaw(vel, ctx.flight.yaw)
             acc = _rotate_yaw(acc, ctx.flight.yaw)

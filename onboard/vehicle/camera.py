@@ -255,6 +255,20 @@ def _fallback(now: float, window: Window, why: str) -> Decision:
     return _missed(f"{why}; its planned time plus lag passed {late:.2f} s ago")
 
 
+def _closed_or_early(
+    now: float, window: Window, rules: TriggerRules, kind: str, where: str
+) -> Decision | None:
+    """Missed once the window has closed with no ``kind`` (crossing, approach) seen; wait
+    while the fallback instant is still ahead; None: decide on."""
+    if now >= window.close_at:
+        return _missed(
+            f"no {kind} within {rules.crossing_window_s:g} s of its expected time ({where})"
+        )
+    if now < window.fallback_at - _NOW_S:
+        return _wait(window.fallback_at)
+    return None
+
+
 def decide(
     viewpoint: PlannedViewpoint,
     sample: Sample | None,
@@ -298,13 +312,9 @@ def decide(
     # Not closing on the plane in time: short of it, or beyond it coming back (a turn
     # into the lane overshoots the first viewpoint's plane before it comes through it).
     where = f"{-along:.2f} m before" if along < 0.0 else f"{along:.2f} m beyond, moving back to"
-    if now >= window.close_at:
-        return _missed(
-            f"no crossing within {rules.crossing_window_s:g} s of its expected time "
-            f"({where} the plane)"
-        )
-    if now < window.fallback_at - _NOW_S:
-        return _wait(window.fallback_at)
+    overdue = _closed_or_early(now, window, rules, "crossing", f"{where} the plane")
+    if overdue is not None:
+        return overdue
     if abs(along) <= tolerance:
         return _fire("closest_approach", f"halted {where} the plane")
     return _fallback(
@@ -335,13 +345,9 @@ def _decide_stop(
     # Nearest now (hovering, slowing to a halt, or moving away).
     if away <= tolerance:
         return _fire("closest_approach", f"{away:.2f} m from the viewpoint")
-    if now >= window.close_at:
-        return _missed(
-            f"no approach within {rules.crossing_window_s:g} s of its expected time "
-            f"({away:.2f} m away)"
-        )
-    if now < window.fallback_at - _NOW_S:
-        return _wait(window.fallback_at)
+    overdue = _closed_or_early(now, window, rules, "approach", f"{away:.2f} m away")
+    if overdue is not None:
+        return overdue
     speed = math.sqrt(sum(v * v for v in sample.velocity_ned))
     return _fallback(
         now, window, f"no closest approach predicted: {away:.2f} m away at {speed:.2f} m/s"

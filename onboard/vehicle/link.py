@@ -313,12 +313,10 @@ class MavsdkVehicle:
             ) from None
 
     async def arm(self) -> None:
-        action = need(self._action)
-        await self._call("arm", action.arm, refused=ArmRefused)
+        await self._call("arm", need(self._action).arm, refused=ArmRefused)
 
     async def disarm(self) -> None:
-        action = need(self._action)
-        await self._call("disarm", action.disarm)
+        await self._call("disarm", need(self._action).disarm)
 
     async def takeoff(self, altitude_m: float) -> None:
         """Take off and return once hovering at ``altitude_m`` above home (PX4 in HOLD)."""
@@ -342,13 +340,11 @@ class MavsdkVehicle:
             ) from None
 
     async def hold(self) -> None:
-        action = need(self._action)
-        await self._call("hold", action.hold)
+        await self._call("hold", need(self._action).hold)
 
     async def land(self, wait: bool = True) -> None:
         """Land here; with ``wait``, return once PX4 has landed and disarmed."""
-        action = need(self._action)
-        await self._call("land", action.land)
+        await self._call("land", need(self._action).land)
         if not wait:
             return
         try:
@@ -359,8 +355,7 @@ class MavsdkVehicle:
             raise LandTimeout(f"not landed and disarmed within {self.land_timeout_s:g} s") from None
 
     async def rtl(self) -> None:
-        action = need(self._action)
-        await self._call("return to launch", action.return_to_launch)
+        await self._call("return to launch", need(self._action).return_to_launch)
 
     # -- offboard -------------------------------------------------------------------------
 
