@@ -29,7 +29,7 @@ import sys
 import pytest
 from sim_fixtures import free_udp_port
 
-from onboard.sim.airframe import Airframe, RigidBody, step_airframe
+from onboard.sim.airframe import Airframe, G, RigidBody, step_airframe
 from onboard.sim.events import EVENT_FAILSAFE_ENTER_GENERIC, event_payload, offboard_loss_event
 from onboard.sim.manoeuvres import (
     PX4_V116_MEASURED,
@@ -48,7 +48,7 @@ from onboard.sim.params import (
     encode_param_value,
     parse_param_assignment,
 )
-from onboard.sim.physics import G, Setpoint
+from onboard.sim.physics import Setpoint
 from onboard.sim.px4_control import _limit_tilt
 
 START = (0.0, 0.0, -10.0)

@@ -24,8 +24,6 @@ from onboard.sim.rotation import Quat, to_euler
 
 Vec3 = tuple[float, float, float]
 
-G = 9.81
-GRAVITY_NED: Vec3 = (0.0, 0.0, G)
 ZERO: Vec3 = (0.0, 0.0, 0.0)
 
 
