@@ -62,16 +62,10 @@ def lane_frame(viewpoint: Sequence[float], direction: Sequence[float]) -> LaneFr
         raise ValueError(f"direction: must not be zero, got {tuple(direction)}")
     along = (direction[0] / norm, direction[1] / norm, direction[2] / norm)
     horizontal = math.hypot(along[0], along[1])
-    across = (
-        (-along[1] / horizontal, along[0] / horizontal, 0.0)
-        if horizontal > 1e-6
-        else (
-            0.0,
-            1.0,
-            0.0,
-        )
-    )
-    return LaneFrame(tuple(map(float, viewpoint)), along, across)  # type: ignore[arg-type]
+    east = (0.0, 1.0, 0.0)
+    across = (-along[1] / horizontal, along[0] / horizontal, 0.0) if horizontal > 1e-6 else east
+    origin = (float(viewpoint[0]), float(viewpoint[1]), float(viewpoint[2]))
+    return LaneFrame(origin, along, across)
 
 
 def lane_offsets(frame: LaneFrame, position: Sequence[float]) -> tuple[float, float]:
