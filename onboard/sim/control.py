@@ -18,9 +18,10 @@ import json
 import math
 import socket
 import threading
-from typing import Any
+from typing import Any  # JSON values: their types are whatever the request sent
 
 from onboard.sim.autopilot import SimulatedAutopilot
+from onboard.sim.faults import DEFAULT_ARMING_REFUSAL
 
 
 def _jsonable(value: Any) -> Any:
@@ -66,7 +67,7 @@ def apply_request(sim: SimulatedAutopilot, req: dict[str, Any]) -> dict[str, Any
         elif fault == "camera_silent":
             sim.camera_silent(bool(req.get("on", True)))
         elif fault == "refuse_arming":
-            reason = req.get("reason", "Arming denied: Preflight Fail: ekf2 not ready")
+            reason = req.get("reason", DEFAULT_ARMING_REFUSAL)
             sim.refuse_arming(None if reason is None else str(reason))
         elif fault == "stall_takeoff":
             sim.stall_takeoff(bool(req.get("on", True)))

@@ -13,6 +13,7 @@ import math
 from collections.abc import AsyncGenerator, AsyncIterator, Callable
 from typing import Any
 
+from mavsdk.asyncio.plugins import telemetry as mt
 from mavsdk.asyncio.plugins.telemetry import FlightMode as MavsdkFlightMode
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
@@ -28,7 +29,8 @@ FLIGHT_MODES: dict[MavsdkFlightMode, FlightMode] = {
 _QUEUE_DEPTH = 256
 _STATUS_KEPT = 20
 
-Handler = Callable[[Any], None]  # MAVSDK's telemetry types are untyped generated classes
+# MAVSDK's telemetry classes (``mt.*``) ship no type information: Any to mypy.
+Handler = Callable[[Any], None]
 
 
 class TelemetryPumps:
@@ -98,19 +100,19 @@ class TelemetryPumps:
 
     # -- one handler per MAVSDK stream ----------------------------------------------------
 
-    def _on_pv(self, pv: Any) -> None:
+    def _on_pv(self, pv: mt.PositionVelocityNed) -> None:
         position = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
         velocity = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
         now = self._clock.monotonic()
         self._update(position_ned=position, velocity_ned=velocity, position_time_s=now)
         self._publish("positions", self.snapshot)
 
-    def _on_attitude(self, euler: Any) -> None:
+    def _on_attitude(self, euler: mt.EulerAngle) -> None:
         attitude = (euler.roll_deg, euler.pitch_deg, euler.yaw_deg)
         self._update(attitude_euler_deg=attitude)
         self._publish("attitudes", attitude)
 
-    def _on_flight_mode(self, mode: Any) -> None:
+    def _on_flight_mode(self, mode: mt.FlightMode) -> None:
         ours = FLIGHT_MODES.get(mode, FlightMode.UNKNOWN)
         if ours != self.snapshot.flight_mode:
             self._update(flight_mode=ours, flight_mode_time_s=self._clock.monotonic())
@@ -118,21 +120,21 @@ class TelemetryPumps:
         else:
             self._update()
 
-    def _on_armed(self, armed: Any) -> None:
+    def _on_armed(self, armed: bool) -> None:
         self._update(armed=bool(armed))
         self._publish("armed", bool(armed))
 
-    def _on_in_air(self, in_air: Any) -> None:
+    def _on_in_air(self, in_air: bool) -> None:
         self._update(in_air=bool(in_air))
 
-    def _on_battery(self, battery: Any) -> None:
+    def _on_battery(self, battery: mt.Battery) -> None:
         self._update(battery_percent=battery.remaining_percent, battery_voltage_v=battery.voltage_v)
         self._publish("batteries", battery.remaining_percent)
 
-    def _on_position(self, position: Any) -> None:
+    def _on_position(self, position: mt.Position) -> None:
         self._update(relative_altitude_m=position.relative_altitude_m)
 
-    def _on_health(self, health: Any) -> None:
+    def _on_health(self, health: mt.Health) -> None:
         self.health = Health(
             local_position_ok=bool(health.is_local_position_ok),
             global_position_ok=bool(health.is_global_position_ok),
@@ -141,13 +143,13 @@ class TelemetryPumps:
         )
         self.health_changed.set()
 
-    def _on_home(self, home: Any) -> None:
+    def _on_home(self, home: mt.Position) -> None:
         lla = (home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
         if all(math.isfinite(v) for v in lla):
             self.home_lla = (float(lla[0]), float(lla[1]), float(lla[2]))
             self.health_changed.set()
 
-    def _on_status_text(self, status: Any) -> None:
+    def _on_status_text(self, status: mt.StatusText) -> None:
         text = StatusText(
             severity=getattr(status.type, "name", str(status.type)),
             text=str(status.text),
