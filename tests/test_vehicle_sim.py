@@ -230,6 +230,31 @@ async def test_link_drop_stops_for_good_and_holds_when_the_link_is_back() -> Non
         assert "OFFBOARD" not in [name for _t, name in sim.mode_log][modes.index("POSCTL") :]
 
 
+async def test_hold_never_acknowledged_over_a_dead_link_is_reported_not_hidden() -> None:
+    """The link dies for good while tracking: MAVSDK's HOLD commands time out, the streamer
+    retries them until ``hold_timeout_s`` and its result says HOLD was commanded but never
+    acknowledged (the mission's failure path then knows), while PX4's own offboard failsafe
+    has the vehicle."""
+    async with linked_sim(QUICK_BOOT) as (sim, vehicle):
+        hover = await airborne(vehicle, 5.0)
+        streamer = SetpointStreamer(vehicle, hold_timeout_s=3.0, hold_retry_s=0.5)
+        run = asyncio.create_task(streamer.run(Line(hover.position_ned)))
+        await wait_for(streamer.tracking_started.is_set, 10.0, "tracking")
+        sim.drop_link(120.0)
+        result = await asyncio.wait_for(run, timeout=30.0)
+        sim_mode = sim.snapshot().mode
+        sim.drop_link(0.0)  # back, so the link can close cleanly
+
+        assert result.reason is StopReason.TELEMETRY_SILENT
+        hold = result.hold
+        assert hold.commanded and not hold.acked and hold.acked_at_s is None
+        assert hold.attempts >= 1 and hold.last_error is not None
+        assert "hold" in hold.last_error
+        # PX4's failsafe (COM_OBL_RC_ACT) took over from OFFBOARD; no HOLD of ours got through.
+        assert sim_mode == "POSCTL"
+        assert [name for _t, name in sim.mode_log][-2:] == ["OFFBOARD", "POSCTL"]
+
+
 async def test_pilot_mode_switch_stops_the_stream_and_leaves_the_pilot_alone() -> None:
     async with linked_sim(QUICK_BOOT) as (sim, vehicle):
         hover = await airborne(vehicle, 5.0)
