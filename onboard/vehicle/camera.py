@@ -51,6 +51,7 @@ from typing import Any, Literal, Protocol, SupportsFloat
 from onboard.vehicle import trigger_geometry as geo
 from onboard.vehicle.checks import require_range
 from onboard.vehicle.clock import MonotonicClock
+from onboard.vehicle.listeners import notify
 from onboard.vehicle.protocol import Clock, TelemetrySnapshot, Vector3, Vehicle, VehicleError
 
 log = logging.getLogger(__name__)
@@ -177,10 +178,15 @@ def planned_viewpoints(
 class TriggerRules:
     """The trigger's settings (``[camera]`` in the config), validated once."""
 
+    #: command to exposure
     latency_s: float = 0.05
+    #: a telemetry sample's age on arrival
     link_latency_s: float = 0.01
+    #: setpoint to vehicle, until this flight's crossings have measured it
     tracking_lag_s: float = 0.25
+    #: how far either side of its expected time a viewpoint's crossing counts
     crossing_window_s: float = 1.5
+    #: how far past the plane a picture may still be taken
     miss_tolerance_m: float = 0.5
 
     def __post_init__(self) -> None:
@@ -812,11 +818,7 @@ class CameraTrigger:
 
     def _emit(self, event: TriggerEvent) -> None:
         self.events.append(event)
-        if self._on_trigger is not None:
-            try:
-                self._on_trigger(event)
-            except Exception:
-                log.exception("trigger recorder failed")
+        notify(self._on_trigger, event, log, "trigger recorder")
 
     def _event(
         self,
@@ -903,8 +905,4 @@ class CameraTrigger:
             index = self._unmatched.pop(0) if self._unmatched else None
             item = TriggerFeedback(index, message, seq, time_usec, self._clock.monotonic())
             self.feedback.append(item)
-            if self._on_feedback is not None:
-                try:
-                    self._on_feedback(item)
-                except Exception:
-                    log.exception("trigger feedback recorder failed")
+            notify(self._on_feedback, item, log, "trigger feedback recorder")
