@@ -32,7 +32,6 @@ from onboard.vehicle.protocol import (
     Vector3,
 )
 
-
 #: PX4 SITL's default home (latitude, longitude in degrees, altitude AMSL in metres).
 SITL_HOME: tuple[float, float, float] = (47.3977429, 8.5455903, 489.3)
 
