@@ -4,7 +4,7 @@ the demo: ``SimulatedAutopilot(SimParams(...), local_port=0, target=("127.0.0.1"
 
 from onboard.sim.autopilot import (
     CommandRecord,
-    SetpointRecord,
+    ReceivedSetpoint,
     SimSnapshot,
     SimulatedAutopilot,
     TriggerRecord,
@@ -14,7 +14,7 @@ from onboard.sim.params import PX4_PARAMETERS, SimParams
 __all__ = [
     "PX4_PARAMETERS",
     "CommandRecord",
-    "SetpointRecord",
+    "ReceivedSetpoint",
     "SimParams",
     "SimSnapshot",
     "SimulatedAutopilot",

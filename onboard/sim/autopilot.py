@@ -39,7 +39,7 @@ from onboard.sim.params import PX4_PARAMETERS, SimParams, check_param_value
 from onboard.sim.physics import ZERO, Multicopter
 from onboard.sim.records import (
     CommandRecord,
-    SetpointRecord,
+    ReceivedSetpoint,
     SimSnapshot,
     TriggerRecord,
 )
@@ -99,7 +99,7 @@ class SimulatedAutopilot:
         self._commands = CommandHandler(
             ctx, self._flight, self._offboard, self._telemetry, self._camera, self.local_port
         )
-        self.setpoint_log: list[SetpointRecord] = self._offboard.log
+        self.setpoint_log: list[ReceivedSetpoint] = self._offboard.log
         self.command_log: list[CommandRecord] = self._commands.log
         self.trigger_log: list[TriggerRecord] = self._camera.log
         self.mode_log: list[tuple[float, str]] = self._flight.mode_log
@@ -318,7 +318,7 @@ class SimulatedAutopilot:
 
 __all__ = [
     "CommandRecord",
-    "SetpointRecord",
+    "ReceivedSetpoint",
     "SimSnapshot",
     "SimulatedAutopilot",
     "TriggerRecord",

@@ -11,7 +11,7 @@ import math
 from onboard.sim import mav
 from onboard.sim.context import SimContext
 from onboard.sim.physics import Setpoint, Vec3
-from onboard.sim.records import SetpointRecord
+from onboard.sim.records import ReceivedSetpoint
 
 Axes = tuple[float | None, float | None, float | None]
 
@@ -38,7 +38,7 @@ class OffboardInput:
         self._buffer: collections.deque[tuple[float, Setpoint, float | None]] = collections.deque()
         self.applied: Setpoint | None = None
         self.last_rx_s = -math.inf
-        self.log: list[SetpointRecord] = []
+        self.log: list[ReceivedSetpoint] = []
 
     def receive(self, msg: mav.SetPositionTargetLocalNed) -> None:
         ctx = self._ctx
@@ -49,7 +49,7 @@ class OffboardInput:
         acc: Vec3 = (msg.afx, msg.afy, msg.afz)
         # As received, fields in the message's order (the frame's own, ignore bits and all).
         source = (msg.get_srcSystem(), msg.get_srcComponent())
-        self.log.append(SetpointRecord(ctx.t, m, frame, pos, vel, acc, msg.yaw, *source))
+        self.log.append(ReceivedSetpoint(ctx.t, m, frame, pos, vel, acc, msg.yaw, *source))
         if frame == mav.MAV_FRAME_BODY_NED:
             vel = _rotate_yaw(vel, ctx.flight.yaw)
             acc = _rotate_yaw(acc, ctx.flight.yaw)

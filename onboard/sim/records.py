@@ -8,7 +8,7 @@ from onboard.sim.physics import Vec3
 
 
 @dataclass(frozen=True)
-class SetpointRecord:
+class ReceivedSetpoint:
     """One SET_POSITION_TARGET_LOCAL_NED as received (time on the sim's clock, s)."""
 
     time_s: float
@@ -61,7 +61,7 @@ class SimSnapshot:
     offboard_failsafe: bool
     link_up: bool
     setpoints_received: int
-    last_setpoint: SetpointRecord | None
+    last_setpoint: ReceivedSetpoint | None
     triggers: int
     battery_percent: float
     wind_ned: Vec3
