@@ -316,10 +316,4 @@ class SimulatedAutopilot:
         )
 
 
-__all__ = [
-    "CommandRecord",
-    "ReceivedSetpoint",
-    "SimSnapshot",
-    "SimulatedAutopilot",
-    "TriggerRecord",
-]
+__all__ = ["SimulatedAutopilot"]
