@@ -6,7 +6,8 @@ tilt first, yaw weighted by ``MC_YAW_WEIGHT``; the yaw gain divided by that weig
 D on the angular acceleration low-passed at ``IMU_DGYRO_CUTOFF``, integrator with the
 i-factor and ``MC_*_INT_LIM``), ``ControlAllocationPseudoInverse.cpp`` (pseudo-inverse
 of the SIH quad-X effectiveness, normalised: roll/pitch 1/sqrt(2) per motor, yaw 1,
-thrust 1; motors clipped to [0, 1]).
+thrust 1) with ``ControlAllocationSequentialDesaturation.cpp`` (the multicopter's
+desaturation, airmode off; motors clipped to [0, 1]).
 """
 
 from __future__ import annotations
@@ -94,10 +95,55 @@ class RateControl:
         return (torque[0], torque[1], torque[2])
 
 
-def allocate(thrust: float, torque: Vec3) -> tuple[float, float, float, float]:
-    """Motor outputs in [0, 1] for a collective thrust and a normalised torque."""
-    out = []
+_THRUST_Z = (-1.0, -1.0, -1.0, -1.0)  # the normalised collective-thrust column (thrust is -z)
+_MINIMUM_YAW_MARGIN = 0.15  # ControlAllocationSequentialDesaturation.hpp
+
+
+def _desaturation_gain(u: list[float], v: tuple[float, ...], u_max: float) -> float:
+    """``computeDesaturationGain``: the shift along ``v`` that best unsaturates ``u``."""
+    k_min = k_max = 0.0
     for i in range(4):
-        u = thrust + _ROLL[i] * torque[0] + _PITCH[i] * torque[1] + _YAW[i] * torque[2]
-        out.append(min(max(u, 0.0), 1.0))
+        if abs(v[i]) < 0.2:
+            continue
+        for bound in (0.0, u_max):
+            if (bound == 0.0 and u[i] < 0.0) or (bound == u_max and u[i] > u_max):
+                k = (bound - u[i]) / v[i]
+                k_min, k_max = min(k_min, k), max(k_max, k)
+    return k_min + k_max
+
+
+def _desaturate(
+    u: list[float], v: tuple[float, ...], increase_only: bool = False, u_max: float = 1.0
+) -> None:
+    """``desaturateActuators``: one full shift along ``v``, then half of what is left."""
+    gain = _desaturation_gain(u, v, u_max)
+    if increase_only and gain < 0.0:
+        return
+    for i in range(4):
+        u[i] += gain * v[i]
+    gain = 0.5 * _desaturation_gain(u, v, u_max)
+    for i in range(4):
+        u[i] += gain * v[i]
+
+
+def allocate(thrust: float, torque: Vec3) -> tuple[float, float, float, float]:
+    """Motor outputs in [0, 1] for a collective thrust and a normalised torque.
+
+    PX4's multicopter allocation (``ControlAllocationSequentialDesaturation``,
+    ``mixAirmodeDisabled`` for ``MC_AIRMODE`` 0): roll and pitch are mixed with the
+    thrust, a saturated motor first lowers the collective thrust (never raises it), then
+    gives up roll, then pitch; yaw is added last and gives way first (with 15 % headroom
+    above full thrust), and the thrust is lowered once more; then the outputs are clipped.
+    Near full thrust (a hard climb) this keeps the attitude under control at the cost of
+    thrust, where plain clipping would distort the torque.
+    """
+    u = [thrust + _ROLL[i] * torque[0] + _PITCH[i] * torque[1] for i in range(4)]
+    _desaturate(u, _THRUST_Z, increase_only=True)
+    _desaturate(u, _ROLL)
+    _desaturate(u, _PITCH)
+    for i in range(4):
+        u[i] += _YAW[i] * torque[2]
+    _desaturate(u, _YAW, u_max=1.0 + _MINIMUM_YAW_MARGIN)
+    _desaturate(u, _THRUST_Z, increase_only=True)
+    out = [min(max(x, 0.0), 1.0) for x in u]
     return (out[0], out[1], out[2], out[3])
