@@ -17,7 +17,7 @@ import asyncio
 from pathlib import Path
 
 import pytest
-from twin_client import FAILURES, TwinFlight, fly_all
+from twin_client import FAILURES, TwinFlight, fly_all, realtime_scheduling
 
 from onboard.sim import SimParams, SimulatedAutopilot
 from onboard.sim.manoeuvres import twin_manoeuvres, within_band
@@ -47,7 +47,7 @@ _failures: dict[str, dict[str, str]] = {}
 def px4_flights(px4_build: Path) -> dict[str, TwinFlight]:
     from onboard.testing.px4_sitl import Px4Sitl
 
-    with Px4Sitl(px4_build) as px4:
+    with realtime_scheduling(), Px4Sitl(px4_build) as px4:
         return _fly(px4.mavsdk_url)
 
 
@@ -58,7 +58,7 @@ def sim_flights() -> dict[str, TwinFlight]:
     # Flown on EKF2's estimate from SIH's noisy sensors, as PX4 SITL flies (seeded).
     params = SimParams(sensor_noise_seed=SIM_NOISE_SEED)
     sim = SimulatedAutopilot(params, local_port=0, target=("127.0.0.1", free_udp_port()))
-    with sim:
+    with realtime_scheduling(), sim:
         return _fly(sim.mavsdk_url.replace("127.0.0.1", "0.0.0.0"))
 
 

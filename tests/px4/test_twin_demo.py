@@ -19,7 +19,7 @@ import socket
 from pathlib import Path
 
 import pytest
-from twin_client import demo_figures, fly_demo
+from twin_client import demo_figures, fly_demo, realtime_scheduling
 
 from onboard.sim import SimParams, SimulatedAutopilot
 from onboard.sim.manoeuvres import within_band
@@ -35,7 +35,7 @@ def px4_demo(px4_build: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[
     from onboard.testing.px4_sitl import Px4Sitl
 
     out = tmp_path_factory.mktemp("px4-demo")
-    with Px4Sitl(px4_build, params={"TRIG_MODE": 1}) as px4:
+    with realtime_scheduling(), Px4Sitl(px4_build, params={"TRIG_MODE": 1}) as px4:
         return demo_figures(fly_demo(f"udpin://127.0.0.1:{px4.mavlink_port}", out))
 
 
@@ -51,7 +51,7 @@ def sim_demo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, float]:
         target=("127.0.0.1", port),
         boot_params={"TRIG_MODE": 1},
     )
-    with sim:
+    with realtime_scheduling(), sim:
         return demo_figures(fly_demo(f"udpin://127.0.0.1:{port}", out))
 
 

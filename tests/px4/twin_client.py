@@ -14,7 +14,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -117,6 +117,32 @@ async def _back_to_hold(vehicle: MavsdkVehicle) -> None:
 
 
 FAILURES: dict[str, str] = {}
+
+
+@contextlib.contextmanager
+def realtime_scheduling(priority: int = 1) -> Iterator[bool]:
+    """Run the flights under SCHED_RR (root only; else unchanged, yields False).
+
+    Both twins keep real time on a wall clock that other work on the machine shares:
+    PX4 SITL's lockstep slows its clock, the simulator's physics thread catches up in
+    bursts, the daemon's 50 Hz stream skips. Measured here at load 8-10 on 2 cores, that
+    put a 0.5 m step into PX4's climb (the setpoint jumped while the climb speed was at
+    MPC_Z_VEL_MAX_UP, so it was never made up) and 0.7 m into the simulator's. Threads
+    and processes started inside (PX4, the simulator's thread, the daemon) inherit it.
+    """
+    policy = getattr(os, "SCHED_RR", None)
+    try:
+        if policy is None:
+            raise PermissionError("no SCHED_RR here")
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
+    except (PermissionError, OSError):
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])
 
 
 def main(argv: Sequence[str]) -> int:
