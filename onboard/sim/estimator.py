@@ -34,6 +34,28 @@ filter predicted with the noisy specific force and gyro, fused with the noisy GP
 8 Hz with EKF2's variances; the attitude loop then leaves the true thrust off the
 commanded one by the tilt error (``Multicopter._control``). Bias, yaw and magnetometer
 states are left out.
+
+What that leaves out, measured on PX4 v1.16 SITL (ulogs of the twin manoeuvres and the
+demo survey, ``vehicle_attitude`` / ``vehicle_local_position`` against SIH's groundtruth):
+
+- the heading: EKF2's yaw (3-axis magnetometer fusion in flight) is off by 6 deg RMS,
+  up to 14 deg, and moves by up to 4 deg/s while hovering; every acceleration is then
+  integrated partly across the track (0.5 m/s of false cross velocity after a 3 m/s
+  ramp at 10 deg) until GNSS velocity catches it. That is PX4's cross-track wander on
+  the lines and the corner (cross-track RMS 0.29-0.56 m on PX4, 0.21-0.26 m here; the
+  along-track errors agree). SIH's own gyro noise makes well under a degree, so the
+  cause is inside EKF2's coupled attitude / magnetometer / bias states;
+- the roll error averages 1.8 deg (RMS 2.2, pitch 0.6) with a false accelerometer bias
+  of 0.3-0.4 m/s^2 on body y (at ``EKF2_ABL_LIM``): the tilt limit binds on the
+  estimated attitude, so rolling one way PX4 gets 3-4 deg less true tilt than 45 deg
+  (the corner's second leg: PX4 trails 0.7-1.1 m more than this model). Accelerometer
+  bias states added to this per-axis filter (``EKF2_ACC_B_NOISE``, ``EKF2_ABIAS_INIT``)
+  did not reproduce it: the tilt-bias direction the GNSS cannot see is not excited here;
+- in a sustained climb at 3 m/s EKF2's vertical velocity reads 0.065 m/s faster than
+  both the truth and its own height's derivative (GNSS velocity innovation -0.07 m/s
+  throughout): with the velocity setpoint at ``MPC_Z_VEL_MAX_UP`` the position error
+  this leaves is never made up, and PX4 ends the demo survey's climb 0.9 m low, where
+  this filter ends it within 0.2 m.
 """
 
 from __future__ import annotations

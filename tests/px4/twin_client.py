@@ -125,9 +125,10 @@ def realtime_scheduling(priority: int = 1) -> Iterator[bool]:
 
     Both twins keep real time on a wall clock that other work on the machine shares:
     PX4 SITL's lockstep slows its clock, the simulator's physics thread catches up in
-    bursts, the daemon's 50 Hz stream skips. Measured here at load 8-10 on 2 cores, that
-    put a 0.5 m step into PX4's climb (the setpoint jumped while the climb speed was at
-    MPC_Z_VEL_MAX_UP, so it was never made up) and 0.7 m into the simulator's. Threads
+    bursts, the daemon's 50 Hz stream skips. Measured here on the demo survey at load 8-10
+    on 2 cores: the setpoint jumped 0.5 m in PX4's climb, which at the climb speed of
+    MPC_Z_VEL_MAX_UP is never made up (one run aborted on 0.41 s without telemetry), and
+    the simulator trailed its climb by up to 1.4 m (0.05-0.2 m under SCHED_RR). Threads
     and processes started inside (PX4, the simulator's thread, the daemon) inherit it.
     """
     policy = getattr(os, "SCHED_RR", None)
