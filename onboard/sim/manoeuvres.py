@@ -229,6 +229,19 @@ def within_band(sim: float, px4: float, rel: float = 0.25, floor_m: float = 0.2)
 #   0.671/1.090/1.165/16.3, abrupt 0.913/1.397/1.485/21.0, dash 3.687/6.414/6.491/25.0,
 #   corner 1.455/3.204/3.550/23.3: the smooth line stays ~0.23 m RMS under PX4 (PX4's
 #   cross-track wander during the line and the hold is larger than the model's).
+# 16 Dec (twin branch; the simulator with PX4's control-allocation desaturation):
+#   run10 smooth 0.886/1.318/1.342/20.2, abrupt 0.911/1.562/1.611/21.0, dash 3.560/
+#   6.492/6.799/23.9, corner 1.829/3.748/4.025/19.2; run11 smooth 0.829/1.476/1.522/17.5,
+#   abrupt 1.018/1.540/1.618/20.2, dash 5.043/9.744/10.060/25.0, corner 1.964/3.747/
+#   3.979/19.1; run12 (under SCHED_RR, as the twin test now flies) smooth 0.891/1.346/
+#   1.363/20.3, abrupt 0.917/1.569/1.611/21.0, dash 3.548/6.494/6.799/23.8, corner 1.827/
+#   3.804/4.115/19.0 (0.984-0.989x). The simulator in run12's test (seed 1234): smooth
+#   0.672/1.099/1.165/16.3, abrupt 0.915/1.395/1.485/21.0, dash 3.681/6.402/6.482/25.0,
+#   corner 1.430/3.108/3.423/23.3. Along the track the two agree (smooth line along-track
+#   RMS PX4 0.75-0.76 m, model 0.70-0.80 m); across it PX4 wanders more (0.29-0.56 m
+#   against 0.21-0.26 m): EKF2's heading error (onboard.sim.estimator's notes). On the
+#   dash the true speed at the tilt limit follows EKF2's pitch error: 9.2-9.8 m/s in
+#   run10, 9.0-9.5 m/s in run11 at the same estimated 45 deg.
 # Run 6's ulog: the client's figures equal PX4's own (trajectory_setpoint against
 # vehicle_local_position in PX4's clock: smooth 0.883/1.342/1.362, dash 5.194/9.965/
 # 10.213), the client's telemetry stamps trail PX4's samples by 3-4 ms: the link and

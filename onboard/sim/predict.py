@@ -25,7 +25,7 @@ with the full simulator.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,7 +49,8 @@ class Prediction:
 
     def error(self, setpoint_position: Array) -> Array:
         """Distance vehicle to setpoint at each instant (m), 3-D."""
-        return np.linalg.norm(self.position - np.asarray(setpoint_position), axis=1)
+        diff = self.position - np.asarray(setpoint_position, dtype=np.float64)
+        return np.asarray(np.linalg.norm(diff, axis=1), dtype=np.float64)
 
 
 def _p(params: Mapping[str, float], name: str) -> float:
@@ -151,7 +152,11 @@ def _gains(prm: Mapping[str, float], dt: float) -> dict[str, float]:
 
 
 def _commands(
-    ax: list[_Axis], sp_p, sp_v, sp_a, g: dict[str, float]
+    ax: list[_Axis],
+    sp_p: Sequence[float],
+    sp_v: Sequence[float],
+    sp_a: Sequence[float],
+    g: dict[str, float],
 ) -> tuple[list[float], list[float]]:
     """Commanded acceleration (tilt-limited) and velocity error per axis, with ARW."""
     kp = (g["kp_xy"], g["kp_xy"], g["kp_z"])
@@ -174,7 +179,16 @@ def _commands(
     return acc, err
 
 
-def _run(ax, sp_p, sp_v, sp_a, prm, dt, out_p, out_v) -> None:
+def _run(
+    ax: list[_Axis],
+    sp_p: list[list[float]],
+    sp_v: list[list[float]],
+    sp_a: list[list[float]],
+    prm: Mapping[str, float],
+    dt: float,
+    out_p: Array,
+    out_v: Array,
+) -> None:
     g = _gains(prm, dt)
     ad, bd = _inner_zoh(prm, dt)
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = ad.ravel().tolist()

@@ -87,7 +87,9 @@ def _lp_alpha(dt: float, cutoff_hz: float) -> float:
     return dt / (tau + dt)
 
 
-def _constrain_xy(v0: tuple[float, float], v1: tuple[float, float], vmax: float):
+def _constrain_xy(
+    v0: tuple[float, float], v1: tuple[float, float], vmax: float
+) -> tuple[float, float]:
     """``ControlMath::constrainXY``: limit ``|v0 + v1|`` to ``vmax``, ``v0`` first."""
     sx, sy = v0[0] + v1[0], v0[1] + v1[1]
     if math.hypot(sx, sy) <= vmax:
