@@ -6,11 +6,15 @@ bands: tracking RMS / p95 / max (position vs setpoint), the largest picture-to-v
 distance (horizontal) and the flown time.
 
 The planner and the triggers change on other branches, so no absolute figure is fixed
-here: both sides fly the same daemon code of this tree, measured in this run. Measured
-on this tree: PX4 tracking 4.739 / 6.515 / 7.176 m, pictures up to 5.292 m (mean 3.575)
-off their viewpoints, flown 57.23 s, 30 pictures; the simulator (seed 1234) 4.450 /
-6.129 / 6.657 m, 4.846 m (3.372), 57.13 s, 30 (without sensor noise: 4.390 / 6.060 /
-6.534 m, 4.565 m, 57.07 s).
+here: both sides fly the same daemon code of this tree, measured in this run, both
+under SCHED_RR when root (``twin_client.realtime_scheduling``). Measured on this tree
+(16 Dec, demo survey after the planner's speed cap), tracking RMS / p95 / max, picture
+max / mean, flown time: PX4 0.742 / 1.325 / 1.698 m, 0.765 / 0.308 m, 72.51 s (another
+run 0.582 / 0.959 / 1.393 m, 0.653 / 0.268 m, 72.33 s); the simulator (seed 1234)
+0.554 / 1.138 / 1.796 m, 1.127 / 0.256 m, 72.39 s. The simulator's largest picture
+error is viewpoint 19, a lane's last: the estimate had wandered 0.9 m across the lane
+just before the turn, on the side the turn then adds to (PX4's 0.8 m lay on the other
+side); see onboard.sim.estimator's notes for what of EKF2's wander is not modelled.
 """
 
 from __future__ import annotations
