@@ -237,7 +237,12 @@ def within_band(sim: float, px4: float, rel: float = 0.25, floor_m: float = 0.2)
 #   1.363/20.3, abrupt 0.917/1.569/1.611/21.0, dash 3.548/6.494/6.799/23.8, corner 1.827/
 #   3.804/4.115/19.0 (0.984-0.989x). The simulator in run12's test (seed 1234): smooth
 #   0.672/1.099/1.165/16.3, abrupt 0.915/1.395/1.485/21.0, dash 3.681/6.402/6.482/25.0,
-#   corner 1.430/3.108/3.423/23.3. Along the track the two agree (smooth line along-track
+#   corner 1.430/3.108/3.423/23.3; run13 (SCHED_RR) smooth 0.829/1.489/1.534/17.5, abrupt
+#   1.049/1.544/1.841/21.0, dash 4.482/8.663/8.953/25.0, corner 1.735/3.207/3.481/20.3
+#   (0.986x), the simulator in that test smooth 0.674/1.099/1.167/16.3, abrupt 0.915/
+#   1.396/1.489/21.0, dash 3.678/6.397/6.484/25.0, corner 1.423/3.090/3.412/23.3: PX4's
+#   own spread from run to run is wider than the bands on the smooth line's p95 and the
+#   dash (dash RMS 3.55-5.30 m over 13 runs); the simulator sits at its low end. Along the track the two agree (smooth line along-track
 #   RMS PX4 0.75-0.76 m, model 0.70-0.80 m); across it PX4 wanders more (0.29-0.56 m
 #   against 0.21-0.26 m): EKF2's heading error (onboard.sim.estimator's notes). On the
 #   dash the true speed at the tilt limit follows EKF2's pitch error: 9.2-9.8 m/s in
