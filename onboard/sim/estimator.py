@@ -55,7 +55,13 @@ demo survey, ``vehicle_attitude`` / ``vehicle_local_position`` against SIH's gro
   both the truth and its own height's derivative (GNSS velocity innovation -0.07 m/s
   throughout): with the velocity setpoint at ``MPC_Z_VEL_MAX_UP`` the position error
   this leaves is never made up, and PX4 ends the demo survey's climb 0.9 m low, where
-  this filter ends it within 0.2 m.
+  this filter ends it within 0.2 m;
+- on the 10 m/s dash, at the tilt limit, the truth sinks 0.15-0.20 m/s while EKF2's
+  height moves 0.03-0.05 m/s (its vertical velocity does read the sink): the vertical
+  loop, holding the estimated height, lets the collective thrust fall to 0.677-0.686
+  (0.694 holds altitude at 45 deg), and the horizontal thrust at the limit with it:
+  PX4's dash ends at 9.4-9.6 m/s true speed where SIH's drag alone allows 9.8, which is
+  most of its run-to-run spread (dash RMS 3.55-5.30 m; this model 3.68 m).
 """
 
 from __future__ import annotations
