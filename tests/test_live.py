@@ -473,7 +473,7 @@ def _fake_daemon(tmp_path: Path, live: Any) -> tuple[Any, _Bus, list[Any]]:
     from onboard.cameras import load_camera_library
     from onboard.config import config_from_dict
     from onboard.daemon import Daemon
-    from onboard.record.writer import MemoryRecorder
+    from onboard.testing.recorder import MemoryRecorder
     from onboard.vehicle.clock import MonotonicClock
     from onboard.vehicle.fake import FakeVehicle
 

@@ -24,7 +24,8 @@ from onboard.config import Config
 from onboard.record import foxglove
 from onboard.record.channels import CHANNELS
 from onboard.record.reader import read_recording, validate_recording
-from onboard.record.writer import McapRecorder, MemoryRecorder, RecordingError, mission_metadata
+from onboard.record.writer import McapRecorder, RecordingError, mission_metadata
+from onboard.testing.recorder import MemoryRecorder
 
 REQUEST = m.SurveyRequest(area_ned=[(0.0, 0.0), (100.0, 0.0), (100.0, 80.0)], altitude_m=40.0)
 NAN = float("nan")

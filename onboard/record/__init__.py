@@ -1,11 +1,9 @@
 """MCAP recording: one file per mission, JSON channels with JSON Schema (see channels.py)."""
 
-from onboard.record.channels import CHANNELS, TOPICS, ChannelSpec
+from onboard.record.channels import CHANNELS, TOPICS, ChannelSpec, Topic
 from onboard.record.reader import Recording, read_recording, validate_recording
 from onboard.record.writer import (
     McapRecorder,
-    MemoryRecorder,
-    Recorder,
     RecordingError,
     RecordingSummary,
     mission_metadata,
@@ -17,11 +15,10 @@ __all__ = [
     "TOPICS",
     "ChannelSpec",
     "McapRecorder",
-    "MemoryRecorder",
-    "Recorder",
     "Recording",
     "RecordingError",
     "RecordingSummary",
+    "Topic",
     "mission_metadata",
     "package_versions",
     "read_recording",

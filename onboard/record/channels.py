@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 import msgspec
 
 from onboard.comms import messages as m
-from onboard.record import foxglove
+from onboard.record import foxglove as fg
 
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
@@ -54,7 +54,18 @@ class ChannelSpec:
         return json.dumps(self.schema, separators=(",", ":"), sort_keys=True).encode()
 
 
-def _ours(topic: str, message_type: type[msgspec.Struct], description: str) -> ChannelSpec:
+def _channel(
+    topic: str,
+    message_type: type[msgspec.Struct],
+    description: str,
+    foxglove_schema: dict[str, Any] | None = None,
+) -> ChannelSpec:
+    """One row of the table: our own message (its schema derived from the struct, named
+    ``onboard.<Type>``) or one of Foxglove's (its published schema, under its own title)."""
+    if foxglove_schema is not None:
+        return ChannelSpec(
+            topic, foxglove_schema["title"], foxglove_schema, message_type, description
+        )
     return ChannelSpec(
         topic,
         f"onboard.{message_type.__name__}",
@@ -64,40 +75,66 @@ def _ours(topic: str, message_type: type[msgspec.Struct], description: str) -> C
     )
 
 
-def _foxglove(
-    topic: str, message_type: type[msgspec.Struct], schema: dict[str, Any], description: str
-) -> ChannelSpec:
-    return ChannelSpec(topic, schema["title"], schema, message_type, description)
+class Topic:
+    """The topic names, the contract of every recording: code names a topic from here,
+    never as a string of its own, so a renamed or misspelt topic cannot go unnoticed."""
+
+    REQUEST: Final = "/survey/request"
+    VIEWPOINTS: Final = "/survey/viewpoints"
+    PLAN: Final = "/survey/plan"
+    SETPOINT: Final = "/setpoint"
+    POSITION_VELOCITY: Final = "/telemetry/position_velocity_ned"
+    ATTITUDE: Final = "/telemetry/attitude"
+    BATTERY: Final = "/telemetry/battery"
+    FLIGHT_MODE: Final = "/telemetry/flight_mode"
+    TRIGGER: Final = "/camera/trigger"
+    FEEDBACK: Final = "/camera/feedback"
+    STATE: Final = "/state"
+    STATUS: Final = "/status"
+    EVENTS: Final = "/events"
+    LOG: Final = "/log"
+    POSE: Final = "/pose"
+    LOCATION: Final = "/location"
+    PATH_PLANNED: Final = "/path/planned"
 
 
 _TABLE: tuple[ChannelSpec, ...] = (
-    _ours("/survey/request", m.SurveyRequest, "the survey request as received"),
-    _ours("/survey/viewpoints", m.ViewpointsRecord, "ordered viewpoints, NED about home"),
-    _ours("/survey/plan", m.PlanRecord, "the trajectory flown: constant-thrust pieces"),
-    _ours("/setpoint", m.SetpointRecord, "every setpoint sent, with trajectory and send time"),
-    _ours("/telemetry/position_velocity_ned", m.PositionVelocityNedRecord, "PX4 local NED"),
-    _ours("/telemetry/attitude", m.AttitudeRecord, "attitude, body FRD to NED"),
-    _ours("/telemetry/battery", m.BatteryRecord, "battery charge and voltage"),
-    _ours("/telemetry/flight_mode", m.FlightModeRecord, "PX4 flight mode, armed, in air"),
-    _ours("/camera/trigger", m.TriggerRecord, "each trigger: planned/actual time, measured state"),
-    _ours("/camera/feedback", m.CameraFeedback, "CAMERA_TRIGGER from the autopilot"),
-    _ours("/state", m.StateTransition, "state machine transitions with reasons"),
-    _ours("/status", m.Status, "the status as published on Zenoh"),
-    _ours("/events", m.Event, "the events as published on Zenoh"),
-    _foxglove("/log", foxglove.Log, foxglove.LOG_SCHEMA, "log lines (Foxglove Log panel)"),
-    _foxglove(
-        "/pose", foxglove.PoseInFrame, foxglove.POSE_IN_FRAME_SCHEMA, "vehicle pose, ENU frame map"
+    _channel(Topic.REQUEST, m.SurveyRequest, "the survey request as received"),
+    _channel(Topic.VIEWPOINTS, m.ViewpointsRecord, "ordered viewpoints, NED about home"),
+    _channel(Topic.PLAN, m.PlanRecord, "the trajectory flown: constant-thrust pieces"),
+    _channel(
+        Topic.SETPOINT, m.SetpointRecord, "every setpoint sent, with trajectory and send time"
     ),
-    _foxglove(
-        "/location", foxglove.LocationFix, foxglove.LOCATION_FIX_SCHEMA, "GNSS fix (Map panel)"
-    ),
-    _foxglove(
-        "/path/planned",
-        foxglove.PosesInFrame,
-        foxglove.POSES_IN_FRAME_SCHEMA,
+    _channel(Topic.POSITION_VELOCITY, m.PositionVelocityNedRecord, "PX4 local NED"),
+    _channel(Topic.ATTITUDE, m.AttitudeRecord, "attitude, body FRD to NED"),
+    _channel(Topic.BATTERY, m.BatteryRecord, "battery charge and voltage"),
+    _channel(Topic.FLIGHT_MODE, m.FlightModeRecord, "PX4 flight mode, armed, in air"),
+    _channel(Topic.TRIGGER, m.TriggerRecord, "each trigger: planned/actual time, measured state"),
+    _channel(Topic.FEEDBACK, m.CameraFeedback, "CAMERA_TRIGGER from the autopilot"),
+    _channel(Topic.STATE, m.StateTransition, "state machine transitions with reasons"),
+    _channel(Topic.STATUS, m.Status, "the status as published on Zenoh"),
+    _channel(Topic.EVENTS, m.Event, "the events as published on Zenoh"),
+    _channel(Topic.LOG, fg.Log, "log lines (Foxglove Log panel)", fg.LOG_SCHEMA),
+    _channel(Topic.POSE, fg.PoseInFrame, "vehicle pose, ENU frame map", fg.POSE_IN_FRAME_SCHEMA),
+    _channel(Topic.LOCATION, fg.LocationFix, "GNSS fix (Map panel)", fg.LOCATION_FIX_SCHEMA),
+    _channel(
+        Topic.PATH_PLANNED,
+        fg.PosesInFrame,
         "planned path, ENU frame map (3D panel)",
+        fg.POSES_IN_FRAME_SCHEMA,
     ),
 )
 
 CHANNELS: dict[str, ChannelSpec] = {spec.topic: spec for spec in _TABLE}
 TOPICS: tuple[str, ...] = tuple(CHANNELS)
+
+
+def channel_for(topic: str, message: msgspec.Struct) -> ChannelSpec:
+    """The channel ``message`` goes on; a wrong topic or type is a bug in the caller and
+    raises (every sink of the recording checks the same way)."""
+    spec = CHANNELS.get(topic)
+    if spec is None:
+        raise KeyError(f"no channel {topic!r}; see onboard/record/channels.py")
+    if not isinstance(message, spec.message_type):
+        raise TypeError(f"{topic} takes {spec.message_type.__name__}, not {type(message).__name__}")
+    return spec

@@ -29,7 +29,7 @@ from collections.abc import Callable
 
 import msgspec
 
-from onboard.record.channels import CHANNELS, MESSAGE_ENCODING, SCHEMA_ENCODING
+from onboard.record.channels import CHANNELS, MESSAGE_ENCODING, SCHEMA_ENCODING, channel_for
 
 log = logging.getLogger(__name__)
 
@@ -130,13 +130,7 @@ class LiveView:
         False when nobody watches that topic (nothing is encoded) or the view is closed.
         A wrong topic or type is a bug and raises, as the recorder does.
         """
-        spec = CHANNELS.get(topic)
-        if spec is None:
-            raise KeyError(f"no channel {topic!r}; see onboard/record/channels.py")
-        if not isinstance(message, spec.message_type):
-            raise TypeError(
-                f"{topic} takes {spec.message_type.__name__}, not {type(message).__name__}"
-            )
+        channel_for(topic, message)
         channel = self._channels[topic]
         if self._closed or not channel.has_sinks():
             return False

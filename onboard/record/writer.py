@@ -25,12 +25,12 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Protocol
+from typing import IO, Any
 
 import msgspec
 from mcap.writer import CompressionType, Writer
 
-from onboard.record.channels import CHANNELS, MESSAGE_ENCODING, SCHEMA_ENCODING
+from onboard.record.channels import CHANNELS, MESSAGE_ENCODING, SCHEMA_ENCODING, channel_for
 
 log = logging.getLogger(__name__)
 
@@ -61,22 +61,6 @@ class RecordingSummary:
     dropped: int
     chunks_flushed: int
     error: str | None
-
-
-class Recorder(Protocol):
-    """What the daemon needs of a recording; ``MemoryRecorder`` is the fake for tests."""
-
-    @property
-    def path(self) -> Path | None: ...
-
-    @property
-    def error(self) -> RecordingError | None: ...
-
-    def write(self, topic: str, message: msgspec.Struct, log_time_ns: int | None = None) -> bool:
-        """Queue ``message`` on ``topic``; False if it was dropped (failed or overloaded)."""
-        ...
-
-    def close(self) -> RecordingSummary: ...
 
 
 def package_versions() -> dict[str, str]:
@@ -223,13 +207,7 @@ class McapRecorder:
 
     def write(self, topic: str, message: msgspec.Struct, log_time_ns: int | None = None) -> bool:
         """Queue one message; never blocks. A wrong topic or type is a bug and raises."""
-        spec = CHANNELS.get(topic)
-        if spec is None:
-            raise KeyError(f"no channel {topic!r}; see onboard/record/channels.py")
-        if not isinstance(message, spec.message_type):
-            raise TypeError(
-                f"{topic} takes {spec.message_type.__name__}, not {type(message).__name__}"
-            )
+        channel_for(topic, message)
         if self._error is not None or self._closed:
             self._dropped += 1
             return False
@@ -326,42 +304,3 @@ class McapRecorder:
                 self._on_error(failure)
             except Exception:
                 log.exception("recording on_error callback raised")
-
-
-class MemoryRecorder:
-    """A ``Recorder`` that keeps messages in memory: the fake for the daemon's unit tests."""
-
-    def __init__(self, clock_ns: Callable[[], int] = time.time_ns) -> None:
-        self.messages: list[tuple[str, msgspec.Struct, int]] = []
-        self._clock_ns = clock_ns
-        self._closed = False
-
-    @property
-    def path(self) -> Path | None:
-        return None
-
-    @property
-    def error(self) -> RecordingError | None:
-        return None
-
-    def write(self, topic: str, message: msgspec.Struct, log_time_ns: int | None = None) -> bool:
-        spec = CHANNELS.get(topic)
-        if spec is None:
-            raise KeyError(f"no channel {topic!r}; see onboard/record/channels.py")
-        if not isinstance(message, spec.message_type):
-            raise TypeError(
-                f"{topic} takes {spec.message_type.__name__}, not {type(message).__name__}"
-            )
-        if self._closed:
-            return False
-        self.messages.append(
-            (topic, message, self._clock_ns() if log_time_ns is None else log_time_ns)
-        )
-        return True
-
-    def topic(self, topic: str) -> list[msgspec.Struct]:
-        return [message for t, message, _ in self.messages if t == topic]
-
-    def close(self) -> RecordingSummary:
-        self._closed = True
-        return RecordingSummary(None, len(self.messages), 0, 0, None)
