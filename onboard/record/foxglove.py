@@ -18,6 +18,8 @@ from typing import Any
 
 import msgspec
 
+from onboard.sim import rotation
+
 FRAME = "map"
 
 
@@ -59,23 +61,24 @@ class Log(msgspec.Struct, kw_only=True):
     line: int
 
 
-class PoseInFrame(msgspec.Struct, kw_only=True):
+class _InFrame(msgspec.Struct, kw_only=True):
+    """What Foxglove's located messages begin with: when, and in which frame."""
+
     timestamp: Time
     frame_id: str
+
+
+class PoseInFrame(_InFrame, kw_only=True):
     pose: Pose
 
 
-class PosesInFrame(msgspec.Struct, kw_only=True):
-    timestamp: Time
-    frame_id: str
+class PosesInFrame(_InFrame, kw_only=True):
     poses: list[Pose]
 
 
-class LocationFix(msgspec.Struct, kw_only=True):
+class LocationFix(_InFrame, kw_only=True):
     """foxglove.LocationFix; ``position_covariance_type`` 0 UNKNOWN .. 3 KNOWN."""
 
-    timestamp: Time
-    frame_id: str
     latitude: float
     longitude: float
     altitude: float
@@ -179,26 +182,14 @@ LOCATION_FIX_SCHEMA: dict[str, Any] = {
 # ---- NED (PX4) -> ENU (Foxglove) ----------------------------------------------------------
 
 _H = math.sqrt(0.5)
-
-
-def _qmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
 _Q_ENU_NED = (0.0, _H, _H, 0.0)  # swaps north/east, flips down to up
 _Q_FRD_FLU = (0.0, 1.0, 0.0, 0.0)  # body forward-right-down -> forward-left-up
 
 
 def quaternion_enu_flu(q_ned_frd_wxyz: Sequence[float]) -> Quaternion:
     """PX4's attitude (body FRD -> NED, w x y z) as the ROS/Foxglove one (FLU -> ENU)."""
-    w, x, y, z = _qmul(_qmul(_Q_ENU_NED, q_ned_frd_wxyz), _Q_FRD_FLU)
+    q = (q_ned_frd_wxyz[0], q_ned_frd_wxyz[1], q_ned_frd_wxyz[2], q_ned_frd_wxyz[3])
+    w, x, y, z = rotation.mul(rotation.mul(_Q_ENU_NED, q), _Q_FRD_FLU)
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     return Quaternion(x=x, y=y, z=z, w=w)
@@ -210,15 +201,8 @@ def quaternion_from_euler_deg(
     """PX4's Euler angles (yaw, then pitch, then roll: intrinsic Z-Y-X, body FRD -> NED)
     as the same attitude quaternion, w x y z: what MAVSDK's ``attitude_euler`` reports
     back in the form ``quaternion_enu_flu`` takes."""
-    r, p, y = (math.radians(a) / 2.0 for a in (roll_deg, pitch_deg, yaw_deg))
-    cr, sr = math.cos(r), math.sin(r)
-    cp, sp = math.cos(p), math.sin(p)
-    cy, sy = math.cos(y), math.sin(y)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
+    return rotation.from_euler(
+        math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg)
     )
 
 
@@ -272,7 +256,7 @@ def location(
         latitude=latitude_deg,
         longitude=longitude_deg,
         altitude=altitude_m,
-        position_covariance=(0.0,) * 9,  # type: ignore[arg-type]
+        position_covariance=(0.0,) * 9,
         position_covariance_type=0,
     )
 

@@ -61,8 +61,8 @@ def _route_sdk_logs() -> None:
         sdk = logging.getLogger(_SDK_LOGGER)
         sdk.setLevel(logging.INFO)
         sdk.propagate = False
-        sdk.addHandler(logging.handlers.QueueHandler(records))  # type: ignore[arg-type]
-        _sdk_listener = logging.handlers.QueueListener(records, _ToRoot())  # type: ignore[arg-type]
+        sdk.addHandler(logging.handlers.QueueHandler(records))
+        _sdk_listener = logging.handlers.QueueListener(records, _ToRoot())
         _sdk_listener.start()
 
 

@@ -186,9 +186,11 @@ def validate_recording(recording: Recording, limit: int = 100) -> list[SchemaPro
             except ValueError as error:
                 problems.append(SchemaProblem(message.topic, index, f"not JSON: {error}"))
             else:
-                for error in validator.iter_errors(document):
-                    path = "/".join(str(p) for p in error.absolute_path)
-                    problems.append(SchemaProblem(message.topic, index, f"{path}: {error.message}"))
+                for broken in validator.iter_errors(document):
+                    path = "/".join(str(p) for p in broken.absolute_path)
+                    problems.append(
+                        SchemaProblem(message.topic, index, f"{path}: {broken.message}")
+                    )
                     break
         if len(problems) >= limit:
             break

@@ -272,11 +272,12 @@ class McapRecorder:
                     dirty = True
                 if time.monotonic() >= next_flush:
                     if dirty:
-                        writer.flush()  # closes the chunk (zstd) and flushes, no fsync
+                        # closes the chunk (zstd) and flushes, no fsync
+                        writer.flush()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
                         self._chunks += 1
                         dirty = False
                     next_flush = time.monotonic() + interval
-            writer.finish()
+            writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
             self._file.close()
         except Exception as error:  # OSError (ENOSPC, EIO) or a bug: never die silently
             self._fail(error)
