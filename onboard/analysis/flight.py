@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from onboard.analysis import metrics as mx
-from onboard.analysis.load import FlightData, load_flight
+from onboard.analysis.load import FlightData, Samples, load_flight
 from onboard.analysis.metrics import BatteryUse, ErrorStats, FloatArray, LagEstimate, StreamHealth
-from onboard.comms.messages import PlanRecord, TriggerRecord
+from onboard.comms.messages import PlanRecord, TriggerRecord, ViewpointsRecord
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
+from onboard.record.channels import Topic
 from onboard.record.reader import Recording
 from onboard.vehicle import trigger_geometry as geo
 
@@ -358,9 +359,19 @@ def _series(data: FlightData, origin: float) -> Series:
     )
 
 
-def _viewpoints(
-    data: FlightData, survey: SurveyInfo, origin: float
-) -> tuple[list[ViewpointReport], ViewpointTotals]:
+@dataclass(frozen=True)
+class _Planned:
+    """What the survey and the plan say of one viewpoint, before any picture."""
+
+    position: FloatArray
+    time_s: float | None
+    """Planned passage time; None where the plan lists fewer viewpoints than the survey."""
+    speed_m_s: float
+    v_blur: float
+    frame: geo.LaneFrame | None
+
+
+def _planned_viewpoints(data: FlightData, survey: SurveyInfo) -> list[_Planned]:
     vp = data.viewpoints
     traj = data.trajectory
     if vp is not None:
@@ -370,17 +381,49 @@ def _viewpoints(
     else:
         positions = []
     n = len(positions)
-    planned_times = traj.waypoint_times if traj is not None else np.full(n, np.nan)
-    planned_speeds = (
+    times = traj.waypoint_times if traj is not None else np.full(n, np.nan)
+    speeds = (
         np.linalg.norm(traj.waypoint_velocities, axis=1) if traj is not None else np.full(n, np.nan)
     )
+    frames = _lane_frames(traj, positions)
+    return [
+        _Planned(
+            position=np.asarray(position, dtype=float),
+            time_s=float(times[i]) if i < len(times) else None,
+            speed_m_s=float(speeds[i]) if i < len(speeds) else math.nan,
+            v_blur=_v_blur(data.viewpoints, i, survey.v_blur),
+            frame=frames[i] if i < len(frames) else None,
+        )
+        for i, position in enumerate(positions)
+    ]
+
+
+def _v_blur(vp: ViewpointsRecord | None, i: int, survey_v_blur: float) -> float:
+    """The viewpoint's own speed limit where the survey set one, else the survey's."""
+    if vp is not None and i < len(vp.viewpoints):
+        max_speed = vp.viewpoints[i].max_speed
+        if max_speed is not None:
+            return float(max_speed)
+    return survey_v_blur
+
+
+def _triggers_by_viewpoint(triggers: list[TriggerRecord]) -> dict[int, list[int]]:
+    """Viewpoint -> the indices of its triggers, in recorded order."""
     by_index: dict[int, list[int]] = {}
-    for k, trig in enumerate(data.triggers):
+    for k, trig in enumerate(triggers):
         by_index.setdefault(trig.viewpoint, []).append(k)
+    return by_index
+
+
+def _extra_triggers(by_index: dict[int, list[int]], n: int) -> int:
+    """Repeats, and triggers naming no viewpoint of the survey."""
     extra = sum(max(0, len(ks) - 1) for i, ks in by_index.items() if 0 <= i < n)
-    extra += sum(len(ks) for i, ks in by_index.items() if not 0 <= i < n)
-    # Confirmation: the autopilot's CAMERA_TRIGGER matched to a trigger by the daemon, or
-    # else by arrival order and time.
+    return extra + sum(len(ks) for i, ks in by_index.items() if not 0 <= i < n)
+
+
+def _confirmed_viewpoints(data: FlightData, by_index: dict[int, list[int]], n: int) -> set[int]:
+    """Viewpoints whose picture the autopilot confirmed: CAMERA_TRIGGER matched to a
+    trigger by the daemon, or else by arrival order and time."""
     first_triggers = [
         (i, data.triggers[ks[0]])
         for i, ks in sorted(by_index.items())
@@ -394,103 +437,113 @@ def _viewpoints(
             [t.send_time for _, t in pending], [f.time for f in loose], FEEDBACK_WINDOW_S
         )
         confirmed |= {i for (i, _), m in zip(pending, matches, strict=True) if m is not None}
-    can_blur = math.isfinite(survey.shutter_s) and math.isfinite(survey.gsd_m) and survey.gsd_m > 0
-    frames = _lane_frames(traj, positions)
-    reports: list[ViewpointReport] = []
-    for i in range(n):
-        target = np.asarray(positions[i], dtype=float)
-        ks = by_index.get(i, [])
-        trig = data.triggers[ks[0]] if ks else None
-        v_blur = survey.v_blur
-        if vp is not None and i < len(vp.viewpoints) and vp.viewpoints[i].max_speed is not None:
-            v_blur = float(vp.viewpoints[i].max_speed)  # type: ignore[arg-type]
-        if trig is None:
-            reports.append(
-                ViewpointReport(
-                    index=i,
-                    position_ned=tuple(map(float, target)),  # type: ignore[arg-type]
-                    planned_time_s=float(planned_times[i]) if i < len(planned_times) else math.nan,
-                    planned_speed_m_s=float(planned_speeds[i])
-                    if i < len(planned_speeds)
-                    else math.nan,
-                    triggered=False,
-                    trigger_ok=False,
-                    confirmed=False,
-                    trigger_time_s=math.nan,
-                    trigger_position_ned=None,
-                    position_error_m=math.nan,
-                    horizontal_error_m=math.nan,
-                    speed_m_s=math.nan,
-                    v_blur=v_blur,
-                    blur_px=math.nan,
-                    blurred=False,
-                    yaw_deg=math.nan,
-                    trigger_error=None,
-                    fired_by=None,
-                    missed=False,
-                    along_m=math.nan,
-                    across_m=math.nan,
-                    trigger_lag_s=math.nan,
-                )
-            )
-            continue
-        missed = _is_missed(trig)
-        measured = _vec(trig.position_ned)
-        error = measured - target
-        speed = (
-            trig.speed if trig.speed is not None else float(np.linalg.norm(_vec(trig.velocity_ned)))
-        )
-        if speed is None or not math.isfinite(speed):
-            speed = math.nan
-        blur = float(mx.blur_px(speed, survey.shutter_s, survey.gsd_m)) if can_blur else math.nan
-        yaw = (
-            mx.interpolate([trig.send_time], data.yaw_deg.t, data.yaw_deg.values)[0, 0]
-            if len(data.yaw_deg)
-            else math.nan
-        )
-        along, across = _offsets(trig, measured, frames[i] if i < len(frames) else None)
-        if missed:  # no picture: no distance, speed or blur to report, only the reason
-            along = across = speed = blur = math.nan
-            error = np.full(3, np.nan)
-        reports.append(
-            ViewpointReport(
-                index=i,
-                position_ned=tuple(map(float, target)),  # type: ignore[arg-type]
-                planned_time_s=float(planned_times[i])
-                if i < len(planned_times)
-                else trig.planned_time,
-                planned_speed_m_s=float(planned_speeds[i]) if i < len(planned_speeds) else math.nan,
-                triggered=not missed,
-                trigger_ok=trig.ok and not missed,
-                confirmed=i in confirmed,
-                trigger_time_s=trig.send_time - origin,
-                trigger_position_ned=None
-                if trig.position_ned is None or missed
-                else tuple(map(float, measured)),  # type: ignore[arg-type]
-                position_error_m=float(np.linalg.norm(error)),
-                horizontal_error_m=float(np.hypot(error[0], error[1])),
-                speed_m_s=float(speed),
-                v_blur=v_blur,
-                blur_px=blur,
-                blurred=bool(math.isfinite(blur) and blur > survey.max_blur_px),
-                yaw_deg=float(yaw),
-                trigger_error=trig.error,
-                fired_by=trig.fired_by or LEGACY_FIRED_BY,
-                missed=missed,
-                along_m=float(along),
-                across_m=float(across),
-                trigger_lag_s=_float(trig.lag_s),
-            )
-        )
+    return confirmed
 
-    reports = _with_prediction(reports, data.plan)
 
-    def worst(values: list[float]) -> float:
-        finite = [v for v in values if math.isfinite(v)]
-        return max(finite) if finite else math.nan
+def _unfired_report(index: int, planned: _Planned) -> ViewpointReport:
+    """A viewpoint no trigger was recorded for."""
+    return ViewpointReport(
+        index=index,
+        position_ned=_tuple3(planned.position),
+        planned_time_s=planned.time_s if planned.time_s is not None else math.nan,
+        planned_speed_m_s=planned.speed_m_s,
+        triggered=False,
+        trigger_ok=False,
+        confirmed=False,
+        trigger_time_s=math.nan,
+        trigger_position_ned=None,
+        position_error_m=math.nan,
+        horizontal_error_m=math.nan,
+        speed_m_s=math.nan,
+        v_blur=planned.v_blur,
+        blur_px=math.nan,
+        blurred=False,
+        yaw_deg=math.nan,
+        trigger_error=None,
+        fired_by=None,
+        missed=False,
+        along_m=math.nan,
+        across_m=math.nan,
+        trigger_lag_s=math.nan,
+    )
 
-    totals = ViewpointTotals(
-        viewpoints=n,
+
+def _picture_speed(trig: TriggerRecord) -> float:
+    """The speed at the trigger as recorded, else from its velocity (NaN if neither)."""
+    speed = trig.speed
+    if speed is None:
+        speed = float(np.linalg.norm(_vec(trig.velocity_ned)))
+    return speed if math.isfinite(speed) else math.nan
+
+
+def _blur(speed_m_s: float, survey: SurveyInfo) -> float:
+    """Motion blur in pixels; NaN where the exposure or the GSD is unknown."""
+    if not (math.isfinite(survey.shutter_s) and math.isfinite(survey.gsd_m) and survey.gsd_m > 0):
+        return math.nan
+    return float(mx.blur_px(speed_m_s, survey.shutter_s, survey.gsd_m))
+
+
+def _yaw_at(yaw_deg: Samples, t_unix: float) -> float:
+    if not len(yaw_deg):
+        return math.nan
+    return float(mx.interpolate([t_unix], yaw_deg.t, yaw_deg.values)[0, 0])
+
+
+def _fired_report(
+    index: int,
+    planned: _Planned,
+    trig: TriggerRecord,
+    *,
+    survey: SurveyInfo,
+    origin: float,
+    confirmed: bool,
+    yaw_deg: Samples,
+) -> ViewpointReport:
+    """A viewpoint's first trigger: where the picture was taken, how fast, how blurred.
+    A missed trigger keeps only its reason (no distance, speed or blur: no picture)."""
+    missed = _is_missed(trig)
+    measured = _vec(trig.position_ned)
+    error = measured - planned.position
+    speed = _picture_speed(trig)
+    blur = _blur(speed, survey)
+    along, across = _offsets(trig, measured, planned.frame)
+    if missed:
+        along = across = speed = blur = math.nan
+        error = np.full(3, np.nan)
+    return ViewpointReport(
+        index=index,
+        position_ned=_tuple3(planned.position),
+        planned_time_s=planned.time_s if planned.time_s is not None else trig.planned_time,
+        planned_speed_m_s=planned.speed_m_s,
+        triggered=not missed,
+        trigger_ok=trig.ok and not missed,
+        confirmed=confirmed,
+        trigger_time_s=trig.send_time - origin,
+        trigger_position_ned=None if trig.position_ned is None or missed else _tuple3(measured),
+        position_error_m=float(np.linalg.norm(error)),
+        horizontal_error_m=float(np.hypot(error[0], error[1])),
+        speed_m_s=float(speed),
+        v_blur=planned.v_blur,
+        blur_px=blur,
+        blurred=bool(math.isfinite(blur) and blur > survey.max_blur_px),
+        yaw_deg=_yaw_at(yaw_deg, trig.send_time),
+        trigger_error=trig.error,
+        fired_by=trig.fired_by or LEGACY_FIRED_BY,
+        missed=missed,
+        along_m=float(along),
+        across_m=float(across),
+        trigger_lag_s=_float(trig.lag_s),
+    )
+
+
+def _worst(values: list[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return max(finite) if finite else math.nan
+
+
+def _totals(reports: list[ViewpointReport], extra_triggers: int) -> ViewpointTotals:
+    return ViewpointTotals(
+        viewpoints=len(reports),
         triggered=sum(r.triggered for r in reports),
         confirmed=sum(r.confirmed for r in reports),
         failed=sum(r.triggered and not r.trigger_ok for r in reports),
@@ -501,17 +554,47 @@ def _viewpoints(
             name: sum(r.fired_by == name for r in reports)
             for name in ("crossing", "closest_approach", "planned_time", "missed")
         },
-        max_along_m=worst([abs(r.along_m) for r in reports]),
-        max_across_m=worst([abs(r.across_m) for r in reports]),
-        max_position_error_m=worst([r.position_error_m for r in reports]),
-        max_speed_m_s=worst([r.speed_m_s for r in reports]),
-        max_blur_px=worst([r.blur_px for r in reports]),
-        extra_triggers=extra,
+        max_along_m=_worst([abs(r.along_m) for r in reports]),
+        max_across_m=_worst([abs(r.across_m) for r in reports]),
+        max_position_error_m=_worst([r.position_error_m for r in reports]),
+        max_speed_m_s=_worst([r.speed_m_s for r in reports]),
+        max_blur_px=_worst([r.blur_px for r in reports]),
+        extra_triggers=extra_triggers,
     )
-    return reports, totals
 
 
-def _with_prediction(reports: list[ViewpointReport], plan: PlanRecord | None) -> list[ViewpointReport]:
+def _viewpoints(
+    data: FlightData, survey: SurveyInfo, origin: float
+) -> tuple[list[ViewpointReport], ViewpointTotals]:
+    """Each viewpoint with its first trigger (or none), and the totals over them all."""
+    planned = _planned_viewpoints(data, survey)
+    n = len(planned)
+    by_index = _triggers_by_viewpoint(data.triggers)
+    confirmed = _confirmed_viewpoints(data, by_index, n)
+    reports: list[ViewpointReport] = []
+    for i, viewpoint in enumerate(planned):
+        ks = by_index.get(i)
+        if not ks:
+            reports.append(_unfired_report(i, viewpoint))
+            continue
+        reports.append(
+            _fired_report(
+                i,
+                viewpoint,
+                data.triggers[ks[0]],
+                survey=survey,
+                origin=origin,
+                confirmed=i in confirmed,
+                yaw_deg=data.yaw_deg,
+            )
+        )
+    reports = _with_prediction(reports, data.plan)
+    return reports, _totals(reports, _extra_triggers(by_index, n))
+
+
+def _with_prediction(
+    reports: list[ViewpointReport], plan: PlanRecord | None
+) -> list[ViewpointReport]:
     """Each picture beside what the plan's flight prediction said of it."""
     prediction = plan.prediction if plan is not None else None
     if prediction is None or len(prediction.viewpoints) != len(reports):
@@ -530,6 +613,10 @@ def _float(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
+def _tuple3(vector: FloatArray) -> tuple[float, float, float]:
+    return (float(vector[0]), float(vector[1]), float(vector[2]))
+
+
 def _lane_frames(
     traj: PiecewiseThrustTrajectory | None, positions: list[FloatArray]
 ) -> list[geo.LaneFrame | None]:
@@ -541,7 +628,7 @@ def _lane_frames(
         return [None] * len(positions)
     try:
         planned = planned_viewpoints(
-            traj, traj.waypoint_times, [tuple(map(float, p)) for p in positions]
+            traj, traj.waypoint_times.tolist(), [tuple(map(float, p)) for p in positions]
         )
     except ValueError:
         return [None] * len(positions)
@@ -637,95 +724,114 @@ def _incidents(data: FlightData, origin: float) -> Incidents:
     )
 
 
-def analyze_flight(
-    data: FlightData, *, validate: bool = True
-) -> tuple[FlightAnalysis, Series | None]:
-    """Every number of the report, and the series behind the plots (None without a survey)."""
-    from onboard.record.reader import validate_recording
-
-    notes = list(data.notes)
-    problems = (
-        [f"{p.topic}[{p.index}]: {p.message}" for p in validate_recording(data.recording)]
-        if validate
-        else []
+def _no_survey_reason(file: FileReport) -> str:
+    topics = ", ".join(f"{k} ({v})" for k, v in sorted(file.topics.items())) or "none"
+    reason = (
+        f"no survey in this recording: no {Topic.VIEWPOINTS} or {Topic.PLAN} message "
+        f"(topics: {topics})"
     )
-    file = _file_report(data, problems)
-    survey = _survey_info(data, notes)
-    origin = _origin(data)
-    end = data.last_time
-    states = [(s.time - origin, s.from_state, s.to_state, s.reason) for s in data.states]
-    time_in_state = mx.state_durations(
-        [(s.time, s.from_state, s.to_state) for s in data.states], end
-    )
-    incidents = _incidents(data, origin)
-    battery = mx.battery_use(data.battery.values[:, 0], data.battery.values[:, 1])
-    if survey is None:
-        topics = ", ".join(f"{k} ({v})" for k, v in sorted(file.topics.items())) or "none"
-        reason = (
-            "no survey in this recording: no /survey/viewpoints or /survey/plan message "
-            f"(topics: {topics})"
-        )
-        if not file.complete:
-            reason += f"; the file is truncated ({file.reader_error})"
-        return FlightAnalysis(
-            file=file,
-            survey=None,
-            no_survey_reason=reason,
-            times=None,
-            tracking=None,
-            viewpoints=[],
-            viewpoint_totals=None,
-            setpoint_stream=None,
-            states=states,
-            time_in_state_s=time_in_state,
-            incidents=incidents,
-            battery=battery,
-            notes=notes,
-        ), None
+    if not file.complete:
+        reason += f"; the file is truncated ({file.reader_error})"
+    return reason
 
-    series = _series(data, origin)
-    tracking = Tracking(
+
+def _tracking(series: Series, data: FlightData, origin: float) -> Tracking:
+    return Tracking(
         position_vs_setpoint_m=mx.error_stats(series.position_error_m, series.t_error),
         velocity_vs_setpoint_m_s=mx.error_stats(series.velocity_error_m_s, series.t_error),
         position_vs_plan_m=mx.error_stats(series.plan_position_error_m, series.t_error),
         velocity_vs_plan_m_s=mx.error_stats(series.plan_velocity_error_m_s, series.t_error),
         lag=_lag(data, origin),
     )
-    if series.t_error.size == 0:
-        notes.append("no telemetry while the trajectory was streamed: tracking not computed")
+
+
+def _arrival(data: FlightData, origin: float) -> tuple[float, float]:
+    """(flown time, end-point miss): arrival at the end point, looked for once the last
+    leg has begun, is the first time the vehicle is within ARRIVAL_SLACK_M of its closest
+    approach (PX4 lags, and an end action may start before it settles, so "exactly there"
+    may never happen). NaN where it never came within ARRIVAL_RADIUS_M."""
+    traj = data.trajectory
+    if traj is None or not len(data.telemetry_position):
+        return math.nan, math.nan
+    wt = traj.waypoint_times
+    after = origin + (float(wt[-2]) if wt.size >= 2 else 0.0)
+    t_pos = data.telemetry_position.t
+    late = t_pos >= after
+    if not np.any(late):
+        return math.nan, math.nan
+    target = traj.sample(traj.duration).position
+    distance = np.linalg.norm(data.telemetry_position.values[late] - target, axis=1)
+    miss = float(np.nanmin(distance)) if np.any(np.isfinite(distance)) else math.nan
+    if not (math.isfinite(miss) and miss <= ARRIVAL_RADIUS_M):
+        return math.nan, miss
+    first = int(np.flatnonzero(distance <= miss + ARRIVAL_SLACK_M)[0])
+    return float(t_pos[late][first] - origin), miss
+
+
+def _survey_times(data: FlightData, origin: float, time_in_state: dict[str, float]) -> SurveyTimes:
     traj = data.trajectory
     planned = (
         traj.duration if traj is not None else (data.plan.duration_s if data.plan else math.nan)
     )
-    flown, miss = math.nan, math.nan
-    if traj is not None and len(data.telemetry_position):
-        # Arrival at the end point, looked for once the last leg has begun: the first time
-        # the vehicle is within ARRIVAL_SLACK_M of its closest approach (PX4 lags, and an end
-        # action may start before it settles, so "exactly there" may never happen).
-        wt = traj.waypoint_times
-        after = origin + (float(wt[-2]) if wt.size >= 2 else 0.0)
-        t_pos = data.telemetry_position.t
-        late = t_pos >= after
-        if np.any(late):
-            target = traj.sample(traj.duration).position
-            distance = np.linalg.norm(data.telemetry_position.values[late] - target, axis=1)
-            miss = float(np.nanmin(distance)) if np.any(np.isfinite(distance)) else math.nan
-            if math.isfinite(miss) and miss <= ARRIVAL_RADIUS_M:
-                first = int(np.flatnonzero(distance <= miss + ARRIVAL_SLACK_M)[0])
-                flown = float(t_pos[late][first] - origin)
+    flown, miss = _arrival(data, origin)
     tracking_sends = data.setpoints.send_time[data.setpoints.t_traj > 0.0]
     streamed = float(tracking_sends.max() - origin) if tracking_sends.size else math.nan
-    survey_state = time_in_state.get("SURVEY", math.nan)
     mission = (data.states[-1].time - data.states[0].time) if data.states else math.nan
-    times = SurveyTimes(
+    return SurveyTimes(
         planned_s=planned,
         flown_s=flown,
         end_point_miss_m=miss,
         streamed_s=streamed,
-        survey_state_s=survey_state,
+        survey_state_s=time_in_state.get("SURVEY", math.nan),
         mission_s=mission,
         trajectory_start_unix_s=origin,
     )
+
+
+def _schema_problems(data: FlightData, validate: bool) -> list[str]:
+    from onboard.record.reader import validate_recording
+
+    if not validate:
+        return []
+    return [f"{p.topic}[{p.index}]: {p.message}" for p in validate_recording(data.recording)]
+
+
+def _without_survey(data: FlightData, file: FileReport, origin: float) -> FlightAnalysis:
+    """What every recording has: the file, the states, the incidents, the battery."""
+    return FlightAnalysis(
+        file=file,
+        survey=None,
+        no_survey_reason=_no_survey_reason(file),
+        times=None,
+        tracking=None,
+        viewpoints=[],
+        viewpoint_totals=None,
+        setpoint_stream=None,
+        states=[(s.time - origin, s.from_state, s.to_state, s.reason) for s in data.states],
+        time_in_state_s=mx.state_durations(
+            [(s.time, s.from_state, s.to_state) for s in data.states], data.last_time
+        ),
+        incidents=_incidents(data, origin),
+        battery=mx.battery_use(data.battery.values[:, 0], data.battery.values[:, 1]),
+    )
+
+
+def analyze_flight(
+    data: FlightData, *, validate: bool = True
+) -> tuple[FlightAnalysis, Series | None]:
+    """Every number of the report, and the series behind the plots (None without a survey)."""
+    notes = list(data.notes)
+    file = _file_report(data, _schema_problems(data, validate))
+    survey = _survey_info(data, notes)
+    origin = _origin(data)
+    common = _without_survey(data, file, origin)
+    if survey is None:
+        return dataclasses.replace(common, notes=notes), None
+    series = _series(data, origin)
+    tracking = _tracking(series, data, origin)
+    if series.t_error.size == 0:
+        notes.append("no telemetry while the trajectory was streamed: tracking not computed")
+    times = _survey_times(data, origin, common.time_in_state_s)
     viewpoints, totals = _viewpoints(data, survey, origin)
     stream = None
     if len(data.setpoints):
@@ -735,8 +841,8 @@ def analyze_flight(
             f"truncated recording: analysis covers the first {file.usable_bytes} of "
             f"{file.size_bytes} bytes, up to state {file.last_state}"
         )
-    return FlightAnalysis(
-        file=file,
+    analysis = dataclasses.replace(
+        common,
         survey=survey,
         no_survey_reason=None,
         times=times,
@@ -744,12 +850,9 @@ def analyze_flight(
         viewpoints=viewpoints,
         viewpoint_totals=totals,
         setpoint_stream=stream,
-        states=states,
-        time_in_state_s=time_in_state,
-        incidents=incidents,
-        battery=battery,
         notes=notes,
-    ), series
+    )
+    return analysis, series
 
 
 def analyze_recording(

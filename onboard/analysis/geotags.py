@@ -31,10 +31,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from onboard.analysis import metrics as mx
+from onboard.record.channels import Topic
 
 if TYPE_CHECKING:
-    from onboard.analysis.flight import FlightAnalysis
+    from onboard.analysis.flight import FlightAnalysis, SurveyInfo
     from onboard.analysis.load import FlightData
+    from onboard.survey.camera import Camera
 
 DEFAULT_IMAGE_NAMES = "IMG_{index:04d}.JPG"
 UTC_EPOCH_MIN_US = 1_000_000_000_000_000  # 2001-09-09: below this, time_usec is a boot clock
@@ -197,7 +199,7 @@ def _attitude(data: FlightData) -> tuple[np.ndarray, np.ndarray]:
     from onboard.comms.messages import AttitudeRecord
 
     rows = []
-    for message in data.recording.topic("/telemetry/attitude"):
+    for message in data.recording.topic(Topic.ATTITUDE):
         try:
             record = message.decode_as(AttitudeRecord)
         except Exception:
@@ -218,14 +220,67 @@ def _attitude(data: FlightData) -> tuple[np.ndarray, np.ndarray]:
     return table[:, 0], table[:, 1:]
 
 
+@dataclass(frozen=True)
+class _AtExposure:
+    """The telemetry interpolated at each exposure time: one row per picture."""
+
+    position: np.ndarray
+    speed: np.ndarray
+    attitude: np.ndarray
+    """[yaw, pitch, roll] deg"""
+    geodetic: np.ndarray
+    """[lat, lon, alt AMSL]"""
+
+
+def _at_exposures(
+    data: FlightData, times: np.ndarray, home: tuple[float, float, float]
+) -> _AtExposure:
+    from onboard.survey.geo import ned_to_geodetic
+
+    position = mx.interpolate(times, data.telemetry_position.t, data.telemetry_position.values)
+    velocity = mx.interpolate(times, data.telemetry_velocity.t, data.telemetry_velocity.values)
+    t_att, att = _attitude(data)
+    attitude = mx.interpolate(times, t_att, att) if len(t_att) else np.full((len(times), 3), np.nan)
+    return _AtExposure(
+        position=position,
+        speed=np.linalg.norm(velocity, axis=1) if len(times) else np.zeros(0),
+        attitude=attitude,
+        geodetic=ned_to_geodetic(position, home) if len(times) else np.zeros((0, 3)),
+    )
+
+
+def _blur_px(speed: np.ndarray, survey: SurveyInfo | None) -> np.ndarray:
+    """Blur of each picture; NaN where the exposure or the GSD is unknown."""
+    if survey is None or not (
+        math.isfinite(survey.shutter_s) and math.isfinite(survey.gsd_m) and survey.gsd_m > 0
+    ):
+        return np.full(len(speed), np.nan)
+    return mx.blur_px(speed, survey.shutter_s, survey.gsd_m)
+
+
+def _viewpoint_targets(data: FlightData) -> np.ndarray:
+    if data.viewpoints is None or not data.viewpoints.viewpoints:
+        return np.zeros((0, 3))
+    return np.array([v.position_ned for v in data.viewpoints.viewpoints], dtype=float)
+
+
+def _viewpoint_of(
+    position: np.ndarray, viewpoint: int | None, targets: np.ndarray
+) -> tuple[int | None, float]:
+    """The picture's viewpoint (the nearest where the feedback names none) and its distance."""
+    if viewpoint is None and len(targets) and np.isfinite(position).all():
+        viewpoint = int(np.argmin(np.linalg.norm(targets - position, axis=1)))
+    if viewpoint is None or not 0 <= viewpoint < len(targets):
+        return viewpoint, math.nan
+    return viewpoint, float(np.linalg.norm(position - targets[viewpoint]))
+
+
 def compute_geotags(
     analysis: FlightAnalysis,
     data: FlightData,
     image_names: str = DEFAULT_IMAGE_NAMES,
     first_index: int = 1,
 ) -> Geotags:
-    from onboard.survey.geo import ned_to_geodetic
-
     check_image_names(image_names)
     if first_index < 0:
         raise GeotagError(f"--first-index: must be >= 0, got {first_index}")
@@ -234,54 +289,27 @@ def compute_geotags(
     notes: list[str] = []
     if not exposures:
         notes.append("no camera feedback and no trigger: no pictures to geotag")
-    times = np.array([t for t, _ in exposures], dtype=float)
-    position = mx.interpolate(times, data.telemetry_position.t, data.telemetry_position.values)
-    velocity = mx.interpolate(times, data.telemetry_velocity.t, data.telemetry_velocity.values)
-    t_att, att = _attitude(data)
-    attitude = mx.interpolate(times, t_att, att) if len(t_att) else np.full((len(times), 3), np.nan)
-    geodetic = ned_to_geodetic(position, home) if len(times) else np.zeros((0, 3))
-    speed = np.linalg.norm(velocity, axis=1) if len(times) else np.zeros(0)
-    survey = analysis.survey
-    can_blur = (
-        survey is not None
-        and math.isfinite(survey.shutter_s)
-        and math.isfinite(survey.gsd_m)
-        and survey.gsd_m > 0
-    )
-    blur = (
-        mx.blur_px(speed, survey.shutter_s, survey.gsd_m)  # type: ignore[union-attr]
-        if can_blur
-        else np.full(len(times), np.nan)
-    )
-    targets = (
-        np.array([v.position_ned for v in data.viewpoints.viewpoints], dtype=float)
-        if data.viewpoints is not None and data.viewpoints.viewpoints
-        else np.zeros((0, 3))
-    )
+    at = _at_exposures(data, np.array([t for t, _ in exposures], dtype=float), home)
+    blur = _blur_px(at.speed, analysis.survey)
+    targets = _viewpoint_targets(data)
     tags: list[Geotag] = []
-    for k, (t, viewpoint) in enumerate(exposures):
-        p = position[k]
-        if viewpoint is None and len(targets) and np.isfinite(p).all():
-            viewpoint = int(np.argmin(np.linalg.norm(targets - p, axis=1)))
-        distance = (
-            float(np.linalg.norm(p - targets[viewpoint]))
-            if viewpoint is not None and 0 <= viewpoint < len(targets)
-            else math.nan
-        )
+    for k, (t, named) in enumerate(exposures):
+        p = at.position[k]
+        viewpoint, distance = _viewpoint_of(p, named, targets)
         index = first_index + k
         tags.append(
             Geotag(
                 image_index=index,
                 image_name=image_names.format(index=index),
                 unix_time_s=float(t),
-                latitude_deg=float(geodetic[k, 0]),
-                longitude_deg=float(geodetic[k, 1]),
-                altitude_amsl_m=float(geodetic[k, 2]),
+                latitude_deg=float(at.geodetic[k, 0]),
+                longitude_deg=float(at.geodetic[k, 1]),
+                altitude_amsl_m=float(at.geodetic[k, 2]),
                 altitude_above_takeoff_m=float(-p[2]),
-                yaw_deg=float((attitude[k, 0] + 180.0) % 360.0 - 180.0),
-                pitch_deg=float(attitude[k, 1]),
-                roll_deg=float(attitude[k, 2]),
-                speed_m_s=float(speed[k]),
+                yaw_deg=float((at.attitude[k, 0] + 180.0) % 360.0 - 180.0),
+                pitch_deg=float(at.attitude[k, 1]),
+                roll_deg=float(at.attitude[k, 2]),
+                speed_m_s=float(at.speed[k]),
                 blur_px=float(blur[k]),
                 viewpoint=viewpoint,
                 distance_to_viewpoint_m=distance,
@@ -361,105 +389,124 @@ def _footprint_ne(
     )
 
 
-def geotags_geojson(geotags: Geotags, analysis: FlightAnalysis, data: FlightData) -> dict[str, Any]:
+Home = tuple[float, float, float]
+
+
+def _lonlat(ned: np.ndarray, home: Home, with_alt: bool = False) -> list[list[float]]:
+    """GeoJSON positions ([lon, lat] or [lon, lat, alt]) of NED points about ``home``."""
+    from onboard.survey.geo import ned_to_geodetic
+
+    geo = ned_to_geodetic(np.asarray(ned, dtype=float).reshape(-1, 3), home)
+    if with_alt:
+        return [[round(g[1], 9), round(g[0], 9), round(g[2], 3)] for g in geo]
+    return [[round(g[1], 9), round(g[0], 9)] for g in geo]
+
+
+def _point(ned: np.ndarray, home: Home, properties: dict[str, Any]) -> Any:
+    import geojson
+
+    return geojson.Feature(
+        geometry=geojson.Point(_lonlat(ned, home, with_alt=True)[0], precision=COORD_DIGITS),
+        properties=properties,
+    )
+
+
+def _line(ned: np.ndarray, home: Home, properties: dict[str, Any]) -> Any:
+    import geojson
+
+    return geojson.Feature(
+        geometry=geojson.LineString(_lonlat(ned, home, with_alt=True), precision=COORD_DIGITS),
+        properties=properties,
+    )
+
+
+def _exposure_properties(tag: Geotag) -> dict[str, Any]:
+    return {
+        "kind": "exposure",
+        "image_index": tag.image_index,
+        "image_name": tag.image_name,
+        "utc_time": tag.utc_time,
+        "altitude_amsl_m": round(tag.altitude_amsl_m, 3),
+        "altitude_above_takeoff_m": round(tag.altitude_above_takeoff_m, 3),
+        "yaw_deg": round(tag.yaw_deg, 2) if math.isfinite(tag.yaw_deg) else None,
+        "speed_m_s": round(tag.speed_m_s, 3),
+        "blur_px": round(tag.blur_px, 3) if math.isfinite(tag.blur_px) else None,
+        "viewpoint": tag.viewpoint,
+    }
+
+
+def _footprint(tag: Geotag, camera: Camera, home: Home, properties: dict[str, Any]) -> Any:
+    """The picture's ground footprint, a counterclockwise ring as RFC 7946 asks."""
     import geojson
     from shapely.geometry import Polygon
     from shapely.geometry.polygon import orient
 
-    from onboard.survey.geo import ned_to_geodetic
+    width, height = camera.footprint(tag.altitude_above_takeoff_m)
+    corners = _footprint_ne(np.asarray(tag.position_ned), tag.yaw_deg, width, height)
+    ring = _lonlat(np.column_stack([corners, np.zeros(4)]), home)
+    shell = orient(Polygon(ring), sign=1.0).exterior.coords
+    return geojson.Feature(
+        geometry=geojson.Polygon([[list(c) for c in shell]], precision=COORD_DIGITS),
+        properties={
+            **properties,
+            "kind": "footprint",
+            "width_m": round(width, 3),
+            "height_m": round(height, 3),
+        },
+    )
 
-    home = geotags.home
 
-    def lonlat(ned: np.ndarray, with_alt: bool = False) -> list[list[float]]:
-        geo = ned_to_geodetic(np.asarray(ned, dtype=float).reshape(-1, 3), home)
-        if with_alt:
-            return [[round(g[1], 9), round(g[0], 9), round(g[2], 3)] for g in geo]
-        return [[round(g[1], 9), round(g[0], 9)] for g in geo]
-
+def _picture_features(geotags: Geotags, camera: Camera | None) -> list[Any]:
+    """Each located picture's exposure point, and its footprint where it can be drawn."""
     features: list[Any] = []
-    camera = data.camera
     for tag in geotags.tags:
         if not tag.located:
             continue
-        properties = {
-            "kind": "exposure",
-            "image_index": tag.image_index,
-            "image_name": tag.image_name,
-            "utc_time": tag.utc_time,
-            "altitude_amsl_m": round(tag.altitude_amsl_m, 3),
-            "altitude_above_takeoff_m": round(tag.altitude_above_takeoff_m, 3),
-            "yaw_deg": round(tag.yaw_deg, 2) if math.isfinite(tag.yaw_deg) else None,
-            "speed_m_s": round(tag.speed_m_s, 3),
-            "blur_px": round(tag.blur_px, 3) if math.isfinite(tag.blur_px) else None,
-            "viewpoint": tag.viewpoint,
-        }
-        p = np.asarray(tag.position_ned)
-        features.append(
-            geojson.Feature(
-                geometry=geojson.Point(lonlat(p, with_alt=True)[0], precision=COORD_DIGITS),
-                properties=properties,
-            )
-        )
+        properties = _exposure_properties(tag)
+        features.append(_point(np.asarray(tag.position_ned), geotags.home, properties))
         if camera is not None and tag.altitude_above_takeoff_m > 0 and math.isfinite(tag.yaw_deg):
-            width, height = camera.footprint(tag.altitude_above_takeoff_m)
-            corners = _footprint_ne(p, tag.yaw_deg, width, height)
-            ring = lonlat(np.column_stack([corners, np.zeros(4)]))
-            shell = orient(Polygon(ring), sign=1.0).exterior.coords  # RFC 7946: counterclockwise
-            features.append(
-                geojson.Feature(
-                    geometry=geojson.Polygon([[list(c) for c in shell]], precision=COORD_DIGITS),
-                    properties={
-                        **properties,
-                        "kind": "footprint",
-                        "width_m": round(width, 3),
-                        "height_m": round(height, 3),
-                    },
-                )
-            )
+            features.append(_footprint(tag, camera, geotags.home, properties))
+    return features
+
+
+def _path_features(analysis: FlightAnalysis, data: FlightData, home: Home) -> list[Any]:
+    """The viewpoints, the planned path and the path flown while the trajectory streamed."""
+    features: list[Any] = []
     if data.viewpoints is not None:
         for v in data.viewpoints.viewpoints:
-            features.append(
-                geojson.Feature(
-                    geometry=geojson.Point(
-                        lonlat(np.asarray(v.position_ned), with_alt=True)[0], precision=COORD_DIGITS
-                    ),
-                    properties={"kind": "viewpoint", "viewpoint": v.index},
-                )
-            )
-    times = analysis.times
-    if data.trajectory is not None and data.trajectory.duration > 0:
-        t = np.arange(0.0, data.trajectory.duration + PATH_SAMPLE_S, PATH_SAMPLE_S)
-        t = np.minimum(t, data.trajectory.duration)
-        planned = data.trajectory.sample(t).position
-        features.append(
-            geojson.Feature(
-                geometry=geojson.LineString(lonlat(planned, with_alt=True), precision=COORD_DIGITS),
-                properties={
-                    "kind": "planned_path",
-                    "duration_s": round(data.trajectory.duration, 2),
-                },
-            )
-        )
+            properties = {"kind": "viewpoint", "viewpoint": v.index}
+            features.append(_point(np.asarray(v.position_ned), home, properties))
+    trajectory = data.trajectory
+    if trajectory is not None and trajectory.duration > 0:
+        t = np.arange(0.0, trajectory.duration + PATH_SAMPLE_S, PATH_SAMPLE_S)
+        planned = trajectory.sample(np.minimum(t, trajectory.duration)).position
+        properties = {"kind": "planned_path", "duration_s": round(trajectory.duration, 2)}
+        features.append(_line(planned, home, properties))
     tel_t, tel_p = data.telemetry_position.t, data.telemetry_position.values
     if len(tel_t) >= 2:
+        times = analysis.times
         start = times.trajectory_start_unix_s if times is not None else tel_t[0]
         end = start + (
             times.streamed_s if times is not None and math.isfinite(times.streamed_s) else math.inf
         )
         window = (tel_t >= start) & (tel_t <= end) & np.isfinite(tel_p).all(axis=1)
-        if np.count_nonzero(window) >= 2:
-            features.append(
-                geojson.Feature(
-                    geometry=geojson.LineString(
-                        lonlat(tel_p[window], with_alt=True), precision=COORD_DIGITS
-                    ),
-                    properties={"kind": "flown_path", "samples": int(np.count_nonzero(window))},
-                )
-            )
+        samples = int(np.count_nonzero(window))
+        if samples >= 2:
+            features.append(_line(tel_p[window], home, {"kind": "flown_path", "samples": samples}))
+    return features
+
+
+def geotags_geojson(geotags: Geotags, analysis: FlightAnalysis, data: FlightData) -> dict[str, Any]:
+    """The pictures, their footprints, the viewpoints and both paths, for QGIS."""
+    import geojson
+
+    features = _picture_features(geotags, data.camera)
+    features += _path_features(analysis, data, geotags.home)
     collection = geojson.FeatureCollection(features)
     if not collection.is_valid:
         raise GeotagError(f"internal: the footprints GeoJSON is not valid ({collection.errors()})")
-    return collection
+    document: dict[str, Any] = collection  # a FeatureCollection is a dict (geojson ships no types)
+    return document
 
 
 def write_geotags(

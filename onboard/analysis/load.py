@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from io import BufferedReader, BytesIO
 from pathlib import Path
@@ -34,10 +33,12 @@ from onboard.comms.messages import (
 )
 from onboard.config import Config, ConfigError, config_from_dict
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
+from onboard.record.channels import Topic
 from onboard.record.reader import MAX_RECORD_BYTES, RecordedMessage, Recording, read_recording
 from onboard.survey.camera import Camera
 
 T = TypeVar("T")
+R = TypeVar("R", FlightModeRecord, StateTransition)
 
 LOG_WARNING = 3  # foxglove.Log level: 3 WARNING, 4 ERROR, 5 FATAL
 
@@ -115,7 +116,7 @@ def usable_bytes(source: bytes) -> int:
     The reader keeps every record up to the first broken one; this walks the same bytes the
     same way and notes where that is, so the report can say where a truncated file was cut.
     """
-    buffered = BufferedReader(BytesIO(source))  # type: ignore[arg-type]
+    buffered = BufferedReader(BytesIO(source))
     reader = StreamReader(buffered, emit_chunks=True, record_size_limit=MAX_RECORD_BYTES)
     good = 0
     records = reader.records
@@ -158,24 +159,53 @@ def _vector(value: Any, width: int = 3) -> list[float]:
     return [_number(v) for v in value]
 
 
+Fields = tuple[tuple[str, int], ...]
+"""Which keys of a JSON message make one row: (key, width), width 1 for a number."""
+
+SETPOINT_FIELDS: Fields = (
+    ("t", 1),
+    ("send_time", 1),
+    ("position_ned", 3),
+    ("velocity_ned", 3),
+    ("late_s", 1),
+)
+POSITION_VELOCITY_FIELDS: Fields = (("time", 1), ("position_ned", 3), ("velocity_ned", 3))
+YAW_FIELDS: Fields = (("time", 1), ("yaw_deg", 1))
+BATTERY_FIELDS: Fields = (("time", 1), ("remaining_percent", 1), ("voltage_v", 1))
+
+
+def _row(document: dict[str, Any], fields: Fields) -> list[float]:
+    row: list[float] = []
+    for key, width in fields:
+        value = document.get(key)
+        row += [_number(value)] if width == 1 else _vector(value, width)
+    return row
+
+
 def _rows(
-    messages: list[RecordedMessage],
-    extract: Callable[[dict[str, Any]], list[float]],
-    width: int,
-    undecodable: dict[str, int],
-) -> np.ndarray:
+    messages: list[RecordedMessage], fields: Fields, undecodable: dict[str, int]
+) -> FloatArray:
+    """One row of numbers per message, read leniently: a missing or malformed field is NaN,
+    a message that is not a JSON object is counted as undecodable and skipped."""
     rows: list[list[float]] = []
     for message in messages:
         try:
             document = json.loads(message.data)
         except ValueError:
-            undecodable[message.topic] = undecodable.get(message.topic, 0) + 1
-            continue
+            document = None
         if not isinstance(document, dict):
             undecodable[message.topic] = undecodable.get(message.topic, 0) + 1
             continue
-        rows.append(extract(document))
+        rows.append(_row(document, fields))
+    width = sum(w for _, w in fields)
     return np.asarray(rows, dtype=float).reshape(-1, width)
+
+
+def _sorted_rows(
+    recording: Recording, topic: str, fields: Fields, undecodable: dict[str, int], column: int
+) -> FloatArray:
+    rows = _rows(recording.topic(topic), fields, undecodable)
+    return rows[np.argsort(rows[:, column], kind="stable")]
 
 
 def _camera_for(
@@ -200,108 +230,110 @@ def _camera_for(
         return None
 
 
-def load_flight(source: str | Path | Recording) -> FlightData:
-    """Decode one recording (a path, or one already read) for the analysis."""
+def _open(source: str | Path | Recording) -> tuple[Recording, int, int | None]:
+    """The recording, its size and where its usable bytes end (None: not known)."""
     if isinstance(source, Recording):
-        recording = source
-        path = recording.path
+        path = source.path
         size = path.stat().st_size if path is not None and path.exists() else 0
-        usable: int | None = size if recording.complete else None
-        if path is not None and not recording.complete:
+        usable: int | None = size if source.complete else None
+        if path is not None and not source.complete:
             usable = usable_bytes(path.read_bytes())
-    else:
-        # One read of the file serves the reader and the truncation scan, so a file still
-        # being written (a live mission) cannot change size between the two.
-        raw = Path(source).read_bytes()
-        recording = read_recording(BytesIO(raw))
-        recording.path = Path(source)
-        size = len(raw)
-        usable = size if recording.complete else usable_bytes(raw)
-    undecodable: dict[str, int] = {}
-    notes: list[str] = []
+        return source, size, usable
+    # One read of the file serves the reader and the truncation scan, so a file still
+    # being written (a live mission) cannot change size between the two.
+    raw = Path(source).read_bytes()
+    recording = read_recording(BytesIO(raw))
+    recording.path = Path(source)
+    return recording, len(raw), len(raw) if recording.complete else usable_bytes(raw)
 
-    requests = _decode_all(recording.topic("/survey/request"), SurveyRequest, undecodable)
-    request = requests[-1] if requests else None
-    if request is None:
-        raw = recording.metadata_json("request")
-        if raw is not None:
-            try:
-                request = msgspec.convert(raw, SurveyRequest)
-            except msgspec.ValidationError:
-                undecodable["metadata:request"] = 1
-    config: Config | None = None
-    raw_config = recording.metadata_json("config")
-    if raw_config is not None:
-        try:
-            config = config_from_dict(raw_config)
-        except ConfigError as error:
-            notes.append(f"recorded config not readable here ({error})")
-    viewpoints_list = _decode_all(
-        recording.topic("/survey/viewpoints"), ViewpointsRecord, undecodable
-    )
-    viewpoints = viewpoints_list[-1] if viewpoints_list else None
-    plans = _decode_all(recording.topic("/survey/plan"), PlanRecord, undecodable)
-    plan = plans[-1] if plans else None
-    trajectory = None
-    if plan is not None:
-        try:
-            trajectory = trajectory_from_record(plan)
-        except PlanRecordError as error:
-            notes.append(str(error))
 
-    sp = _rows(
-        recording.topic("/setpoint"),
-        lambda d: [
-            _number(d.get("t")),
-            _number(d.get("send_time")),
-            *_vector(d.get("position_ned")),
-            *_vector(d.get("velocity_ned")),
-            _number(d.get("late_s")),
-        ],
-        9,
-        undecodable,
-    )
-    order = np.argsort(sp[:, 1], kind="stable")
-    sp = sp[order]
-    setpoints = SetpointSamples(sp[:, 0], sp[:, 1], sp[:, 2:5], sp[:, 5:8], sp[:, 8])
+def _last(
+    recording: Recording, topic: str, message_type: type[T], undecodable: dict[str, int]
+) -> T | None:
+    """The last decodable message on ``topic`` (a re-plan records a newer one)."""
+    decoded = _decode_all(recording.topic(topic), message_type, undecodable)
+    return decoded[-1] if decoded else None
 
-    pv = _rows(
-        recording.topic("/telemetry/position_velocity_ned"),
-        lambda d: [
-            _number(d.get("time")),
-            *_vector(d.get("position_ned")),
-            *_vector(d.get("velocity_ned")),
-        ],
-        7,
-        undecodable,
-    )
-    pv = pv[np.argsort(pv[:, 0], kind="stable")]
-    attitude = _rows(
-        recording.topic("/telemetry/attitude"),
-        lambda d: [_number(d.get("time")), _number(d.get("yaw_deg"))],
-        2,
-        undecodable,
-    )
-    battery = _rows(
-        recording.topic("/telemetry/battery"),
-        lambda d: [
-            _number(d.get("time")),
-            _number(d.get("remaining_percent")),
-            _number(d.get("voltage_v")),
-        ],
-        3,
-        undecodable,
-    )
-    log_warnings: list[tuple[float, int, str]] = []
-    for message in recording.topic("/log"):
+
+def _request(recording: Recording, undecodable: dict[str, int]) -> SurveyRequest | None:
+    """The request as received, else as the file's metadata holds it."""
+    request = _last(recording, Topic.REQUEST, SurveyRequest, undecodable)
+    if request is not None:
+        return request
+    raw = recording.metadata_json("request")
+    if raw is None:
+        return None
+    try:
+        return msgspec.convert(raw, SurveyRequest)
+    except msgspec.ValidationError:
+        undecodable["metadata:request"] = 1
+        return None
+
+
+def _config(recording: Recording, notes: list[str]) -> Config | None:
+    raw = recording.metadata_json("config")
+    if raw is None:
+        return None
+    try:
+        return config_from_dict(raw)
+    except ConfigError as error:
+        notes.append(f"recorded config not readable here ({error})")
+        return None
+
+
+def _trajectory(plan: PlanRecord | None, notes: list[str]) -> PiecewiseThrustTrajectory | None:
+    if plan is None:
+        return None
+    try:
+        return trajectory_from_record(plan)
+    except PlanRecordError as error:
+        notes.append(str(error))
+        return None
+
+
+def _setpoints(recording: Recording, undecodable: dict[str, int]) -> SetpointSamples:
+    sp = _sorted_rows(recording, Topic.SETPOINT, SETPOINT_FIELDS, undecodable, column=1)
+    return SetpointSamples(sp[:, 0], sp[:, 1], sp[:, 2:5], sp[:, 5:8], sp[:, 8])
+
+
+def _log_warnings(recording: Recording) -> list[tuple[float, int, str]]:
+    """(UNIX time, level, text) of every log line at WARNING or above."""
+    warnings: list[tuple[float, int, str]] = []
+    for message in recording.topic(Topic.LOG):
         try:
             document = json.loads(message.data)
         except ValueError:
             continue
         level = document.get("level") if isinstance(document, dict) else None
         if isinstance(level, int) and level >= LOG_WARNING:
-            log_warnings.append((message.log_time_ns / 1e9, level, str(document.get("message"))))
+            warnings.append((message.log_time_ns / 1e9, level, str(document.get("message"))))
+    return warnings
 
+
+def _records_by_time(
+    recording: Recording, topic: str, message_type: type[R], undecodable: dict[str, int]
+) -> list[R]:
+    return sorted(
+        _decode_all(recording.topic(topic), message_type, undecodable), key=lambda r: r.time
+    )
+
+
+def load_flight(source: str | Path | Recording) -> FlightData:
+    """Decode one recording (a path, or one already read) for the analysis."""
+    recording, size, usable = _open(source)
+    undecodable: dict[str, int] = {}
+    notes: list[str] = []
+    request = _request(recording, undecodable)
+    config = _config(recording, notes)
+    viewpoints = _last(recording, Topic.VIEWPOINTS, ViewpointsRecord, undecodable)
+    plan = _last(recording, Topic.PLAN, PlanRecord, undecodable)
+    trajectory = _trajectory(plan, notes)
+    setpoints = _setpoints(recording, undecodable)
+    pv = _sorted_rows(
+        recording, Topic.POSITION_VELOCITY, POSITION_VELOCITY_FIELDS, undecodable, column=0
+    )
+    attitude = _rows(recording.topic(Topic.ATTITUDE), YAW_FIELDS, undecodable)
+    battery = _rows(recording.topic(Topic.BATTERY), BATTERY_FIELDS, undecodable)
     return FlightData(
         recording=recording,
         size_bytes=size,
@@ -317,18 +349,12 @@ def load_flight(source: str | Path | Recording) -> FlightData:
         telemetry_velocity=Samples(pv[:, 0], pv[:, 4:7]),
         yaw_deg=Samples(attitude[:, 0], attitude[:, 1:2]),
         battery=Samples(battery[:, 0], battery[:, 1:3]),
-        modes=sorted(
-            _decode_all(recording.topic("/telemetry/flight_mode"), FlightModeRecord, undecodable),
-            key=lambda r: r.time,
-        ),
-        triggers=_decode_all(recording.topic("/camera/trigger"), TriggerRecord, undecodable),
-        feedback=_decode_all(recording.topic("/camera/feedback"), CameraFeedback, undecodable),
-        states=sorted(
-            _decode_all(recording.topic("/state"), StateTransition, undecodable),
-            key=lambda r: r.time,
-        ),
-        events=_decode_all(recording.topic("/events"), Event, undecodable),
-        log_warnings=log_warnings,
+        modes=_records_by_time(recording, Topic.FLIGHT_MODE, FlightModeRecord, undecodable),
+        triggers=_decode_all(recording.topic(Topic.TRIGGER), TriggerRecord, undecodable),
+        feedback=_decode_all(recording.topic(Topic.FEEDBACK), CameraFeedback, undecodable),
+        states=_records_by_time(recording, Topic.STATE, StateTransition, undecodable),
+        events=_decode_all(recording.topic(Topic.EVENTS), Event, undecodable),
+        log_warnings=_log_warnings(recording),
         undecodable=undecodable,
         notes=notes,
     )

@@ -21,6 +21,16 @@ SETPOINT_GAP_S = 0.040
 position controller starts extrapolating a stale target."""
 
 
+def _flat(values: ArrayLike) -> FloatArray:
+    return np.asarray(values, dtype=float).reshape(-1)
+
+
+def _known(values: ArrayLike | None) -> FloatArray:
+    """The finite values, flat: NaN marks a sample that was not known."""
+    flat = _flat(values if values is not None else [])
+    return flat[np.isfinite(flat)]
+
+
 @dataclass(frozen=True)
 class ErrorStats:
     """Size of an error signal: RMS, 95th percentile and maximum of its magnitude."""
@@ -35,12 +45,8 @@ class ErrorStats:
 
 def error_stats(magnitude: ArrayLike, times: ArrayLike | None = None) -> ErrorStats:
     """RMS, p95 and max of non-negative magnitudes; NaN entries (no data) are skipped."""
-    values = np.asarray(magnitude, dtype=float).reshape(-1)
-    stamp = (
-        np.asarray(times, dtype=float).reshape(-1)
-        if times is not None
-        else np.arange(values.size, dtype=float)
-    )
+    values = _flat(magnitude)
+    stamp = _flat(times) if times is not None else np.arange(values.size, dtype=float)
     if stamp.shape != values.shape:
         raise ValueError(f"times has {stamp.size} entries for {values.size} values")
     keep = np.isfinite(values)
@@ -63,8 +69,7 @@ def zero_order_hold(t_query: ArrayLike, t_samples: ArrayLike, values: ArrayLike)
     A setpoint is in force from the moment it is sent until the next one replaces it, so
     comparing the vehicle with its setpoint means holding, not interpolating.
     """
-    tq = np.asarray(t_query, dtype=float).reshape(-1)
-    ts = np.asarray(t_samples, dtype=float).reshape(-1)
+    tq, ts = _flat(t_query), _flat(t_samples)
     vs = np.asarray(values, dtype=float)
     if vs.shape[0] != ts.size:
         raise ValueError(f"{vs.shape[0]} values for {ts.size} sample times")
@@ -81,8 +86,7 @@ def zero_order_hold(t_query: ArrayLike, t_samples: ArrayLike, values: ArrayLike)
 
 def interpolate(t_query: ArrayLike, t_samples: ArrayLike, values: ArrayLike) -> FloatArray:
     """Linear interpolation of (N, D) samples at the query times; NaN outside their span."""
-    tq = np.asarray(t_query, dtype=float).reshape(-1)
-    ts = np.asarray(t_samples, dtype=float).reshape(-1)
+    tq, ts = _flat(t_query), _flat(t_samples)
     vs = np.asarray(values, dtype=float)
     if vs.shape[0] != ts.size:
         raise ValueError(f"{vs.shape[0]} values for {ts.size} sample times")
@@ -106,8 +110,7 @@ def trajectory_origin(t_traj: ArrayLike, send_time: ArrayLike, duration_s: float
     origin plus the typical lateness (sub-millisecond), robust to the odd late send. Pre-roll
     setpoints (``t == 0``) and those held at the end (``t == duration``) carry no timing.
     """
-    t = np.asarray(t_traj, dtype=float).reshape(-1)
-    s = np.asarray(send_time, dtype=float).reshape(-1)
+    t, s = _flat(t_traj), _flat(send_time)
     tracking = (t > 0.0) & (t < duration_s) & np.isfinite(s)
     if not np.any(tracking):
         return math.nan
@@ -145,10 +148,8 @@ def stream_health(
     """Rate, interval percentiles and gaps of a setpoint stream."""
     if not (math.isfinite(gap_threshold_s) and gap_threshold_s > 0.0):
         raise ValueError(f"gap_threshold_s must be > 0 s, got {gap_threshold_s}")
-    times = np.sort(np.asarray(send_times, dtype=float).reshape(-1))
-    times = times[np.isfinite(times)]
-    late = np.asarray(late_s if late_s is not None else [], dtype=float).reshape(-1)
-    late = late[np.isfinite(late)]
+    times = np.sort(_known(send_times))
+    late = _known(late_s)
     max_late = float(late.max()) if late.size else math.nan
     if times.size < 2:
         return StreamHealth(
@@ -222,7 +223,7 @@ def settle_time(
 ) -> float:
     """First time at or after ``after`` from which the position stays within ``radius_m``
     of ``target`` until the end of the samples (NaN if it never settles)."""
-    t = np.asarray(times, dtype=float).reshape(-1)
+    t = _flat(times)
     p = np.asarray(positions, dtype=float).reshape(-1, 3)
     if t.size != p.shape[0]:
         raise ValueError(f"{t.size} times for {p.shape[0]} positions")
@@ -249,10 +250,8 @@ class BatteryUse:
 
 def battery_use(percent: ArrayLike, voltage_v: ArrayLike | None = None) -> BatteryUse:
     """Charge at the first and last known sample (unknown samples, NaN, are skipped)."""
-    pct = np.asarray(percent, dtype=float).reshape(-1)
-    pct = pct[np.isfinite(pct)]
-    volts = np.asarray(voltage_v if voltage_v is not None else [], dtype=float).reshape(-1)
-    volts = volts[np.isfinite(volts)]
+    pct = _known(percent)
+    volts = _known(voltage_v)
     start = float(pct[0]) if pct.size else math.nan
     end = float(pct[-1]) if pct.size else math.nan
     return BatteryUse(
@@ -273,8 +272,7 @@ def match_feedback(
     after it and within ``window_s`` (the autopilot answers in milliseconds; a confirmation
     later than that belongs to no trigger we can vouch for).
     """
-    triggers = np.asarray(trigger_times, dtype=float).reshape(-1)
-    feedback = np.asarray(feedback_times, dtype=float).reshape(-1)
+    triggers, feedback = _flat(trigger_times), _flat(feedback_times)
     order = np.argsort(feedback, kind="stable")
     used = np.zeros(feedback.size, dtype=bool)
     matches: list[int | None] = []
@@ -305,6 +303,35 @@ class LagEstimate:
     n: int
 
 
+def _check_lag_search(max_lag_s: float, step_s: float, trim_keep: float) -> None:
+    if not (math.isfinite(max_lag_s) and max_lag_s > 0.0):
+        raise ValueError(f"max_lag_s must be > 0 s, got {max_lag_s}")
+    if not (math.isfinite(step_s) and 0.0 < step_s <= max_lag_s):
+        raise ValueError(f"step_s must be in (0, max_lag_s], got {step_s}")
+    if not (math.isfinite(trim_keep) and 0.0 < trim_keep <= 1.0):
+        raise ValueError(f"trim_keep must be in (0, 1], got {trim_keep}")
+
+
+def _known_positions(times: ArrayLike, positions: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """The samples whose time and position are both known."""
+    t = _flat(times)
+    p = np.asarray(positions, dtype=float).reshape(-1, 3)
+    if t.size != p.shape[0]:
+        raise ValueError("times and positions differ in length")
+    keep = np.isfinite(t) & np.all(np.isfinite(p), axis=1)
+    return t[keep], p[keep]
+
+
+def _parabola_minimum(values: FloatArray, k: int, step: float) -> float:
+    """Offset of the minimum of the parabola through grid points k-1, k, k+1 (0 at an
+    edge or where they do not curve upwards)."""
+    if not 0 < k < values.size - 1:
+        return 0.0
+    a, b, c = values[k - 1], values[k], values[k + 1]
+    curvature = a - 2.0 * b + c
+    return float(0.5 * step * (a - c) / curvature) if curvature > 0.0 else 0.0
+
+
 def best_lag(
     t_vehicle: ArrayLike,
     p_vehicle: ArrayLike,
@@ -323,22 +350,9 @@ def best_lag(
     close to one: this is the number a time-fired camera would need, and the one a
     position-fired camera makes unnecessary. The grid minimum is refined by a parabola
     through its neighbours. NaN when the samples do not overlap."""
-    if not (math.isfinite(max_lag_s) and max_lag_s > 0.0):
-        raise ValueError(f"max_lag_s must be > 0 s, got {max_lag_s}")
-    if not (math.isfinite(step_s) and 0.0 < step_s <= max_lag_s):
-        raise ValueError(f"step_s must be in (0, max_lag_s], got {step_s}")
-    if not (math.isfinite(trim_keep) and 0.0 < trim_keep <= 1.0):
-        raise ValueError(f"trim_keep must be in (0, 1], got {trim_keep}")
-    tv = np.asarray(t_vehicle, dtype=float).reshape(-1)
-    pv = np.asarray(p_vehicle, dtype=float).reshape(-1, 3)
-    ts = np.asarray(t_setpoint, dtype=float).reshape(-1)
-    ps = np.asarray(p_setpoint, dtype=float).reshape(-1, 3)
-    if tv.size != pv.shape[0] or ts.size != ps.shape[0]:
-        raise ValueError("times and positions differ in length")
-    keep = np.isfinite(tv) & np.all(np.isfinite(pv), axis=1)
-    tv, pv = tv[keep], pv[keep]
-    keep = np.isfinite(ts) & np.all(np.isfinite(ps), axis=1)
-    ts, ps = ts[keep], ps[keep]
+    _check_lag_search(max_lag_s, step_s, trim_keep)
+    tv, pv = _known_positions(t_vehicle, p_vehicle)
+    ts, ps = _known_positions(t_setpoint, p_setpoint)
     nan = LagEstimate(math.nan, math.nan, math.nan, 0)
     if ts.size < 2 or tv.size < 2:
         return nan
@@ -353,7 +367,7 @@ def best_lag(
 
     def squared(lag: float) -> FloatArray:
         shifted = np.column_stack([np.interp(tv - lag, ts, ps[:, d]) for d in range(3)])
-        return np.sum((pv - shifted) ** 2, axis=1)
+        return np.asarray(np.sum((pv - shifted) ** 2, axis=1), dtype=float)
 
     def rms(lag: float) -> float:
         return float(np.sqrt(np.mean(squared(lag))))
@@ -365,10 +379,5 @@ def best_lag(
 
     values = np.array([cost(lag) for lag in lags])
     k = int(np.argmin(values))
-    best = float(lags[k])
-    if 0 < k < lags.size - 1:
-        a, b, c = values[k - 1], values[k], values[k + 1]
-        curvature = a - 2.0 * b + c
-        if curvature > 0.0:
-            best += 0.5 * step_s * (a - c) / curvature
+    best = float(lags[k]) + _parabola_minimum(values, k, step_s)
     return LagEstimate(lag_s=best, rms_m=rms(best), rms_unshifted_m=rms(0.0), n=int(tv.size))

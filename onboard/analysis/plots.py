@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any, Literal
 
 import matplotlib
 
@@ -19,9 +20,10 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
-from onboard.analysis.flight import FlightAnalysis, Series
+from onboard.analysis.flight import FlightAnalysis, Series, ViewpointReport
 from onboard.analysis.load import FlightData
-from onboard.analysis.metrics import SETPOINT_GAP_S
+from onboard.analysis.metrics import SETPOINT_GAP_S, FloatArray
+from onboard.survey.camera import Camera
 
 DPI = 110
 PLANNED = "tab:blue"
@@ -29,6 +31,8 @@ FLOWN = "tab:orange"
 SETPOINT = "tab:green"
 TRIGGER = "tab:red"
 LIMIT = "tab:purple"
+TIME_AXIS = "time since trajectory start (s)"
+LegendPlace = Literal["best", "upper right", "lower center"]
 
 
 def footprint_corners(
@@ -81,9 +85,32 @@ def _state_lines(ax: Axes, analysis: FlightAnalysis, t_min: float, t_max: float)
         )
 
 
-def plot_top_view(analysis: FlightAnalysis, series: Series, data: FlightData, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(8, 7))
-    camera = data.camera
+def _plot(ax: Axes, t: FloatArray, y: FloatArray, **style: Any) -> None:
+    """One line, drawn only where there is something to draw (an aborted flight lacks some)."""
+    if t.size:
+        ax.plot(t, y, **style)
+
+
+def _finish(
+    ax: Axes,
+    *,
+    ylabel: str,
+    legend: LegendPlace,
+    xlabel: str | None = TIME_AXIS,
+    title: str | None = None,
+) -> None:
+    """The labels, grid and legend every plot has."""
+    if xlabel is not None:
+        ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title is not None:
+        ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc=legend, fontsize=8)
+
+
+def _footprints(ax: Axes, analysis: FlightAnalysis, camera: Camera | None) -> None:
+    """Each picture's ground footprint where it was taken (measured position and yaw)."""
     drew_footprint = False
     for v in analysis.viewpoints:
         if camera is None or v.trigger_position_ned is None or not math.isfinite(v.yaw_deg):
@@ -107,41 +134,38 @@ def plot_top_view(analysis: FlightAnalysis, series: Series, data: FlightData, pa
             )
         )
         drew_footprint = True
-    if series.plan_position.size:
-        ax.plot(
-            series.plan_position[:, 1],
-            series.plan_position[:, 0],
+
+
+def _viewpoint_marks(ax: Axes, viewpoints: list[ViewpointReport]) -> None:
+    """Viewpoints as circles, numbered (every one up to 40, then evenly thinned)."""
+    if not viewpoints:
+        return
+    vps = np.array([v.position_ned for v in viewpoints])
+    ax.scatter(
+        vps[:, 1],
+        vps[:, 0],
+        s=60,
+        facecolors="none",
+        edgecolors=PLANNED,
+        lw=1.5,
+        zorder=4,
+        label="viewpoints",
+    )
+    every = max(1, math.ceil(len(viewpoints) / 40))  # labels stay legible
+    for v in viewpoints[::every]:
+        ax.annotate(
+            str(v.index),
+            (v.position_ned[1], v.position_ned[0]),
+            textcoords="offset points",
+            xytext=(6, 6),
+            fontsize=8,
             color=PLANNED,
-            lw=1.6,
-            label="planned path",
         )
-    pos = series.position
-    if pos.size:
-        ax.plot(pos[:, 1], pos[:, 0], color=FLOWN, lw=1.2, label="flown path (telemetry)")
-    vps = np.array([v.position_ned for v in analysis.viewpoints]) if analysis.viewpoints else None
-    if vps is not None and vps.size:
-        ax.scatter(
-            vps[:, 1],
-            vps[:, 0],
-            s=60,
-            facecolors="none",
-            edgecolors=PLANNED,
-            lw=1.5,
-            zorder=4,
-            label="viewpoints",
-        )
-        every = max(1, math.ceil(len(analysis.viewpoints) / 40))  # labels stay legible
-        for v in analysis.viewpoints[::every]:
-            ax.annotate(
-                str(v.index),
-                (v.position_ned[1], v.position_ned[0]),
-                textcoords="offset points",
-                xytext=(6, 6),
-                fontsize=8,
-                color=PLANNED,
-            )
+
+
+def _trigger_marks(ax: Axes, viewpoints: list[ViewpointReport]) -> None:
     trig = np.array(
-        [v.trigger_position_ned for v in analysis.viewpoints if v.trigger_position_ned is not None]
+        [v.trigger_position_ned for v in viewpoints if v.trigger_position_ned is not None]
     )
     if trig.size:
         ax.scatter(
@@ -153,47 +177,59 @@ def plot_top_view(analysis: FlightAnalysis, series: Series, data: FlightData, pa
             zorder=5,
             label="camera triggers (measured position)",
         )
+
+
+def plot_top_view(analysis: FlightAnalysis, series: Series, data: FlightData, path: Path) -> Path:
+    """A map: east to the right, north up, equal scale."""
+    fig, ax = plt.subplots(figsize=(8, 7))
+    _footprints(ax, analysis, data.camera)
+    plan, pos = series.plan_position, series.position
+    _plot(ax, plan[:, 1], plan[:, 0], color=PLANNED, lw=1.6, label="planned path")
+    _plot(ax, pos[:, 1], pos[:, 0], color=FLOWN, lw=1.2, label="flown path (telemetry)")
+    _viewpoint_marks(ax, analysis.viewpoints)
+    _trigger_marks(ax, analysis.viewpoints)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
     cut = (
         ""
         if analysis.file.complete
         else f"\n(TRUNCATED recording: ends in {analysis.file.last_state})"
     )
-    ax.set_title(f"Top view: planned vs flown path, viewpoints, triggers and footprints{cut}")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    _finish(
+        ax,
+        xlabel="east (m)",
+        ylabel="north (m)",
+        title=f"Top view: planned vs flown path, viewpoints, triggers and footprints{cut}",
+        legend="best",
+    )
     return _save(fig, path)
+
+
+def _speed(vectors: FloatArray) -> FloatArray:
+    return np.asarray(np.linalg.norm(vectors, axis=1), dtype=float)
 
 
 def plot_speed(analysis: FlightAnalysis, series: Series, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    if series.t_plan.size:
-        ax.plot(
-            series.t_plan,
-            np.linalg.norm(series.plan_velocity, axis=1),
-            color=PLANNED,
-            lw=1.6,
-            label="planned speed",
-        )
-    if series.t_setpoint.size:
-        ax.plot(
-            series.t_setpoint,
-            np.linalg.norm(series.setpoint_velocity, axis=1),
-            color=SETPOINT,
-            lw=0.9,
-            ls="--",
-            label="setpoint speed",
-        )
-    if series.t_telemetry.size:
-        ax.plot(
-            series.t_telemetry,
-            np.linalg.norm(series.velocity, axis=1),
-            color=FLOWN,
-            lw=1.2,
-            label="measured speed",
-        )
+    _plot(
+        ax,
+        series.t_plan,
+        _speed(series.plan_velocity),
+        color=PLANNED,
+        lw=1.6,
+        label="planned speed",
+    )
+    _plot(
+        ax,
+        series.t_setpoint,
+        _speed(series.setpoint_velocity),
+        color=SETPOINT,
+        lw=0.9,
+        ls="--",
+        label="setpoint speed",
+    )
+    _plot(
+        ax, series.t_telemetry, _speed(series.velocity), color=FLOWN, lw=1.2, label="measured speed"
+    )
     survey = analysis.survey
     if survey is not None and math.isfinite(survey.v_blur):
         ax.axhline(
@@ -210,60 +246,57 @@ def plot_speed(analysis: FlightAnalysis, series: Series, path: Path) -> Path:
     t_end = series.t_plan[-1] if series.t_plan.size else 0.0
     ax.set_xlim(-2.0, t_end + 3.0)
     shown = series.t_telemetry <= t_end + 3.0
-    top = float(np.nanmax(np.linalg.norm(series.velocity[shown], axis=1), initial=0.0))
+    top = float(np.nanmax(_speed(series.velocity[shown]), initial=0.0))
     if survey is not None and math.isfinite(survey.v_blur):
         top = max(top, survey.v_blur)
     ax.set_ylim(0.0, 1.25 * top if top > 0 else 1.0)
-    ax.set_xlabel("time since trajectory start (s)")
-    ax.set_ylabel("speed (m/s)")
-    ax.set_title("Speed vs time, with v_blur and the camera triggers")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    _finish(
+        ax,
+        ylabel="speed (m/s)",
+        title="Speed vs time, with v_blur and the camera triggers",
+        legend="upper right",
+    )
     return _save(fig, path)
+
+
+def _error_lines(
+    ax: Axes, t: FloatArray, vs_setpoint: FloatArray, vs_plan: FloatArray, what: str
+) -> None:
+    """An error against the setpoints (solid) and against the plan (dashed)."""
+    ax.plot(t, vs_setpoint, color=FLOWN, lw=1.2, label=f"{what} vs setpoint")
+    ax.plot(t, vs_plan, color=PLANNED, lw=1.0, ls="--", label=f"{what} vs plan")
 
 
 def plot_tracking(analysis: FlightAnalysis, series: Series, path: Path) -> Path:
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    top.plot(
-        series.t_error, series.position_error_m, color=FLOWN, lw=1.2, label="position vs setpoint"
-    )
-    top.plot(
-        series.t_error,
-        series.plan_position_error_m,
-        color=PLANNED,
-        lw=1.0,
-        ls="--",
-        label="position vs plan",
+    _error_lines(
+        top, series.t_error, series.position_error_m, series.plan_position_error_m, "position"
     )
     tr = analysis.tracking
     if tr is not None and math.isfinite(tr.position_vs_setpoint_m.max):
+        worst = tr.position_vs_setpoint_m
         top.scatter(
-            [tr.position_vs_setpoint_m.t_max],
-            [tr.position_vs_setpoint_m.max],
+            [worst.t_max],
+            [worst.max],
             color=TRIGGER,
             zorder=5,
-            label=f"max {tr.position_vs_setpoint_m.max:.2f} m at "
-            f"{tr.position_vs_setpoint_m.t_max:.1f} s",
+            label=f"max {worst.max:.2f} m at {worst.t_max:.1f} s",
         )
-    top.set_ylabel("position error (m)")
-    top.set_title("Tracking error vs time (while the trajectory was streamed)")
-    top.grid(True, alpha=0.3)
-    top.legend(loc="upper right", fontsize=8)
-    bottom.plot(
-        series.t_error, series.velocity_error_m_s, color=FLOWN, lw=1.2, label="velocity vs setpoint"
+    _finish(
+        top,
+        xlabel=None,
+        ylabel="position error (m)",
+        title="Tracking error vs time (while the trajectory was streamed)",
+        legend="upper right",
     )
-    bottom.plot(
+    _error_lines(
+        bottom,
         series.t_error,
+        series.velocity_error_m_s,
         series.plan_velocity_error_m_s,
-        color=PLANNED,
-        lw=1.0,
-        ls="--",
-        label="velocity vs plan",
+        "velocity",
     )
-    bottom.set_xlabel("time since trajectory start (s)")
-    bottom.set_ylabel("velocity error (m/s)")
-    bottom.grid(True, alpha=0.3)
-    bottom.legend(loc="upper right", fontsize=8)
+    _finish(bottom, ylabel="velocity error (m/s)", legend="upper right")
     return _save(fig, path)
 
 
@@ -274,27 +307,19 @@ def plot_intervals(analysis: FlightAnalysis, series: Series, path: Path) -> Path
         top = max(float(intervals_ms.max()), SETPOINT_GAP_S * 1e3) * 1.05
         ax.hist(
             intervals_ms,
-            bins=np.linspace(0.0, top, 60),
+            bins=np.linspace(0.0, top, 60).tolist(),
             color=SETPOINT,
             alpha=0.8,
             label=f"{intervals_ms.size} intervals",
         )
     stream = analysis.setpoint_stream
     if stream is not None and math.isfinite(stream.p99_interval_s):
-        ax.axvline(
-            stream.p50_interval_s * 1e3,
-            color=PLANNED,
-            ls="--",
-            lw=1.2,
-            label=f"p50 {stream.p50_interval_s * 1e3:.1f} ms",
-        )
-        ax.axvline(
-            stream.p99_interval_s * 1e3,
-            color=FLOWN,
-            ls="--",
-            lw=1.2,
-            label=f"p99 {stream.p99_interval_s * 1e3:.1f} ms",
-        )
+        for name, interval_s, color in (
+            ("p50", stream.p50_interval_s, PLANNED),
+            ("p99", stream.p99_interval_s, FLOWN),
+        ):
+            ms = interval_s * 1e3
+            ax.axvline(ms, color=color, ls="--", lw=1.2, label=f"{name} {ms:.1f} ms")
     ax.axvline(
         SETPOINT_GAP_S * 1e3,
         color=TRIGGER,
@@ -303,42 +328,44 @@ def plot_intervals(analysis: FlightAnalysis, series: Series, path: Path) -> Path
         f"({len(stream.gaps) if stream else 0} gaps)",
     )
     ax.set_yscale("log")
-    ax.set_xlabel("interval between setpoints (ms)")
-    ax.set_ylabel("count (log scale)")
-    ax.set_title("Setpoint stream: interval histogram")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    _finish(
+        ax,
+        xlabel="interval between setpoints (ms)",
+        ylabel="count (log scale)",
+        title="Setpoint stream: interval histogram",
+        legend="upper right",
+    )
     return _save(fig, path)
 
 
 def plot_altitude(analysis: FlightAnalysis, series: Series, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    if series.t_telemetry.size:
-        ax.plot(
-            series.t_telemetry,
-            -series.position[:, 2],
-            color=FLOWN,
-            lw=1.2,
-            label="measured altitude",
-        )
-    if series.t_setpoint.size:
-        ax.plot(
-            series.t_setpoint,
-            -series.setpoint_position[:, 2],
-            color=SETPOINT,
-            lw=0.9,
-            ls="--",
-            label="setpoint altitude",
-        )
-    if series.t_plan.size:
-        ax.plot(
-            series.t_plan,
-            -series.plan_position[:, 2],
-            color=PLANNED,
-            lw=1.6,
-            alpha=0.7,
-            label="planned altitude",
-        )
+    _plot(
+        ax,
+        series.t_telemetry,
+        -series.position[:, 2],
+        color=FLOWN,
+        lw=1.2,
+        label="measured altitude",
+    )
+    _plot(
+        ax,
+        series.t_setpoint,
+        -series.setpoint_position[:, 2],
+        color=SETPOINT,
+        lw=0.9,
+        ls="--",
+        label="setpoint altitude",
+    )
+    _plot(
+        ax,
+        series.t_plan,
+        -series.plan_position[:, 2],
+        color=PLANNED,
+        lw=1.6,
+        alpha=0.7,
+        label="planned altitude",
+    )
     survey = analysis.survey
     if survey is not None and math.isfinite(survey.altitude_m):
         ax.axhline(
@@ -349,14 +376,14 @@ def plot_altitude(analysis: FlightAnalysis, series: Series, path: Path) -> Path:
             label=f"survey altitude {survey.altitude_m:.1f} m",
         )
     if series.t_telemetry.size:
-        _state_lines(
-            ax, analysis, float(np.nanmin(series.t_telemetry)), float(np.nanmax(series.t_telemetry))
-        )
-    ax.set_xlabel("time since trajectory start (s)")
-    ax.set_ylabel("altitude above home (m)")
-    ax.set_title("Altitude profile (whole recording; dotted lines: state changes)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower center", fontsize=8)
+        t = series.t_telemetry
+        _state_lines(ax, analysis, float(np.nanmin(t)), float(np.nanmax(t)))
+    _finish(
+        ax,
+        ylabel="altitude above home (m)",
+        title="Altitude profile (whole recording; dotted lines: state changes)",
+        legend="lower center",
+    )
     return _save(fig, path)
 
 

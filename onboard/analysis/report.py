@@ -17,9 +17,17 @@ from typing import Any
 
 import numpy as np
 
-from onboard.analysis.flight import FlightAnalysis, Series, analyze_recording
+from onboard.analysis.flight import (
+    FlightAnalysis,
+    Incidents,
+    Series,
+    SurveyTimes,
+    Tracking,
+    ViewpointReport,
+    analyze_recording,
+)
 from onboard.analysis.load import FlightData
-from onboard.analysis.metrics import ErrorStats
+from onboard.analysis.metrics import BatteryUse, ErrorStats, StreamHealth
 
 REPORT_VERSION = 2
 """2: per-picture ``fired_by``/``along_m``/``across_m``, totals ``missed``/``fired_by``/
@@ -46,7 +54,7 @@ def to_jsonable(value: Any) -> Any:
 
 
 def report_json(analysis: FlightAnalysis) -> dict[str, Any]:
-    document = to_jsonable(analysis)
+    document: dict[str, Any] = to_jsonable(analysis)
     document["report_version"] = REPORT_VERSION
     document["has_survey"] = analysis.has_survey
     return document
@@ -155,114 +163,139 @@ def _file_lines(analysis: FlightAnalysis) -> list[str]:
     return lines
 
 
-def markdown(analysis: FlightAnalysis, plots: Sequence[tuple[str, str]] = ()) -> str:
-    """The report; ``plots`` are (title, file name) pairs beside it."""
-    out: list[str] = []
+def _survey_lines(analysis: FlightAnalysis) -> list[str]:
     survey = analysis.survey
-    title = (survey.name or survey.mission_id or "survey") if survey else "recording"
-    out += [f"# Flight report: {title}", ""]
-    out += _file_lines(analysis)
-    out.append("")
     if survey is None:
-        out += [f"**{analysis.no_survey_reason}**", ""]
-    else:
-        out += ["## Verdict", "", *[f"- {line}" for line in _verdict(analysis)], ""]
-        out += [
-            "## Survey",
-            "",
-            f"- Mission `{survey.mission_id}`, camera {survey.camera}, {survey.viewpoints} viewpoints "
-            f"at {fmt(survey.altitude_m, 1, 'm')}, GSD {fmt(survey.gsd_m * 100, 3, 'cm/px')}",
-            f"- v_blur {fmt(survey.v_blur, 2, 'm/s')} for {fmt(survey.max_blur_px, 2, 'px')} with "
-            f"exposure {fmt(survey.shutter_s * 1e3, 3, 'ms')} ({survey.shutter_source})",
-            f"- Plan: {survey.plan_method}, solved in {fmt(survey.plan_solve_s, 2, 's')}",
-            "",
-        ]
-    times = analysis.times
-    if times is not None:
-        out += [
-            "## Survey time",
-            "",
-            "| | seconds |",
-            "|---|---|",
-            f"| planned (trajectory) | {fmt(times.planned_s, 2)} |",
-            f"| flown (start to arrival at the end point) | {fmt(times.flown_s, 2)} |",
-            f"| closest approach to the end point (m) | {fmt(times.end_point_miss_m, 2)} |",
-            f"| setpoints streamed | {fmt(times.streamed_s, 2)} |",
-            f"| SURVEY state (with offboard pre-roll) | {fmt(times.survey_state_s, 2)} |",
-            f"| whole mission (first to last transition) | {fmt(times.mission_s, 2)} |",
-            "",
-        ]
-    tracking = analysis.tracking
-    if tracking is not None:
-        out += [
-            "## Tracking error",
-            "",
-            "While the trajectory was streamed; t is seconds since the trajectory started.",
-            "",
-            "| error | RMS | p95 | max | t of max (s) | unit |",
-            "|---|---|---|---|---|---|",
-            _stats_row("position vs setpoint", tracking.position_vs_setpoint_m, "m"),
-            _stats_row("velocity vs setpoint", tracking.velocity_vs_setpoint_m_s, "m/s"),
-            _stats_row("position vs plan", tracking.position_vs_plan_m, "m"),
-            _stats_row("velocity vs plan", tracking.velocity_vs_plan_m_s, "m/s"),
-            "",
-            f"Setpoint-to-vehicle lag, measured on this flight (the time shift that best aligns "
-            f"the flown positions with the setpoints): {fmt(tracking.lag.lag_s, 2, 's')}; "
-            f"position error RMS {fmt(tracking.lag.rms_m, 2, 'm')} after the shift, "
-            f"{fmt(tracking.lag.rms_unshifted_m, 2, 'm')} without ({tracking.lag.n} samples).",
-            "",
-        ]
-    if analysis.viewpoints:
-        out += [
-            "## Viewpoints",
-            "",
-            "Along: the picture from its viewpoint along the planned velocity (> 0: past it); "
-            "across: horizontally across the lane (> 0: right of the direction of travel). "
-            "Fired by: `crossing` (the vehicle crossed the viewpoint's plane), "
-            "`closest_approach` (a stop), `planned_time` (fallback: planned time + lag), "
-            "`missed` (could not fire at the viewpoint; never fired late).",
-            "",
-            "| # | planned t (s) | trigger t (s) | fired by | sent | confirmed | along (m) | "
-            "across (m) | error (m) | horiz. (m) | speed (m/s) | predicted (m/s) | v_blur (m/s) | "
-            "blur (px) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for v in analysis.viewpoints:
-            blur = fmt(v.blur_px, 2) + (" **blurred**" if v.blurred else "")
-            sent = _yes(v.triggered and v.trigger_ok) + (
-                f" ({v.trigger_error})" if v.trigger_error else ""
-            )
-            out.append(
-                f"| {v.index} | {fmt(v.planned_time_s, 2)} | {fmt(v.trigger_time_s, 2)} | "
-                f"{v.fired_by or 'n/a'} | {sent} | {_yes(v.confirmed)} | {fmt(v.along_m, 2)} | "
-                f"{fmt(v.across_m, 2)} | {fmt(v.position_error_m, 2)} | "
-                f"{fmt(v.horizontal_error_m, 2)} | {fmt(v.speed_m_s, 2)} | "
-                f"{fmt(v.predicted_speed_m_s, 2)} | {fmt(v.v_blur, 2)} | {blur} |"
-            )
-        out.append("")
-    stream = analysis.setpoint_stream
-    if stream is not None:
-        out += [
-            "## Setpoint stream",
-            "",
-            f"- {stream.count} setpoints over {fmt(stream.duration_s, 1, 's')}: "
-            f"{fmt(stream.rate_hz, 1, 'Hz')}",
-            f"- interval p50 {fmt(stream.p50_interval_s * 1e3, 1, 'ms')}, p99 "
-            f"{fmt(stream.p99_interval_s * 1e3, 1, 'ms')}, max {fmt(stream.max_interval_s * 1e3, 1, 'ms')}; "
-            f"worst lateness {fmt(stream.max_late_s * 1e3, 1, 'ms')}",
-            f"- gaps above {stream.gap_threshold_s * 1e3:.0f} ms: {len(stream.gaps)}",
-        ]
-        origin = times.trajectory_start_unix_s if times is not None else 0.0
-        for gap in stream.gaps[:10]:
-            out.append(f"  - t = {gap.start - origin:.2f} s: {gap.length_s * 1e3:.1f} ms")
-        out.append("")
-    out += ["## States", "", "| t (s) | from | to | reason |", "|---|---|---|---|"]
-    out += [f"| {fmt(t, 2)} | {a} | {b} | {reason} |" for t, a, b, reason in analysis.states]
-    out += ["", "| state | seconds |", "|---|---|"]
-    out += [f"| {k} | {fmt(v, 2)} |" for k, v in analysis.time_in_state_s.items()]
-    out.append("")
-    inc = analysis.incidents
-    out += ["## Aborts, failsafes, warnings", ""]
+        return [f"**{analysis.no_survey_reason}**", ""]
+    return [
+        "## Verdict",
+        "",
+        *[f"- {line}" for line in _verdict(analysis)],
+        "",
+        "## Survey",
+        "",
+        f"- Mission `{survey.mission_id}`, camera {survey.camera}, {survey.viewpoints} viewpoints "
+        f"at {fmt(survey.altitude_m, 1, 'm')}, GSD {fmt(survey.gsd_m * 100, 3, 'cm/px')}",
+        f"- v_blur {fmt(survey.v_blur, 2, 'm/s')} for {fmt(survey.max_blur_px, 2, 'px')} with "
+        f"exposure {fmt(survey.shutter_s * 1e3, 3, 'ms')} ({survey.shutter_source})",
+        f"- Plan: {survey.plan_method}, solved in {fmt(survey.plan_solve_s, 2, 's')}",
+        "",
+    ]
+
+
+def _times_lines(times: SurveyTimes | None) -> list[str]:
+    if times is None:
+        return []
+    return [
+        "## Survey time",
+        "",
+        "| | seconds |",
+        "|---|---|",
+        f"| planned (trajectory) | {fmt(times.planned_s, 2)} |",
+        f"| flown (start to arrival at the end point) | {fmt(times.flown_s, 2)} |",
+        f"| closest approach to the end point (m) | {fmt(times.end_point_miss_m, 2)} |",
+        f"| setpoints streamed | {fmt(times.streamed_s, 2)} |",
+        f"| SURVEY state (with offboard pre-roll) | {fmt(times.survey_state_s, 2)} |",
+        f"| whole mission (first to last transition) | {fmt(times.mission_s, 2)} |",
+        "",
+    ]
+
+
+def _tracking_lines(tracking: Tracking | None) -> list[str]:
+    if tracking is None:
+        return []
+    lag = tracking.lag
+    return [
+        "## Tracking error",
+        "",
+        "While the trajectory was streamed; t is seconds since the trajectory started.",
+        "",
+        "| error | RMS | p95 | max | t of max (s) | unit |",
+        "|---|---|---|---|---|---|",
+        _stats_row("position vs setpoint", tracking.position_vs_setpoint_m, "m"),
+        _stats_row("velocity vs setpoint", tracking.velocity_vs_setpoint_m_s, "m/s"),
+        _stats_row("position vs plan", tracking.position_vs_plan_m, "m"),
+        _stats_row("velocity vs plan", tracking.velocity_vs_plan_m_s, "m/s"),
+        "",
+        f"Setpoint-to-vehicle lag, measured on this flight (the time shift that best aligns "
+        f"the flown positions with the setpoints): {fmt(lag.lag_s, 2, 's')}; "
+        f"position error RMS {fmt(lag.rms_m, 2, 'm')} after the shift, "
+        f"{fmt(lag.rms_unshifted_m, 2, 'm')} without ({lag.n} samples).",
+        "",
+    ]
+
+
+def _viewpoint_row(v: ViewpointReport) -> str:
+    blur = fmt(v.blur_px, 2) + (" **blurred**" if v.blurred else "")
+    sent = _yes(v.triggered and v.trigger_ok) + (f" ({v.trigger_error})" if v.trigger_error else "")
+    return (
+        f"| {v.index} | {fmt(v.planned_time_s, 2)} | {fmt(v.trigger_time_s, 2)} | "
+        f"{v.fired_by or 'n/a'} | {sent} | {_yes(v.confirmed)} | {fmt(v.along_m, 2)} | "
+        f"{fmt(v.across_m, 2)} | {fmt(v.position_error_m, 2)} | "
+        f"{fmt(v.horizontal_error_m, 2)} | {fmt(v.speed_m_s, 2)} | "
+        f"{fmt(v.predicted_speed_m_s, 2)} | {fmt(v.v_blur, 2)} | {blur} |"
+    )
+
+
+def _viewpoint_lines(viewpoints: Sequence[ViewpointReport]) -> list[str]:
+    if not viewpoints:
+        return []
+    return [
+        "## Viewpoints",
+        "",
+        "Along: the picture from its viewpoint along the planned velocity (> 0: past it); "
+        "across: horizontally across the lane (> 0: right of the direction of travel). "
+        "Fired by: `crossing` (the vehicle crossed the viewpoint's plane), "
+        "`closest_approach` (a stop), `planned_time` (fallback: planned time + lag), "
+        "`missed` (could not fire at the viewpoint; never fired late).",
+        "",
+        "| # | planned t (s) | trigger t (s) | fired by | sent | confirmed | along (m) | "
+        "across (m) | error (m) | horiz. (m) | speed (m/s) | predicted (m/s) | v_blur (m/s) | "
+        "blur (px) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *[_viewpoint_row(v) for v in viewpoints],
+        "",
+    ]
+
+
+def _stream_lines(stream: StreamHealth | None, times: SurveyTimes | None) -> list[str]:
+    if stream is None:
+        return []
+    origin = times.trajectory_start_unix_s if times is not None else 0.0
+    return [
+        "## Setpoint stream",
+        "",
+        f"- {stream.count} setpoints over {fmt(stream.duration_s, 1, 's')}: "
+        f"{fmt(stream.rate_hz, 1, 'Hz')}",
+        f"- interval p50 {fmt(stream.p50_interval_s * 1e3, 1, 'ms')}, p99 "
+        f"{fmt(stream.p99_interval_s * 1e3, 1, 'ms')}, max {fmt(stream.max_interval_s * 1e3, 1, 'ms')}; "
+        f"worst lateness {fmt(stream.max_late_s * 1e3, 1, 'ms')}",
+        f"- gaps above {stream.gap_threshold_s * 1e3:.0f} ms: {len(stream.gaps)}",
+        *[
+            f"  - t = {gap.start - origin:.2f} s: {gap.length_s * 1e3:.1f} ms"
+            for gap in stream.gaps[:10]
+        ],
+        "",
+    ]
+
+
+def _state_lines(analysis: FlightAnalysis) -> list[str]:
+    return [
+        "## States",
+        "",
+        "| t (s) | from | to | reason |",
+        "|---|---|---|---|",
+        *[f"| {fmt(t, 2)} | {a} | {b} | {reason} |" for t, a, b, reason in analysis.states],
+        "",
+        "| state | seconds |",
+        "|---|---|",
+        *[f"| {k} | {fmt(v, 2)} |" for k, v in analysis.time_in_state_s.items()],
+        "",
+    ]
+
+
+def _incident_lines(inc: Incidents) -> list[str]:
+    out = ["## Aborts, failsafes, warnings", ""]
     listed = [
         ("abort", inc.aborts),
         ("rejected", inc.rejections),
@@ -278,8 +311,11 @@ def markdown(analysis: FlightAnalysis, plots: Sequence[tuple[str, str]] = ()) ->
             "- flight modes: " + " -> ".join(f"{m} ({t:.1f} s)" for t, m in inc.flight_modes)
         )
     out.append("")
-    b = analysis.battery
-    out += [
+    return out
+
+
+def _battery_lines(b: BatteryUse) -> list[str]:
+    return [
         "## Battery",
         "",
         f"- {fmt(b.start_percent, 1, '%')} -> {fmt(b.end_percent, 1, '%')}: used "
@@ -287,11 +323,37 @@ def markdown(analysis: FlightAnalysis, plots: Sequence[tuple[str, str]] = ()) ->
         f"{fmt(b.end_voltage_v, 2, 'V')})",
         "",
     ]
-    if analysis.notes:
-        out += ["## Notes", "", *[f"- {n}" for n in analysis.notes], ""]
+
+
+def _closing_lines(notes: Sequence[str], plots: Sequence[tuple[str, str]]) -> list[str]:
+    out: list[str] = []
+    if notes:
+        out += ["## Notes", "", *[f"- {n}" for n in notes], ""]
     if plots:
         out += ["## Plots", ""]
         out += [f"![{title}]({name})\n" for title, name in plots]
+    return out
+
+
+def markdown(analysis: FlightAnalysis, plots: Sequence[tuple[str, str]] = ()) -> str:
+    """The report; ``plots`` are (title, file name) pairs beside it."""
+    survey = analysis.survey
+    title = (survey.name or survey.mission_id or "survey") if survey else "recording"
+    out = [
+        f"# Flight report: {title}",
+        "",
+        *_file_lines(analysis),
+        "",
+        *_survey_lines(analysis),
+        *_times_lines(analysis.times),
+        *_tracking_lines(analysis.tracking),
+        *_viewpoint_lines(analysis.viewpoints),
+        *_stream_lines(analysis.setpoint_stream, analysis.times),
+        *_state_lines(analysis),
+        *_incident_lines(analysis.incidents),
+        *_battery_lines(analysis.battery),
+        *_closing_lines(analysis.notes, plots),
+    ]
     return "\n".join(out)
 
 
