@@ -32,6 +32,10 @@ SETPOINT = "tab:green"
 TRIGGER = "tab:red"
 LIMIT = "tab:purple"
 TIME_AXIS = "time since trajectory start (s)"
+PLAN_LINE: dict[str, Any] = {"color": PLANNED, "lw": 1.6}
+SETPOINT_LINE: dict[str, Any] = {"color": SETPOINT, "lw": 0.9, "ls": "--"}
+FLOWN_LINE: dict[str, Any] = {"color": FLOWN, "lw": 1.2}
+"""One look per source, in every plot: the plan, the setpoints sent, the flight measured."""
 LegendPlace = Literal["best", "upper right", "lower center"]
 
 
@@ -184,8 +188,8 @@ def plot_top_view(analysis: FlightAnalysis, series: Series, data: FlightData, pa
     fig, ax = plt.subplots(figsize=(8, 7))
     _footprints(ax, analysis, data.camera)
     plan, pos = series.plan_position, series.position
-    _plot(ax, plan[:, 1], plan[:, 0], color=PLANNED, lw=1.6, label="planned path")
-    _plot(ax, pos[:, 1], pos[:, 0], color=FLOWN, lw=1.2, label="flown path (telemetry)")
+    _plot(ax, plan[:, 1], plan[:, 0], label="planned path", **PLAN_LINE)
+    _plot(ax, pos[:, 1], pos[:, 0], label="flown path (telemetry)", **FLOWN_LINE)
     _viewpoint_marks(ax, analysis.viewpoints)
     _trigger_marks(ax, analysis.viewpoints)
     ax.set_aspect("equal", adjustable="datalim")
@@ -210,26 +214,10 @@ def _speed(vectors: FloatArray) -> FloatArray:
 
 def plot_speed(analysis: FlightAnalysis, series: Series, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    _plot(
-        ax,
-        series.t_plan,
-        _speed(series.plan_velocity),
-        color=PLANNED,
-        lw=1.6,
-        label="planned speed",
-    )
-    _plot(
-        ax,
-        series.t_setpoint,
-        _speed(series.setpoint_velocity),
-        color=SETPOINT,
-        lw=0.9,
-        ls="--",
-        label="setpoint speed",
-    )
-    _plot(
-        ax, series.t_telemetry, _speed(series.velocity), color=FLOWN, lw=1.2, label="measured speed"
-    )
+    _plot(ax, series.t_plan, _speed(series.plan_velocity), label="planned speed", **PLAN_LINE)
+    t_sp, v_sp = series.t_setpoint, _speed(series.setpoint_velocity)
+    _plot(ax, t_sp, v_sp, label="setpoint speed", **SETPOINT_LINE)
+    _plot(ax, series.t_telemetry, _speed(series.velocity), label="measured speed", **FLOWN_LINE)
     survey = analysis.survey
     if survey is not None and math.isfinite(survey.v_blur):
         ax.axhline(
@@ -263,7 +251,7 @@ def _error_lines(
     ax: Axes, t: FloatArray, vs_setpoint: FloatArray, vs_plan: FloatArray, what: str
 ) -> None:
     """An error against the setpoints (solid) and against the plan (dashed)."""
-    ax.plot(t, vs_setpoint, color=FLOWN, lw=1.2, label=f"{what} vs setpoint")
+    ax.plot(t, vs_setpoint, label=f"{what} vs setpoint", **FLOWN_LINE)
     ax.plot(t, vs_plan, color=PLANNED, lw=1.0, ls="--", label=f"{what} vs plan")
 
 
@@ -340,32 +328,12 @@ def plot_intervals(analysis: FlightAnalysis, series: Series, path: Path) -> Path
 
 def plot_altitude(analysis: FlightAnalysis, series: Series, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    _plot(
-        ax,
-        series.t_telemetry,
-        -series.position[:, 2],
-        color=FLOWN,
-        lw=1.2,
-        label="measured altitude",
-    )
-    _plot(
-        ax,
-        series.t_setpoint,
-        -series.setpoint_position[:, 2],
-        color=SETPOINT,
-        lw=0.9,
-        ls="--",
-        label="setpoint altitude",
-    )
-    _plot(
-        ax,
-        series.t_plan,
-        -series.plan_position[:, 2],
-        color=PLANNED,
-        lw=1.6,
-        alpha=0.7,
-        label="planned altitude",
-    )
+    up = -series.position[:, 2]
+    _plot(ax, series.t_telemetry, up, label="measured altitude", **FLOWN_LINE)
+    up_sp = -series.setpoint_position[:, 2]
+    _plot(ax, series.t_setpoint, up_sp, label="setpoint altitude", **SETPOINT_LINE)
+    up_plan = -series.plan_position[:, 2]
+    _plot(ax, series.t_plan, up_plan, label="planned altitude", alpha=0.7, **PLAN_LINE)
     survey = analysis.survey
     if survey is not None and math.isfinite(survey.altitude_m):
         ax.axhline(
