@@ -10,7 +10,8 @@ import io
 import os
 import re
 import sys
-import time
+import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -198,8 +199,22 @@ def test_the_view_follows_the_output() -> None:
         os.close(follower)
 
 
+class _HandshakeLines(PlainLines):
+    """PlainLines that says when ``follow`` has taken a status, so the feed sends the next
+    one only then (no sleep decides what ``follow`` sees)."""
+
+    def __init__(self, out: list[str]) -> None:
+        super().__init__(out.append)
+        self.taken = threading.Event()
+
+    def update(self, status: Status) -> None:
+        super().update(status)
+        self.taken.set()
+
+
 def test_follow_shows_this_mission_until_it_is_over() -> None:
     shown: list[str] = []
+    view = _HandshakeLines(shown)
     statuses = [
         _status("PLANNING"),
         _status("SURVEY", 3, 40.0),
@@ -207,17 +222,16 @@ def test_follow_shows_this_mission_until_it_is_over() -> None:
         Status(vehicle_id="d1", state="IDLE", mission_id="m1", time=1.0),
     ]
 
-    def subscribe(callback: object) -> None:
+    def subscribe(callback: Callable[[Status], None]) -> None:
         def feed() -> None:
             for status in statuses:
-                callback(status)  # type: ignore[operator]
-                time.sleep(0.25)
-
-        import threading
+                view.taken.clear()
+                callback(status)
+                view.taken.wait(timeout=5.0)
 
         threading.Thread(target=feed, daemon=True).start()
 
-    final = follow(subscribe, "m1", timeout_s=10.0, view=PlainLines(shown.append))
+    final = follow(subscribe, "m1", timeout_s=10.0, view=view)
     assert final is not None and final.state == "IDLE"
     assert [line.split()[0] for line in shown] == ["PLANNING", "SURVEY", "IDLE"]
 

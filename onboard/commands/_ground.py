@@ -191,3 +191,24 @@ def follow(
         view.close()
     print(f"gave up following mission {mission_id} after {timeout_s:g} s", file=sys.stderr)
     return None
+
+
+def connect_when_up(endpoint: str, vehicle_id: str, deadline: float) -> GroundClient | None:
+    """A client of the daemon at ``endpoint`` once it answers a status query (it opens
+    Zenoh only once its autopilot answers), retried until the monotonic ``deadline``."""
+    from onboard.comms.client import ClientError, GroundClient
+
+    while time.monotonic() < deadline:
+        try:
+            client = GroundClient([endpoint], vehicle_id=vehicle_id, mode="client", timeout_s=5.0)
+        except ClientError:
+            time.sleep(0.5)
+            continue
+        try:
+            if client.status(timeout_s=2.0) is not None:
+                return client
+        except ClientError:
+            pass
+        client.close()
+        time.sleep(0.5)
+    return None

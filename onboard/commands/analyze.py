@@ -13,7 +13,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from onboard.analysis.flight import FlightAnalysis
+    from onboard.analysis.load import FlightData
+    from onboard.analysis.report import Report
 
 EXIT_NO_SURVEY = 1
 EXIT_UNREADABLE = 2
@@ -53,21 +60,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    from onboard.analysis.flight import analyze_recording
-    from onboard.analysis.geotags import (
-        DEFAULT_IMAGE_NAMES,
-        GeotagError,
-        check_image_names,
-        write_geotags,
-    )
-    from onboard.analysis.report import (
-        format_table,
-        report_json,
-        summary_lines,
-        table_row,
-        write_report,
-    )
+@dataclass(frozen=True)
+class _Analysed:
+    analysis: FlightAnalysis
+    report: Report | None
+    geotags: str | None
+    """The line naming the geotag files written (None: none written)."""
+    status: int
+
+
+def _image_naming(args: argparse.Namespace) -> tuple[str, int] | None:
+    """The image-name pattern and first index, checked (None after printing why not)."""
+    from onboard.analysis.geotags import DEFAULT_IMAGE_NAMES, GeotagError, check_image_names
 
     # Callers that build their own Namespace (tests, scripts) get the defaults.
     image_names = getattr(args, "image_names", None) or DEFAULT_IMAGE_NAMES
@@ -78,56 +82,100 @@ def run(args: argparse.Namespace) -> int:
             raise GeotagError(f"--first-index: must be >= 0, got {first_index}")
     except GeotagError as error:
         print(f"onboard analyze: {error}", file=sys.stderr)
+        return None
+    return image_names, first_index
+
+
+def _out_dir(out: Path | None, path: Path, many: bool) -> Path | None:
+    """Where one recording's report goes: beside it for one file, a subdirectory each
+    under ``--out`` for several (none without ``--out``)."""
+    if out is None and not many:
+        return path.with_suffix(".report")
+    if out is not None and many:
+        return out / path.stem
+    return out
+
+
+def _write_geotags(
+    path: Path, analysis: FlightAnalysis, data: FlightData, out: Path, naming: tuple[str, int]
+) -> str | None:
+    from onboard.analysis.geotags import GeotagError, write_geotags
+
+    try:
+        tags = write_geotags(analysis, data, out, *naming)
+    except GeotagError as error:
+        print(f"onboard analyze: {path}: no geotags: {error}", file=sys.stderr)
+        return None
+    return (
+        f"geotags: {tags.csv_path}, {tags.geo_txt_path.name}, "
+        f"{tags.geojson_path.name} ({tags.located}/{tags.images} pictures located)"
+    )
+
+
+def _analyse(
+    path: Path, out: Path | None, *, plots: bool, naming: tuple[str, int]
+) -> _Analysed | int:
+    """One recording analysed (and its report and geotags written to ``out``), or the
+    exit status of a file that could not be read."""
+    from onboard.analysis.flight import analyze_recording
+    from onboard.analysis.report import write_report
+
+    if not path.is_file():
+        print(f"onboard analyze: {path}: no such file", file=sys.stderr)
+        return EXIT_UNREADABLE
+    try:
+        analysis, series, data = analyze_recording(path)
+    except OSError as error:
+        print(f"onboard analyze: {path}: cannot be read ({error})", file=sys.stderr)
+        return EXIT_UNREADABLE
+    status = 0
+    if not analysis.has_survey:
+        print(f"onboard analyze: {path}: {analysis.no_survey_reason}", file=sys.stderr)
+        status = EXIT_NO_SURVEY
+    report = None
+    geotags = None
+    if out is not None:
+        report = write_report(analysis, series, data, out, plots=plots)
+        if analysis.has_survey:
+            geotags = _write_geotags(path, analysis, data, out, naming)
+    return _Analysed(analysis, report, geotags, status)
+
+
+def _print_summary(done: _Analysed) -> None:
+    from onboard.analysis.report import summary_lines
+
+    for line in summary_lines(done.analysis):
+        print(line)
+    if done.report is not None and done.report.markdown_path is not None:
+        print(f"report: {done.report.markdown_path} ({len(done.report.plots)} plots)")
+    if done.geotags is not None:
+        print(done.geotags)
+
+
+def run(args: argparse.Namespace) -> int:
+    from onboard.analysis.report import format_table, report_json, table_row
+
+    naming = _image_naming(args)
+    if naming is None:
         return EXIT_UNREADABLE
     many = len(args.recordings) > 1
     status = 0
     rows: list[list[str]] = []
-    geotag_lines: list[str] = []
     documents: list[dict[str, object]] = []
     for path in args.recordings:
-        geotag_lines.clear()
-        if not path.is_file():
-            print(f"onboard analyze: {path}: no such file", file=sys.stderr)
-            status = max(status, EXIT_UNREADABLE)
+        done = _analyse(
+            path, _out_dir(args.out, path, many), plots=not args.no_plots, naming=naming
+        )
+        if isinstance(done, int):
+            status = max(status, done)
             continue
-        try:
-            analysis, series, data = analyze_recording(path)
-        except OSError as error:
-            print(f"onboard analyze: {path}: cannot be read ({error})", file=sys.stderr)
-            status = max(status, EXIT_UNREADABLE)
-            continue
-        if not analysis.has_survey:
-            print(f"onboard analyze: {path}: {analysis.no_survey_reason}", file=sys.stderr)
-            status = max(status, EXIT_NO_SURVEY)
-        out = args.out
-        if out is None and not many:
-            out = path.with_suffix(".report")
-        elif out is not None and many:
-            out = out / path.stem
-        report = None
-        if out is not None:
-            report = write_report(analysis, series, data, out, plots=not args.no_plots)
-            if analysis.has_survey:
-                try:
-                    tags = write_geotags(analysis, data, out, image_names, first_index)
-                except GeotagError as error:
-                    print(f"onboard analyze: {path}: no geotags: {error}", file=sys.stderr)
-                else:
-                    geotag_lines.append(
-                        f"geotags: {tags.csv_path}, {tags.geo_txt_path.name}, "
-                        f"{tags.geojson_path.name} ({tags.located}/{tags.images} pictures located)"
-                    )
+        status = max(status, done.status)
         if args.json:
-            documents.append(report_json(analysis))
+            documents.append(report_json(done.analysis))
         elif many:
-            rows.append(table_row(analysis))
+            rows.append(table_row(done.analysis))
         else:
-            for line in summary_lines(analysis):
-                print(line)
-            if report is not None and report.markdown_path is not None:
-                print(f"report: {report.markdown_path} ({len(report.plots)} plots)")
-            for line in geotag_lines:
-                print(line)
+            _print_summary(done)
     if args.json:
         print(json.dumps(documents if many else (documents[0] if documents else None), indent=2))
     elif many and rows:

@@ -25,7 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--cameras", default=None, help="camera library TOML (default: config/cameras.toml)"
     )
-    parser.add_argument("--wait", action="store_true", help="follow progress until the mission ends")
+    parser.add_argument(
+        "--wait", action="store_true", help="follow progress until the mission ends"
+    )
     parser.add_argument("--start", action="store_true", help="fly as soon as planned (start: true)")
     parser.add_argument("--max-wait", type=float, default=3600.0, help="give up following after, s")
 
@@ -90,10 +92,10 @@ def run(args: argparse.Namespace) -> int:
         with open_client(args) as client:
             reply = client.submit(data)
             if not reply.accepted:
-                error = reply.error
-                assert error is not None
-                where = f" [{error.field}]" if error.field else ""
-                print(f"refused ({error.code}){where}: {error.message}", file=sys.stderr)
+                refusal = reply.error
+                assert refusal is not None
+                where = f" [{refusal.field}]" if refusal.field else ""
+                print(f"refused ({refusal.code}){where}: {refusal.message}", file=sys.stderr)
                 return 1
             print(f"accepted: mission {reply.mission_id}")
             if not args.wait:

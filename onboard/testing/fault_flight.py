@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from onboard.comms.client import GroundClient
+from onboard.record.channels import Topic
 from onboard.record.reader import read_recording
 from onboard.testing.ports import free_port
 from onboard.testing.udp_relay import (
@@ -107,7 +108,6 @@ class Autopilot:
     relay: UdpRelay
     pilot_posctl: Callable[[], None]
     pilot_ready: Callable[[], None] = lambda: None  # before the take-over (sticks live)
-
 
 
 @contextlib.contextmanager
@@ -278,14 +278,7 @@ def fly_fault(
             workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="fault-")))
         daemon_at = ("127.0.0.1", free_port())
         zenoh_port = free_port()
-        if backend == "px4":
-            if px4_build is None:
-                raise ValueError("px4_build: needed for the px4 backend")
-            autopilot = stack.enter_context(px4_autopilot(px4_build, daemon_at))
-        elif backend == "sim":
-            autopilot = stack.enter_context(sim_autopilot(daemon_at))
-        else:
-            raise ValueError(f"backend: 'sim' or 'px4', got {backend!r}")
+        autopilot = stack.enter_context(_autopilot(backend, px4_build, daemon_at))
         config = _daemon_config(
             workdir / "daemon.toml", daemon_at, zenoh_port, workdir, vehicle_settings
         )
@@ -295,19 +288,7 @@ def fly_fault(
         stack.callback(client.close)
         mission_id = _submit_when_armable(client, json.dumps(request or survey_request()))
         relay = autopilot.relay
-        _wait(
-            "OFFBOARD", lambda: any(m == "OFFBOARD" for _, m in relay.autopilot_modes()), 180.0, 0.1
-        )
-        offboard_at = next(t for t, m in relay.autopilot_modes() if m == "OFFBOARD")
-        if fault.kind == "pilot_takeover":
-            _wait(
-                "the fault time",
-                lambda: time.monotonic() >= offboard_at + fault_at_s - 1.0,
-                60.0,
-                0.01,
-            )
-            autopilot.pilot_ready()
-        _wait("the fault time", lambda: time.monotonic() >= offboard_at + fault_at_s, 60.0, 0.01)
+        _wait_for_fault_time(autopilot, fault, fault_at_s)
         started, started_unix = time.monotonic(), time.time()
         ended = _inject(fault, autopilot, process)
         _wait("the mission's end", lambda: _idle(client, mission_id), 120.0 + fault.seconds, 0.5)
@@ -329,6 +310,35 @@ def fly_fault(
             final.state if final else "?",
         )
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _autopilot(
+    backend: str, px4_build: Path | None, daemon_at: Address
+) -> contextlib.AbstractContextManager[Autopilot]:
+    if backend == "px4":
+        if px4_build is None:
+            raise ValueError("px4_build: needed for the px4 backend")
+        return px4_autopilot(px4_build, daemon_at)
+    if backend == "sim":
+        return sim_autopilot(daemon_at)
+    raise ValueError(f"backend: 'sim' or 'px4', got {backend!r}")
+
+
+def _wait_for_fault_time(autopilot: Autopilot, fault: Fault, fault_at_s: float) -> None:
+    """Until ``fault_at_s`` after the autopilot entered OFFBOARD (a pilot's sticks go live
+    a second before the take-over, as a pilot's would)."""
+    relay = autopilot.relay
+    _wait("OFFBOARD", lambda: any(m == "OFFBOARD" for _, m in relay.autopilot_modes()), 180.0, 0.1)
+    offboard_at = next(t for t, m in relay.autopilot_modes() if m == "OFFBOARD")
+    if fault.kind == "pilot_takeover":
+        _wait(
+            "the fault time",
+            lambda: time.monotonic() >= offboard_at + fault_at_s - 1.0,
+            60.0,
+            0.01,
+        )
+        autopilot.pilot_ready()
+    _wait("the fault time", lambda: time.monotonic() >= offboard_at + fault_at_s, 60.0, 0.01)
 
 
 def _inject(fault: Fault, autopilot: Autopilot, process: subprocess.Popen[bytes]) -> float:
@@ -410,7 +420,7 @@ def _outcome(
 ) -> FaultOutcome:
     recording = read_recording(recording_path)
     reason, detail, stopped = "?", "", None
-    for message in recording.topic("/events"):
+    for message in recording.topic(Topic.EVENTS):
         event = message.decode()
         match = _STREAM_STOPPED.match(event["message"])
         if match:
@@ -418,7 +428,7 @@ def _outcome(
         if event["message"].startswith("setpoint stream stopped: "):
             stopped = event["time"]
     aborting = [
-        t for t in (m.decode() for m in recording.topic("/state")) if t["to_state"] == "ABORTING"
+        t for t in (m.decode() for m in recording.topic(Topic.STATE)) if t["to_state"] == "ABORTING"
     ]
     holds = [t for t, mode in relay.mode_commands(since_s=started) if mode == "HOLD"]
     setpoints = relay.messages(Direction.TO_AUTOPILOT, MSG_SET_POSITION_TARGET_LOCAL_NED)
@@ -427,7 +437,7 @@ def _outcome(
     # trajectory time past the last one recorded by then, plus the send a SIGSTOP may have
     # caught in MAVSDK's hand-over). Repeats of older targets are MAVSDK's own re-sending.
     ended_unix = started_unix + (ended - started)
-    recorded = [m.decode() for m in recording.topic("/setpoint")]
+    recorded = [m.decode() for m in recording.topic(Topic.SETPOINT)]
     t_limit = max((r["t"] for r in recorded if r["send_time"] <= ended_unix), default=-1.0)
     handed_over = [r["position_ned"] for r in recorded if r["t"] <= t_limit + HANDOVER_S]
     new_after = [

@@ -29,10 +29,9 @@ def submit_and_follow(
     Raises RuntimeError, with the tail of ``daemon_log``, when the daemon does not come up
     within ``up_within_s`` or refuses the request.
     """
-    from onboard.commands._ground import follow
-    from onboard.commands.demo import _connect_when_up
+    from onboard.commands._ground import connect_when_up, follow
 
-    client = _connect_when_up(endpoint, vehicle_id, time.monotonic() + up_within_s)
+    client = connect_when_up(endpoint, vehicle_id, time.monotonic() + up_within_s)
     if client is None:
         tail = daemon_log.read_text(errors="replace")[-800:] if daemon_log.exists() else ""
         raise RuntimeError(f"the daemon did not come up ({daemon_log}):\n{tail}")
