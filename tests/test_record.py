@@ -22,7 +22,7 @@ from waiting import wait_for_sync
 from onboard.comms import messages as m
 from onboard.config import Config
 from onboard.record import foxglove
-from onboard.record.channels import CHANNELS
+from onboard.record.channels import CHANNELS, Topic
 from onboard.record.reader import read_recording, validate_recording
 from onboard.record.writer import McapRecorder, RecordingError, mission_metadata
 from onboard.testing.recorder import MemoryRecorder
@@ -333,11 +333,27 @@ def test_bad_use_is_refused(tmp_path: Path) -> None:
 
 
 def test_memory_recorder_is_a_recorder() -> None:
-    recorder = MemoryRecorder()
+    """The fake refuses what the MCAP recorder refuses, so a test cannot pass on a topic
+    or a message type a flight would reject."""
+    recorder = MemoryRecorder(clock_ns=lambda: 7)
     assert recorder.write("/survey/request", REQUEST)
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="SetpointRecord"):
         recorder.write("/setpoint", REQUEST)
+    with pytest.raises(KeyError, match="/nope"):
+        recorder.write("/nope", REQUEST)
     assert recorder.topic("/survey/request") == [REQUEST]
+    assert recorder.messages == [("/survey/request", REQUEST, 7)]
+    summary = recorder.close()
+    assert summary.messages == 1 and summary.error is None
+    assert recorder.write("/survey/request", REQUEST) is False  # closed
+
+
+def test_topic_names_every_channel_once() -> None:
+    """Code names topics through ``Topic``: it must name each channel, and only those."""
+    names = [value for key, value in vars(Topic).items() if key.isupper()]
+    assert sorted(names) == sorted(CHANNELS)
+    assert len(set(names)) == len(names)
+    assert Topic.SETPOINT == "/setpoint" and Topic.PATH_PLANNED == "/path/planned"
 
 
 def test_foxglove_conversions() -> None:
