@@ -152,6 +152,14 @@ class GeotagFiles:
     located: int
     notes: tuple[str, ...]
 
+    @property
+    def summary(self) -> str:
+        """The files and how many pictures they place, for a terminal."""
+        return (
+            f"{self.csv_path}, {self.geo_txt_path.name}, {self.geojson_path.name} "
+            f"({self.located}/{self.images} pictures located)"
+        )
+
 
 def _home(data: FlightData) -> tuple[float, float, float]:
     vp = data.viewpoints

@@ -106,10 +106,7 @@ def _write_geotags(
     except GeotagError as error:
         print(f"onboard analyze: {path}: no geotags: {error}", file=sys.stderr)
         return None
-    return (
-        f"geotags: {tags.csv_path}, {tags.geo_txt_path.name}, "
-        f"{tags.geojson_path.name} ({tags.located}/{tags.images} pictures located)"
-    )
+    return f"geotags: {tags.summary}"
 
 
 def _analyse(

@@ -165,10 +165,7 @@ def _report(recording: Path, out: Path) -> bool:
     except GeotagError as error:
         print(f"[demo] no geotags: {error}", file=sys.stderr)
         return False
-    print(
-        f"[demo] geotags: {tags.csv_path}, {tags.geo_txt_path.name}, "
-        f"{tags.geojson_path.name} ({tags.located}/{tags.images} pictures located)"
-    )
+    print(f"[demo] geotags: {tags.summary}")
     return True
 
 

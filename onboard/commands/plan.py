@@ -47,16 +47,29 @@ under "drag_per_s"."""
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = PROBLEM_HELP
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.add_argument("problem", type=Path,
-                        help="PROBLEM.json (waypoints and limits; fields below)")
+    parser.add_argument(
+        "problem", type=Path, help="PROBLEM.json (waypoints and limits; fields below)"
+    )
     parser.add_argument("--out", type=Path, required=True, help="where to write PLAN.json")
     parser.add_argument("--plot", type=Path, default=None, help="also draw the plan (PNG)")
-    parser.add_argument("--method", choices=METHODS, default="nlp",
-                        help="nlp (default), socp (warm start only) or bangbang (baseline)")
-    parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                        help="wall-clock limit; the best verified fallback is returned")
-    parser.add_argument("--smooth", action="store_true",
-                        help="also fit the paper's 4th-order polynomials and report their thrust")
+    parser.add_argument(
+        "--method",
+        choices=METHODS,
+        default="nlp",
+        help="nlp (default), socp (warm start only) or bangbang (baseline)",
+    )
+    parser.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="wall-clock limit; the best verified fallback is returned",
+    )
+    parser.add_argument(
+        "--smooth",
+        action="store_true",
+        help="also fit the paper's 4th-order polynomials and report their thrust",
+    )
 
 
 def _fail(message: str) -> int:
@@ -150,14 +163,18 @@ def run(args: argparse.Namespace) -> int:
         from onboard.planning.smoothing import smooth_and_verify
 
         smoothed, report = smooth_and_verify(problem, result.trajectory)
-        document["smoothing"] = {"verification": report.to_json(),
-                                 "thrust_needed_ratio": report.max_thrust_ratio}
+        document["smoothing"] = {
+            "verification": report.to_json(),
+            "thrust_needed_ratio": report.max_thrust_ratio,
+        }
     _write_atomic(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
     if args.plot is not None:
         _plot(result, args.plot, smoothed)
-    print(f"{result.method} ({result.status}): {result.duration_s:.3f} s through "
-          f"{problem.n_waypoints} waypoints, computed in {result.timings_s['total']:.3f} s; "
-          f"verified: {'yes' if result.verification.ok else 'NO'}")
+    print(
+        f"{result.method} ({result.status}): {result.duration_s:.3f} s through "
+        f"{problem.n_waypoints} waypoints, computed in {result.timings_s['total']:.3f} s; "
+        f"verified: {'yes' if result.verification.ok else 'NO'}"
+    )
     for note in problem.notes:
         print(f"note: {note}")
     return 0
