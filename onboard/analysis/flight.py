@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from onboard.analysis import metrics as mx
 from onboard.analysis.load import FlightData, Samples, load_flight
@@ -308,37 +309,54 @@ def _survey_info(data: FlightData, notes: list[str]) -> SurveyInfo | None:
     )
 
 
+def _streamed_window(data: FlightData, origin: float) -> NDArray[np.bool_]:
+    """The telemetry samples taken while the trajectory was streamed, from its start to
+    the last setpoint (the stream ends at the plan's end, or where it was stopped):
+    where tracking is judged."""
+    sp = data.setpoints
+    tel_t = data.telemetry_position.t
+    tracking = sp.t_traj > 0.0
+    end = float(sp.send_time[tracking].max()) if np.any(tracking) else math.nan
+    if not math.isfinite(end):
+        return np.zeros(tel_t.size, bool)
+    return np.asarray((tel_t >= origin) & (tel_t <= end))
+
+
+def _errors_vs_plan(
+    traj: PiecewiseThrustTrajectory | None, t_traj: FloatArray, pos: FloatArray, vel: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Position and velocity error against the plan at trajectory times ``t_traj``."""
+    if traj is None or not t_traj.size:
+        return np.full(t_traj.size, np.nan), np.full(t_traj.size, np.nan)
+    planned = traj.sample(t_traj)
+    return (
+        np.linalg.norm(pos - planned.position, axis=1),
+        np.linalg.norm(vel - planned.velocity, axis=1),
+    )
+
+
+def _plan_samples(
+    traj: PiecewiseThrustTrajectory | None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The plan at 50 Hz: (t, position, velocity); empty without a plan."""
+    if traj is None:
+        return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+    t_plan = np.linspace(0.0, traj.duration, max(2, int(traj.duration * 50) + 1))
+    sample = traj.sample(t_plan)
+    return t_plan, sample.position, sample.velocity
+
+
 def _series(data: FlightData, origin: float) -> Series:
-    traj = data.trajectory
     sp = data.setpoints
     tel_t = data.telemetry_position.t
     pos = data.telemetry_position.values
     vel = data.telemetry_velocity.values
-    # Tracking is judged while the trajectory is being streamed: from its start to the
-    # last setpoint (the stream ends at the plan's end, or where it was stopped).
-    tracking = sp.t_traj > 0.0
-    end = float(sp.send_time[tracking].max()) if np.any(tracking) else math.nan
-    window = (
-        (tel_t >= origin) & (tel_t <= end) if math.isfinite(end) else np.zeros(tel_t.size, bool)
-    )
+    window = _streamed_window(data, origin)
     t_win = tel_t[window]
     sp_pos = mx.zero_order_hold(t_win, sp.send_time, sp.position)
     sp_vel = mx.zero_order_hold(t_win, sp.send_time, sp.velocity)
-    e_pos = np.linalg.norm(pos[window] - sp_pos, axis=1)
-    e_vel = np.linalg.norm(vel[window] - sp_vel, axis=1)
-    if traj is not None and t_win.size:
-        planned = traj.sample(t_win - origin)
-        e_plan = np.linalg.norm(pos[window] - planned.position, axis=1)
-        e_plan_vel = np.linalg.norm(vel[window] - planned.velocity, axis=1)
-    else:
-        e_plan = np.full(t_win.size, np.nan)
-        e_plan_vel = np.full(t_win.size, np.nan)
-    if traj is not None:
-        t_plan = np.linspace(0.0, traj.duration, max(2, int(traj.duration * 50) + 1))
-        plan_sample = traj.sample(t_plan)
-        plan_pos, plan_vel = plan_sample.position, plan_sample.velocity
-    else:
-        t_plan, plan_pos, plan_vel = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+    e_plan, e_plan_vel = _errors_vs_plan(data.trajectory, t_win - origin, pos[window], vel[window])
+    t_plan, plan_pos, plan_vel = _plan_samples(data.trajectory)
     send = np.sort(sp.send_time[np.isfinite(sp.send_time)])
     return Series(
         t_telemetry=tel_t - origin,
@@ -349,8 +367,8 @@ def _series(data: FlightData, origin: float) -> Series:
         setpoint_velocity=sp.velocity,
         setpoint_intervals_s=np.diff(send),
         t_error=t_win - origin,
-        position_error_m=e_pos,
-        velocity_error_m_s=e_vel,
+        position_error_m=np.linalg.norm(pos[window] - sp_pos, axis=1),
+        velocity_error_m_s=np.linalg.norm(vel[window] - sp_vel, axis=1),
         plan_position_error_m=e_plan,
         plan_velocity_error_m_s=e_plan_vel,
         t_plan=t_plan,
