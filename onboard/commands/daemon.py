@@ -21,15 +21,12 @@ log = logging.getLogger("onboard.daemon")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="TOML file merged over config/onboard.toml")
-    parser.add_argument(
-        "--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"]
-    )
+    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
 
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(
-        level=args.log_level,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
     try:
@@ -111,9 +108,7 @@ def _live_view(config: Config) -> LiveView | None:
     if not config.live.loopback_only:
         log.warning(
             "the live view on %s is reachable from other machines, without authentication "
-            "(live.host = %r)",
-            live.url,
-            config.live.host,
+            "(live.host = %r)", live.url, config.live.host,
         )
     return live
 
@@ -152,23 +147,20 @@ async def serve(config: Config) -> int:
     daemon: Daemon | None = None
 
     def recorder(mission_id: str, metadata: dict) -> McapRecorder:
-        records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id, extra=None)
+        records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id,
+                                   extra=None)
         records.update(metadata)
         return McapRecorder(
-            config.record.directory,
-            mission_id,
-            records,
-            flush_interval_s=config.record.flush_interval_s,
-            chunk_size=config.record.chunk_size,
+            config.record.directory, mission_id, records,
+            flush_interval_s=config.record.flush_interval_s, chunk_size=config.record.chunk_size,
             on_error=lambda error: daemon._recording_failed(error) if daemon else None,
             loop=loop,
         )
 
     bus = ZenohBus.from_config(config)
     live = _live_view(config)
-    daemon = Daemon(
-        config, vehicle=vehicle, bus=bus, recorder_factory=recorder, cameras=cameras, live=live
-    )
+    daemon = Daemon(config, vehicle=vehicle, bus=bus, recorder_factory=recorder, cameras=cameras,
+                    live=live)
     bus.start(loop, daemon.on_survey, daemon.on_command)
     _freeze_startup_heap()
     daemon.publish_status("daemon up")
@@ -181,9 +173,7 @@ async def serve(config: Config) -> int:
     try:
         await asyncio.wait({services, stopping}, return_when=asyncio.FIRST_COMPLETED)
         if services.done() and services.exception() is not None:
-            log.error(
-                "a daemon service failed: %r; ending the mission safely", services.exception()
-            )
+            log.error("a daemon service failed: %r; ending the mission safely", services.exception())
         notifier.stopping("stopping: ending the mission safely, closing the recording")
         await daemon.shutdown()
     finally:
