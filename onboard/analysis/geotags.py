@@ -163,10 +163,13 @@ class GeotagFiles:
 
 def _home(data: FlightData) -> tuple[float, float, float]:
     vp = data.viewpoints
-    if vp is not None and None not in (vp.home_lat_deg, vp.home_lon_deg, vp.home_alt_m):
-        return (float(vp.home_lat_deg), float(vp.home_lon_deg), float(vp.home_alt_m))  # type: ignore[arg-type]
+    if vp is not None:
+        lat, lon, alt = vp.home_lat_deg, vp.home_lon_deg, vp.home_alt_m
+        if lat is not None and lon is not None and alt is not None:
+            return (float(lat), float(lon), float(alt))
     if data.request is not None and data.request.home is not None:
-        return tuple(map(float, data.request.home))  # type: ignore[return-value]
+        lat, lon, alt = data.request.home
+        return (float(lat), float(lon), float(alt))
     raise GeotagError(
         "no home position in the recording (/survey/viewpoints home_lat_deg...): the NED "
         "positions cannot be put on the map"
