@@ -40,9 +40,9 @@ from onboard.config import Config, config_from_dict
 from onboard.daemon import Daemon, MissionState
 from onboard.mission.request import RequestError, admit_request
 from onboard.planning_job import PlanningJob, run_planning_job
-from onboard.record.writer import MemoryRecorder
 from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.testing.ports import free_port
+from onboard.testing.recorder import MemoryRecorder
 from onboard.vehicle.clock import MonotonicClock
 from onboard.worker import WorkerError
 
