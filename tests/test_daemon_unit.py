@@ -21,8 +21,8 @@ from onboard.config import config_from_dict
 from onboard.daemon import Daemon, MissionState
 from onboard.planning.smoothing import PolynomialTrajectory
 from onboard.planning_job import PlanningJob, run_planning_job
-from onboard.testing.recorder import MemoryRecorder
 from onboard.testing.fake_vehicle import FakeVehicle
+from onboard.testing.recorder import MemoryRecorder
 from onboard.vehicle.clock import MonotonicClock
 
 
