@@ -45,11 +45,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import contextlib
 
-from onboard.planning_job import PlanningJob, run_planning_job
+from onboard.mission.planner import PlanningJob, WorkerError, run_in_worker, run_planning_job
 from onboard.vehicle.link import MavsdkVehicle, route_mavsdk_logs
 from onboard.vehicle.protocol import FlightMode
 from onboard.vehicle.streamer import SetpointRecord, SetpointStreamer, StreamResult
-from onboard.worker import WorkerError, run_in_worker
 
 PERIOD_S = 0.02
 P99_TOLERANCE_S = 0.002

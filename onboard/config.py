@@ -1,9 +1,10 @@
 """Typed daemon configuration.
 
-The documented defaults live in ``config/onboard.toml``; the struct defaults below mirror
-them (a test keeps the two equal), so an installed package without the checkout's
-``config/`` still flies the documented values. A user file is merged over the defaults key by key; anything unknown, mistyped or out
-of range is refused with the full key path, so a typo can never silently fly a default.
+The documented defaults live in ``onboard/resources/onboard.toml`` (package data, read
+through importlib.resources); the struct defaults below mirror them (a test keeps the two
+equal), so the documented values fly whether or not the file is read. A user file is
+merged over the defaults key by key; anything unknown, mistyped or out of range is refused
+with the full key path, so a typo can never silently fly a default.
 """
 
 from __future__ import annotations
@@ -17,14 +18,19 @@ from typing import Any, Literal
 
 import msgspec
 
+from onboard.decoding import field_problem, join_path
+from onboard.resources import Traversable, resource
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10 on the Jetson
-    import tomli as tomllib
+    import tomli as tomllib  # type: ignore[import-not-found]  # only installed on 3.10
 
 G = 9.81
 REPO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
-DEFAULT_CONFIG_PATH = REPO_CONFIG_DIR / "onboard.toml"
+"""A checkout's config/: the drone's example config, the access-control notes and the
+Foxglove layout, for people and tests. The package reads nothing from it."""
+DEFAULT_CONFIG_PATH = resource("onboard.toml")
 
 
 class ConfigError(ValueError):
@@ -58,7 +64,9 @@ def _is_loopback_host(host: str | None) -> bool:
         return False
 
 
-_MAVSDK_NETWORK_URL = re.compile(r"^(?:udpin|udpout|udp|tcpin|tcpout|tcp)://(?P<host>\[[^\]]*\]|[^:/]*)")
+_MAVSDK_NETWORK_URL = re.compile(
+    r"^(?:udpin|udpout|udp|tcpin|tcpout|tcp)://(?P<host>\[[^\]]*\]|[^:/]*)"
+)
 
 
 def mavlink_url_is_local(url: str) -> bool:
@@ -87,7 +95,7 @@ class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
     pass
 
 
-class Limits(_Section):
+class Limits(_Section, frozen=True):
     u_max: float = 16.0
     v_max: float = 10.0
     v_max_up: float = 3.0
@@ -106,7 +114,7 @@ class Limits(_Section):
         _require(0.0 <= self.min_thrust_up < G, "min_thrust_up", f"must be in [0, {G})")
 
 
-class Planner(_Section):
+class Planner(_Section, frozen=True):
     switching_points: int = 3
     time_limit_s: float = 60.0
     passage_speed_target: float = 0.9
@@ -138,7 +146,7 @@ class Planner(_Section):
         _require(0.0 < self.time_limit_s <= 3600.0, "time_limit_s", "must be in (0, 3600] s")
 
 
-class Survey(_Section):
+class Survey(_Section, frozen=True):
     max_area_m2: float = 4.0e6
     overlap_front: float = 0.75
     overlap_side: float = 0.65
@@ -154,7 +162,7 @@ class Survey(_Section):
         _require(bool(self.camera), "camera", "must name a camera")
 
 
-class Geofence(_Section):
+class Geofence(_Section, frozen=True):
     max_altitude_m: float = 120.0
     min_altitude_m: float = 5.0
     max_distance_m: float = 2000.0
@@ -174,7 +182,7 @@ class Geofence(_Section):
         _require(self.max_distance_m > 0.0, "max_distance_m", "must be > 0 m")
 
 
-class Vehicle(_Section):
+class Vehicle(_Section, frozen=True):
     profile: str = "px4-sih-quadx"
     connection_url: str = "udpin://127.0.0.1:14540"
     connect_timeout_s: float = 30.0
@@ -189,7 +197,11 @@ class Vehicle(_Section):
     allow_remote_mavlink: bool = False
 
     def __post_init__(self) -> None:
-        _require(bool(self.profile), "profile", "must name a profile of config/vehicles.toml")
+        _require(
+            bool(self.profile),
+            "profile",
+            "must name a profile of the vehicle library (vehicles.toml)",
+        )
         _require(
             re.match(r"^(udpin|udpout|udp|tcpin|tcpout|tcp|serial)://", self.connection_url)
             is not None,
@@ -228,11 +240,14 @@ class Vehicle(_Section):
             "offboard_preroll_s",
             "must be > 1 s (PX4 refuses OFFBOARD without a second of setpoints)",
         )
-        _require(self.telemetry_timeout_s <= 1.0, "telemetry_timeout_s",
-                 "must be <= 1 s (PX4 fails safe after 1 s without setpoints)")
+        _require(
+            self.telemetry_timeout_s <= 1.0,
+            "telemetry_timeout_s",
+            "must be <= 1 s (PX4 fails safe after 1 s without setpoints)",
+        )
 
 
-class Camera(_Section):
+class Camera(_Section, frozen=True):
     backend: Literal["mavlink-autopilot", "mavlink-camera", "none"] = "mavlink-autopilot"
     component_id: int = 100
     latency_s: float = 0.05
@@ -261,7 +276,7 @@ class Camera(_Section):
         )
 
 
-class Battery(_Section):
+class Battery(_Section, frozen=True):
     min_percent: float = 40.0
     endurance_s: float = 1500.0
     reserve_percent: float = 25.0
@@ -275,12 +290,12 @@ class Battery(_Section):
         _require(self.endurance_s > 0.0, "endurance_s", "must be > 0 s")
 
 
-class Mission(_Section):
+class Mission(_Section, frozen=True):
     end_action: Literal["hold", "land", "rtl"] = "land"
     shutdown_action: Literal["hold", "land", "rtl"] = "hold"
 
 
-class Record(_Section):
+class Record(_Section, frozen=True):
     directory: str = "/var/lib/onboard/recordings"
     flush_interval_s: float = 0.5
     chunk_size: int = 262144
@@ -294,11 +309,14 @@ class Record(_Section):
             "flush_interval_s",
             "must be in (0, 1] s (a power cut may lose at most a second)",
         )
-        _require(4096 <= self.chunk_size <= 64 * 1024 * 1024, "chunk_size",
-                 "must be in [4096, 67108864] bytes")
+        _require(
+            4096 <= self.chunk_size <= 64 * 1024 * 1024,
+            "chunk_size",
+            "must be in [4096, 67108864] bytes",
+        )
 
 
-class Zenoh(_Section):
+class Zenoh(_Section, frozen=True):
     mode: Literal["peer", "client"] = "peer"
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
@@ -347,10 +365,16 @@ class Zenoh(_Section):
             "'*' (every authenticated user) must be the only entry",
         )
         if self.access_control:
-            _require(bool(self.dictionary_file), "dictionary_file",
-                     "must name the file of authorised users when access_control is on")
-            _require(bool(self.operators), "operators",
-                     "must name at least one user when access_control is on (nobody could fly)")
+            _require(
+                bool(self.dictionary_file),
+                "dictionary_file",
+                "must name the file of authorised users when access_control is on",
+            )
+            _require(
+                bool(self.operators),
+                "operators",
+                "must name at least one user when access_control is on (nobody could fly)",
+            )
         else:
             # Anyone who can reach an open session can fly the drone: only on loopback, or
             # when someone wrote down that they meant it.
@@ -365,7 +389,7 @@ class Zenoh(_Section):
             )
 
 
-class Live(_Section):
+class Live(_Section, frozen=True):
     """The Foxglove live view (``onboard.record.live``): off unless asked for."""
 
     enabled: bool = False
@@ -382,7 +406,7 @@ class Live(_Section):
         _require(1 <= self.port <= 65535, "port", "must be in [1, 65535]")
 
 
-class Config(_Section):
+class Config(_Section, frozen=True):
     vehicle_id: str = "drone1"
     limits: Limits = Limits()
     planner: Planner = Planner()
@@ -404,23 +428,15 @@ class Config(_Section):
         )
 
 
-_AT = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
-
-
 def _format_error(error: msgspec.ValidationError) -> str:
     """Turn msgspec's ``message - at `$.a.b``` into ``a.b.key: message``."""
-    match = _AT.match(str(error))
-    assert match is not None
-    message, path = match.group("msg"), (match.group("path") or "").lstrip(".")
-    unknown = re.match(r"Object contains unknown field `(?P<key>[^`]+)`", message)
-    if unknown:
-        key = ".".join(p for p in (path, unknown.group("key")) if p)
-        return f"{key}: unknown key"
-    inner = re.match(r"^(?P<key>[A-Za-z_][A-Za-z0-9_]*): (?P<rest>.*)$", message, re.S)
+    problem = field_problem(error)
+    if problem.kind == "unknown_field":
+        return f"{problem.field}: unknown key"
+    inner = re.match(r"^(?P<key>[A-Za-z_][A-Za-z0-9_]*): (?P<rest>.*)$", problem.message, re.S)
     if inner:  # raised by a section's __post_init__, which names its own key
-        key = ".".join(p for p in (path, inner.group("key")) if p)
-        return f"{key}: {inner.group('rest')}"
-    return f"{path or '(top level)'}: {message}"
+        return f"{join_path(problem.at, inner.group('key'))}: {inner.group('rest')}"
+    return f"{problem.at or '(top level)'}: {problem.message}"
 
 
 def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -440,14 +456,30 @@ def config_from_dict(data: dict[str, Any]) -> Config:
         raise ConfigError(_format_error(error)) from None
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def read_toml(path: Path | Traversable, what: str = "config file") -> dict[str, Any]:
+    """A TOML file as a dict; a missing or malformed file is a ConfigError naming it."""
     try:
         with path.open("rb") as handle:
-            return tomllib.load(handle)
+            data: dict[str, Any] = tomllib.load(handle)
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
+        raise ConfigError(f"{path}: no such {what}") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML ({error})") from None
+    return data
+
+
+def read_library(
+    path: Path | Traversable, what: str, entry: str, keys: str
+) -> dict[str, dict[str, Any]]:
+    """A library file (cameras, vehicle profiles): one TOML table ``[name]`` per ``entry``."""
+    tables: dict[str, dict[str, Any]] = {}
+    for name, table in read_toml(path, what).items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path}: {name}: must be a table [{name}] of {keys}")
+        tables[name] = table
+    if not tables:
+        raise ConfigError(f"{path}: defines no {entry}")
+    return tables
 
 
 def _check_vehicle(config: Config) -> Config:
@@ -461,12 +493,12 @@ def _check_vehicle(config: Config) -> Config:
 def load_config(path: str | Path | None = None) -> Config:
     """The defaults, with the user file at ``path`` merged over them.
 
-    Also checks ``vehicle.profile`` against the vehicle library (config/vehicles.toml).
+    Also checks ``vehicle.profile`` against the vehicle library (resources/vehicles.toml).
     """
-    base = _read_toml(DEFAULT_CONFIG_PATH) if DEFAULT_CONFIG_PATH.exists() else {}
+    base = read_toml(DEFAULT_CONFIG_PATH)
     if path is None:
         return _check_vehicle(config_from_dict(base))
-    user = _read_toml(Path(path))
+    user = read_toml(Path(path))
     try:
         return _check_vehicle(config_from_dict(_merge(base, user)))
     except ConfigError as error:

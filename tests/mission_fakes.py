@@ -27,10 +27,10 @@ from onboard.mission.daemon import Daemon
 from onboard.mission.planner import PlanningJob
 from onboard.mission.states import MissionState
 from onboard.planning.problem import GRAVITY_NED
-from onboard.record.writer import MemoryRecorder
 from onboard.testing.bus import CollectingBus
+from onboard.testing.fake_vehicle import FakeVehicle
+from onboard.testing.recorder import MemoryRecorder
 from onboard.vehicle.clock import ManualClock
-from onboard.vehicle.fake import FakeVehicle
 
 #: analysis_flight's 12 m x 12 m at 5 m with the GoPro: two lanes of two viewpoints, a few
 #: seconds of survey, ending in HOLD.
@@ -56,7 +56,7 @@ class VirtualClock(ManualClock):
 
 
 def ground_vehicle(clock: Any, cls: type[FakeVehicle] = FakeVehicle, **options: Any) -> FakeVehicle:
-    """The scripted vehicle on the ground, camera triggering on, no home reported yet."""
+    """The scripted vehicle on the ground, camera triggering on, at the SITL home."""
     defaults: dict[str, Any] = {
         "position": (0.0, 0.0, 0.0),
         "armed": False,
@@ -64,11 +64,7 @@ def ground_vehicle(clock: Any, cls: type[FakeVehicle] = FakeVehicle, **options: 
         "params": {"TRIG_MODE": 1},
         "telemetry_period_s": 0.05,
     }
-    vehicle = cls(clock, **{**defaults, **options})
-    for name in ("home_lla", "health"):  # until FakeVehicle carries them (helper simveh)
-        if not hasattr(vehicle, name):
-            setattr(vehicle, name, None)
-    return vehicle
+    return cls(clock, **{**defaults, **options})
 
 
 def request(**changes: Any) -> bytes:

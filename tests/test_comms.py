@@ -20,11 +20,11 @@ from onboard.comms.messages import (
     Status,
     SurveyReply,
     Telemetry,
-    decode_request,
 )
 from onboard.comms.server import ZenohBus
 from onboard.comms.zenoh_config import make_config
 from onboard.config import Config
+from onboard.mission.request import decode_request
 from onboard.testing.ports import free_port
 
 VEHICLE = "testdrone"
@@ -260,8 +260,7 @@ async def test_busy_when_too_many_in_flight(endpoint: str, daemon: Daemon) -> No
     try:
         with GroundClient([endpoint], vehicle_id=VEHICLE) as client:
             slow = asyncio.ensure_future(client.asubmit(GOOD))
-            while not daemon.surveys:
-                await asyncio.sleep(0.01)
+            await wait_for(lambda: bool(daemon.surveys), 10.0, "the survey at its handler")
             second = await client.asubmit(GOOD)
             assert second.error is not None and second.error.code == "busy"
             release.set()
@@ -299,8 +298,7 @@ async def test_close_finishes_queries_in_flight(endpoint: str, daemon: Daemon) -
     bus.start(asyncio.get_running_loop(), daemon.on_survey, daemon.on_command)
     with GroundClient([endpoint], vehicle_id=VEHICLE, timeout_s=8.0) as client:
         pending = asyncio.ensure_future(client.asubmit(GOOD))
-        while not daemon.surveys:
-            await asyncio.sleep(0.01)
+        await wait_for(lambda: bool(daemon.surveys), 10.0, "the survey at its handler")
         started = time.monotonic()
         bus.close()
         reply = await pending
@@ -321,8 +319,7 @@ async def test_ground_station_vanishing_mid_query(endpoint: str, daemon: Daemon)
     try:
         gone = GroundClient([endpoint], vehicle_id=VEHICLE, timeout_s=1.0)
         lost = asyncio.ensure_future(gone.asubmit(GOOD))
-        while not daemon.surveys:
-            await asyncio.sleep(0.01)
+        await wait_for(lambda: bool(daemon.surveys), 10.0, "the survey at its handler")
         gone.close()
         with pytest.raises(NoReply):
             await lost
@@ -332,6 +329,34 @@ async def test_ground_station_vanishing_mid_query(endpoint: str, daemon: Daemon)
             assert (await client.asubmit(GOOD)).accepted
     finally:
         bus.close()
+
+
+def test_a_dead_event_loop_is_answered_not_serving(endpoint: str) -> None:
+    """The daemon's loop is gone but Zenoh still delivers queries: every query is answered
+    ``not_ready`` from the Zenoh thread (never a 10 s timeout), and no handler runs."""
+    daemon = Daemon()
+    loop = asyncio.new_event_loop()
+    bus = make_bus(endpoint, status_period_s=0.0)
+    bus.start(loop, daemon.on_survey, daemon.on_command)
+    loop.close()
+    try:
+        with GroundClient([endpoint], vehicle_id=VEHICLE, timeout_s=3.0) as client:
+            survey = client.submit(GOOD)
+            assert survey.error is not None and not survey.accepted
+            assert (survey.error.code, survey.error.message) == (
+                "not_ready",
+                "the daemon is not serving",
+            )
+            command = client.command("status")
+            assert command.error is not None and not command.ok
+            assert (command.error.code, command.error.message) == (
+                "not_ready",
+                "the daemon is not serving",
+            )
+    finally:
+        bus.close()
+    assert daemon.surveys == [] and daemon.commands == []
+    assert bus.stats["answered"] == 0 and bus.stats["internal"] == 0
 
 
 async def test_no_daemon_means_no_reply(client: GroundClient, endpoint: str) -> None:

@@ -22,10 +22,10 @@ from onboard.mission.daemon import Daemon
 from onboard.mission.planner import PlanningJob, run_planning_job
 from onboard.mission.states import MissionState
 from onboard.planning.smoothing import PolynomialTrajectory
-from onboard.record.writer import MemoryRecorder
 from onboard.testing.bus import CollectingBus
+from onboard.testing.fake_vehicle import FakeVehicle
+from onboard.testing.recorder import MemoryRecorder
 from onboard.vehicle.clock import MonotonicClock
-from onboard.vehicle.fake import FakeVehicle
 
 
 async def _in_process_planner(job: PlanningJob, time_limit_s: float) -> dict[str, Any]:
@@ -185,7 +185,7 @@ async def test_a_home_that_arrives_after_the_request_is_recorded_before_arming(
     viewpoints are recorded again, with that home, once preflight has it (make demo lost
     its geotags to this race)."""
     daemon, vehicle, _ = _daemon(tmp_path)
-    assert vehicle.home_lla is None
+    vehicle.home_lla = None  # the autopilot's HOME_POSITION has not arrived yet
     assert (await daemon.on_survey(request_json().encode())).accepted
     mission = daemon.mission
     assert mission is not None and mission.task.home is None

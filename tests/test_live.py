@@ -472,10 +472,10 @@ class _Bus:
 def _fake_daemon(tmp_path: Path, live: Any) -> tuple[Any, _Bus, list[Any]]:
     from onboard.cameras import load_camera_library
     from onboard.config import config_from_dict
-    from onboard.daemon import Daemon
-    from onboard.record.writer import MemoryRecorder
+    from onboard.mission.daemon import Daemon
+    from onboard.testing.fake_vehicle import FakeVehicle
+    from onboard.testing.recorder import MemoryRecorder
     from onboard.vehicle.clock import MonotonicClock
-    from onboard.vehicle.fake import FakeVehicle
 
     recorders: list[MemoryRecorder] = []
 
@@ -576,8 +576,8 @@ def live_logs_thread_name() -> str:
 def test_the_daemon_flies_without_a_live_view_that_cannot_start(
     live: LiveView, caplog: pytest.LogCaptureFixture
 ) -> None:
-    from onboard.commands.daemon import _live_view
     from onboard.config import config_from_dict
+    from onboard.service.serve import _live_view
 
     assert _live_view(config_from_dict({})) is None  # off by default: nothing is started
     taken = config_from_dict({"live": {"enabled": True, "port": live.port}})

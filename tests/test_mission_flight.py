@@ -19,8 +19,9 @@ from onboard.comms.messages import Command
 from onboard.mission.planner import PlanningJob
 from onboard.mission.states import MissionState
 from onboard.mission.survey_run import SurveyRun
-from onboard.record.writer import MemoryRecorder, RecordingSummary
-from onboard.vehicle.fake import FakeVehicle
+from onboard.record.writer import RecordingSummary
+from onboard.testing.fake_vehicle import FakeVehicle
+from onboard.testing.recorder import MemoryRecorder
 from onboard.vehicle.protocol import CommandRefused, FlightMode
 
 S = MissionState

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from onboard.mission.planner import PlanningJob, run_planning_job
 from onboard.planning.pipeline import plan
 from onboard.planning.problem import make_problem
-from onboard.planning_job import PlanningJob, run_planning_job
 from onboard.prediction import plan_flyable, predict_passages, setpoint_stream
 from onboard.sim.predict import predict_flight
 from onboard.vehicles import VehicleProfile

@@ -19,8 +19,8 @@ from test_streamer import PERIOD, LineTrajectory, _setup
 
 from onboard.mission.states import MissionState
 from onboard.mission.survey_run import SurveyRun
+from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.vehicle.clock import MonotonicClock
-from onboard.vehicle.fake import FakeVehicle
 from onboard.vehicle.protocol import FlightMode
 from onboard.vehicle.streamer import (
     DeadlineGrid,

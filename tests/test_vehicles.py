@@ -1,4 +1,4 @@
-"""Vehicle profiles (config/vehicles.toml): what the planner plans for, refused when wrong."""
+"""Vehicle profiles (onboard/resources/vehicles.toml): what the planner plans for, refused when wrong."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from onboard.config import Config, ConfigError, config_from_dict, load_config
+from onboard.mission.planner import PlanningJob, run_planning_job
 from onboard.planning.planfile import trajectory_from_plan_json
-from onboard.planning_job import PlanningJob, run_planning_job
 from onboard.vehicles import (
     DEFAULT_VEHICLE_LIBRARY_PATH,
     check_against_profile,

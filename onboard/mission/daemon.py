@@ -17,7 +17,6 @@ from typing import Literal
 
 import msgspec
 
-from onboard.comms import messages as request_decoder  # THE request decoder (repoint here)
 from onboard.comms.messages import (
     Command,
     CommandReply,
@@ -40,7 +39,6 @@ from onboard.mission.ports import (
     PlannerRunner,
     Recorder,
     RecorderFactory,
-    Vehicle,
 )
 from onboard.mission.records import (
     mission_status,
@@ -48,13 +46,14 @@ from onboard.mission.records import (
     topic_of,
     viewpoints_record,
 )
+from onboard.mission.request import RequestError, decode_request, task_for_request
 from onboard.mission.states import Mission, MissionState, TransitionRefused, check_transition
 from onboard.mission.telemetry import TelemetryPumps
 from onboard.record import foxglove
 from onboard.survey.camera import Camera
 from onboard.survey.errors import GeofenceError, SurveyError
-from onboard.tasking import SurveyTask, task_for_request
-from onboard.vehicle.protocol import Vector3
+from onboard.tasking import SurveyTask
+from onboard.vehicle.protocol import Vector3, Vehicle
 from onboard.vehicle.streamer import SetpointStreamer
 
 log = logging.getLogger("onboard.daemon")
@@ -250,9 +249,9 @@ class Daemon:
     def _decode(self, payload: bytes) -> tuple[SurveyRequest, SurveyTask] | SurveyReply:
         """The request and what it resolves to, or the refusal naming the field."""
         try:
-            request = request_decoder.decode_request(payload, self.config.zenoh.max_request_bytes)
+            request = decode_request(payload, self.config.zenoh.max_request_bytes)
             return request, task_for_request(request, self.config, self.cameras, self.home_lla())
-        except request_decoder.RequestError as error:
+        except RequestError as error:
             self.event("warning", f"survey request refused: {error}")
             return SurveyReply.refused(error.code, error.message, error.field)
         except SurveyError as error:

@@ -1,5 +1,5 @@
-"""The seams of the mission room: what it needs of the recording, the ground link, the
-clock and the aircraft, each defined once here.
+"""The seams of the mission room: what it needs of the recording, the ground link and the
+clock, each defined once here (the aircraft's is ``onboard.vehicle.protocol.Vehicle``).
 
 The MCAP writer, the Zenoh bus and MAVSDK live behind them; the state machine is tested
 against ``MemoryRecorder``, ``CollectingBus`` and ``FakeVehicle`` with the same code that
@@ -18,8 +18,6 @@ import msgspec
 from onboard.comms.messages import Command, CommandReply, Event, Status, SurveyReply, Telemetry
 from onboard.mission.planner import PlanningJob
 from onboard.record.writer import RecordingError, RecordingSummary
-from onboard.vehicle.protocol import Health, Vector3
-from onboard.vehicle.protocol import Vehicle as _LinkVehicle
 
 SurveyHandler = Callable[[bytes], Awaitable[SurveyReply]]
 CommandHandler = Callable[[Command], Awaitable[CommandReply]]
@@ -82,17 +80,6 @@ class Clock(Protocol):
     def wall(self) -> float: ...
 
     def wall_ns(self) -> int: ...
-
-
-class Vehicle(_LinkVehicle, Protocol):
-    """The aircraft as the mission reads it: the link's protocol plus the home and health
-    the autopilot last reported (None until it has)."""
-
-    @property
-    def home_lla(self) -> Vector3 | None: ...
-
-    @property
-    def health(self) -> Health | None: ...
 
 
 RecorderFactory = Callable[[str, Mapping[str, Mapping[str, str]]], Recorder]

@@ -19,12 +19,12 @@ from onboard.comms.messages import (
     PositionVelocityNedRecord,
     Telemetry,
 )
-from onboard.mission.ports import Bus, Clock, Vehicle
+from onboard.mission.ports import Bus, Clock
 from onboard.mission.records import finite3, finite_or_none
 from onboard.mission.supervise import supervise
 from onboard.record import foxglove
 from onboard.survey.geo import ned_to_geodetic
-from onboard.vehicle.protocol import TelemetrySnapshot, Vector3
+from onboard.vehicle.protocol import TelemetrySnapshot, Vector3, Vehicle
 
 RecordSink = Callable[[msgspec.Struct], None]
 

@@ -44,12 +44,14 @@ import logging
 import math
 import statistics
 import time
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, SupportsFloat
 
 from onboard.vehicle import trigger_geometry as geo
+from onboard.vehicle.checks import require_range
 from onboard.vehicle.clock import MonotonicClock
+from onboard.vehicle.listeners import notify
 from onboard.vehicle.protocol import Clock, TelemetrySnapshot, Vector3, Vehicle, VehicleError
 
 log = logging.getLogger(__name__)
@@ -109,11 +111,11 @@ class PlannedViewpoint:
         return self.planned_speed < STOP_SPEED_M_S
 
 
-def _vec3(value: Any, name: str) -> Vector3:
+def _vec3(value: Iterable[SupportsFloat], name: str) -> Vector3:
     out = tuple(float(v) for v in value)
     if len(out) != 3 or not all(math.isfinite(v) for v in out):
         raise ValueError(f"{name}: must be 3 finite numbers, got {out}")
-    return out  # type: ignore[return-value]
+    return (out[0], out[1], out[2])
 
 
 def planned_viewpoints(
@@ -176,23 +178,23 @@ def planned_viewpoints(
 class TriggerRules:
     """The trigger's settings (``[camera]`` in the config), validated once."""
 
+    #: command to exposure
     latency_s: float = 0.05
+    #: a telemetry sample's age on arrival
     link_latency_s: float = 0.01
+    #: setpoint to vehicle, until this flight's crossings have measured it
     tracking_lag_s: float = 0.25
+    #: how far either side of its expected time a viewpoint's crossing counts
     crossing_window_s: float = 1.5
+    #: how far past the plane a picture may still be taken
     miss_tolerance_m: float = 0.5
 
     def __post_init__(self) -> None:
-        for name, low, high in (
-            ("latency_s", 0.0, 2.0),
-            ("link_latency_s", 0.0, 0.5),
-            ("tracking_lag_s", 0.0, 2.0),
-            ("crossing_window_s", 0.2, 10.0),
-            ("miss_tolerance_m", 0.01, 10.0),
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and low <= value <= high):
-                raise ValueError(f"{name}: must be in [{low:g}, {high:g}], got {value}")
+        require_range("latency_s", self.latency_s, 0.0, 2.0, "s")
+        require_range("link_latency_s", self.link_latency_s, 0.0, 0.5, "s")
+        require_range("tracking_lag_s", self.tracking_lag_s, 0.0, 2.0, "s")
+        require_range("crossing_window_s", self.crossing_window_s, 0.2, 10.0, "s")
+        require_range("miss_tolerance_m", self.miss_tolerance_m, 0.01, 10.0, "m")
 
 
 @dataclass(frozen=True)
@@ -259,6 +261,20 @@ def _fallback(now: float, window: Window, why: str) -> Decision:
     return _missed(f"{why}; its planned time plus lag passed {late:.2f} s ago")
 
 
+def _closed_or_early(
+    now: float, window: Window, rules: TriggerRules, kind: str, where: str
+) -> Decision | None:
+    """Missed once the window has closed with no ``kind`` (crossing, approach) seen; wait
+    while the fallback instant is still ahead; None: decide on."""
+    if now >= window.close_at:
+        return _missed(
+            f"no {kind} within {rules.crossing_window_s:g} s of its expected time ({where})"
+        )
+    if now < window.fallback_at - _NOW_S:
+        return _wait(window.fallback_at)
+    return None
+
+
 def decide(
     viewpoint: PlannedViewpoint,
     sample: Sample | None,
@@ -302,13 +318,9 @@ def decide(
     # Not closing on the plane in time: short of it, or beyond it coming back (a turn
     # into the lane overshoots the first viewpoint's plane before it comes through it).
     where = f"{-along:.2f} m before" if along < 0.0 else f"{along:.2f} m beyond, moving back to"
-    if now >= window.close_at:
-        return _missed(
-            f"no crossing within {rules.crossing_window_s:g} s of its expected time "
-            f"({where} the plane)"
-        )
-    if now < window.fallback_at - _NOW_S:
-        return _wait(window.fallback_at)
+    overdue = _closed_or_early(now, window, rules, "crossing", f"{where} the plane")
+    if overdue is not None:
+        return overdue
     if abs(along) <= tolerance:
         return _fire("closest_approach", f"halted {where} the plane")
     return _fallback(
@@ -339,13 +351,9 @@ def _decide_stop(
     # Nearest now (hovering, slowing to a halt, or moving away).
     if away <= tolerance:
         return _fire("closest_approach", f"{away:.2f} m from the viewpoint")
-    if now >= window.close_at:
-        return _missed(
-            f"no approach within {rules.crossing_window_s:g} s of its expected time "
-            f"({away:.2f} m away)"
-        )
-    if now < window.fallback_at - _NOW_S:
-        return _wait(window.fallback_at)
+    overdue = _closed_or_early(now, window, rules, "approach", f"{away:.2f} m away")
+    if overdue is not None:
+        return overdue
     speed = math.sqrt(sum(v * v for v in sample.velocity_ned))
     return _fallback(
         now, window, f"no closest approach predicted: {away:.2f} m away at {speed:.2f} m/s"
@@ -604,6 +612,16 @@ class _TelemetryFeed:
             self.noticed(self._clock.monotonic(), until)
 
 
+@dataclass(frozen=True)
+class _Due:
+    """One viewpoint being taken: its window on this flight and the lag it assumed."""
+
+    vp: PlannedViewpoint
+    origin: float  # monotonic time of trajectory t = 0
+    window: Window
+    lag: float
+
+
 class CameraTrigger:
     """Fires one trigger per viewpoint, in order, where the vehicle crosses it."""
 
@@ -642,7 +660,7 @@ class CameraTrigger:
         self.lag_samples: list[float] = []
         self._unmatched: list[int] = []
         self._feed: _TelemetryFeed | None = None
-        self._taking: tuple[PlannedViewpoint, Window, float] | None = None
+        self._taking: _Due | None = None
 
     @property
     def measured_lag_s(self) -> float:
@@ -720,7 +738,8 @@ class CameraTrigger:
         """Decide on every sample (and when asked to be woken) until fired or missed."""
         lag = self.measured_lag_s
         window = trigger_window(origin, vp.t_viewpoint, lag, self.rules)
-        self._taking = (vp, window, lag)
+        due = _Due(vp, origin, window, lag)
+        self._taking = due
         while True:
             now = self._clock.monotonic()
             if now < feed.resync_until:
@@ -737,14 +756,12 @@ class CameraTrigger:
                 if decision.method == "crossing":
                     self.lag_samples.append(now + self.latency_s - origin - vp.t_viewpoint)
                 firing.append(
-                    asyncio.create_task(
-                        self._fire(vp, origin, window, lag, decision.method, decision.reason)
-                    )
+                    asyncio.create_task(self._fire(due, decision.method, decision.reason))
                 )
                 # Let the command go out before the next viewpoint is looked at.
                 await asyncio.sleep(0)
                 return
-            self._missed(vp, origin, window, lag, decision.reason, now)
+            self._missed(due, decision.reason, now)
             return
 
     def _missed_at_stop(self, source: TrajectoryClockSource, origin: float) -> None:
@@ -753,9 +770,8 @@ class CameraTrigger:
         reason. Viewpoints not yet due get no record: the survey ended before them."""
         taking, self._taking = self._taking, None
         now = self._clock.monotonic()
-        if taking is None or now < taking[1].fallback_at:
+        if taking is None or now < taking.window.fallback_at:
             return
-        vp, window, lag = taking
         detail = getattr(source, "stop_detail", "") or getattr(
             source.stop_reason, "value", source.stop_reason
         )
@@ -763,11 +779,13 @@ class CameraTrigger:
         stalls = [gap for when, gap in self.stalls if now - when <= 1.0]
         if stalls:
             reason = f"daemon or link stalled {max(stalls):.2f} s, then {reason}"
-        self._missed(vp, origin, window, lag, reason, now)
+        self._missed(taking, reason, now)
 
-    async def _wait_or_stopped(self, waiting: object, source: TrajectoryClockSource) -> bool:
+    async def _wait_or_stopped(
+        self, waiting: Awaitable[object], source: TrajectoryClockSource
+    ) -> bool:
         """True when ``waiting`` finished; False if the streamer stopped abnormally first."""
-        wait_task = asyncio.ensure_future(waiting)  # type: ignore[arg-type]
+        wait_task = asyncio.ensure_future(waiting)
         stop_task = asyncio.ensure_future(source.stopped.wait())
         try:
             while True:
@@ -800,70 +818,67 @@ class CameraTrigger:
 
     def _emit(self, event: TriggerEvent) -> None:
         self.events.append(event)
-        if self._on_trigger is not None:
-            try:
-                self._on_trigger(event)
-            except Exception:
-                log.exception("trigger recorder failed")
+        notify(self._on_trigger, event, log, "trigger recorder")
 
-    def _missed(
+    def _event(
         self,
-        vp: PlannedViewpoint,
-        origin: float,
-        window: Window,
-        lag: float,
+        due: _Due,
+        fired_by: FiredBy,
+        fired: float,
+        exposure: float,
+        outcome: tuple[bool | None, str, float],
         reason: str,
-        now: float,
-    ) -> None:
-        position, velocity, speed, age = measured_state(
-            self._vehicle.telemetry, now, self.rules.link_latency_s
-        )
-        along, across = self._offsets(vp, position)
-        log.warning("viewpoint %d missed: %s", vp.index, reason)
-        self._emit(
-            TriggerEvent(
-                index=vp.index,
-                backend=self.backend.name,
-                fired_by="missed",
-                t_viewpoint=vp.t_viewpoint,
-                t_fire_planned=window.fallback_at - origin,
-                t_fire_actual=now - origin,
-                t_exposure=math.nan,
-                fired_monotonic_s=now,
-                fired_utc_s=self._utc(),
-                position_ned=position,
-                velocity_ned=velocity,
-                speed=speed,
-                telemetry_age_s=age,
-                accepted=False,
-                result=f"missed: {reason}",
-                ack_latency_s=math.nan,
-                viewpoint_ned=vp.position_ned,
-                planned_velocity_ned=vp.velocity_ned,
-                along_m=along,
-                across_m=across,
-                lag_s=lag,
-                reason=reason,
-            )
+        utc: float | None = None,
+        snap: TelemetrySnapshot | None = None,
+    ) -> TriggerEvent:
+        """The record of one viewpoint: ``snap`` (default: the latest telemetry) measured
+        at ``exposure`` (the command at ``fired``); ``outcome`` is the ack (accepted,
+        result, ack latency)."""
+        at = exposure if math.isfinite(exposure) else fired
+        snap = self._vehicle.telemetry if snap is None else snap
+        position, velocity, speed, age = measured_state(snap, at, self.rules.link_latency_s)
+        along, across = self._offsets(due.vp, position)
+        accepted, result, ack_latency_s = outcome
+        return TriggerEvent(
+            index=due.vp.index,
+            backend=self.backend.name,
+            fired_by=fired_by,
+            t_viewpoint=due.vp.t_viewpoint,
+            t_fire_planned=due.window.fallback_at - due.origin,
+            t_fire_actual=fired - due.origin,
+            t_exposure=exposure - due.origin,
+            fired_monotonic_s=fired,
+            fired_utc_s=self._utc() if utc is None else utc,
+            position_ned=position,
+            velocity_ned=velocity,
+            speed=speed,
+            telemetry_age_s=age,
+            accepted=accepted,
+            result=result,
+            ack_latency_s=ack_latency_s,
+            viewpoint_ned=due.vp.position_ned,
+            planned_velocity_ned=due.vp.velocity_ned,
+            along_m=along,
+            across_m=across,
+            lag_s=due.lag,
+            reason=reason,
         )
 
-    async def _fire(
-        self,
-        vp: PlannedViewpoint,
-        origin: float,
-        window: Window,
-        lag: float,
-        method: FiredBy,
-        reason: str,
-    ) -> None:
+    def _missed(self, due: _Due, reason: str, now: float) -> None:
+        log.warning("viewpoint %d missed: %s", due.vp.index, reason)
+        outcome = (False, f"missed: {reason}", math.nan)
+        self._emit(self._event(due, "missed", now, math.nan, outcome, reason))
+
+    async def _fire(self, due: _Due, method: FiredBy, reason: str) -> None:
+        index = due.vp.index
         fired = self._clock.monotonic()
         utc = self._utc()
-        self._unmatched.append(vp.index)
+        self._unmatched.append(index)
         acked_at: list[float] = []
 
         async def command() -> tuple[bool | None, str]:
             try:
-                return await self.backend.fire(vp.index)
+                return await self.backend.fire(index)
             finally:
                 acked_at.append(self._clock.monotonic())
 
@@ -872,41 +887,15 @@ class CameraTrigger:
         # position and speed matter (coverage and blur), so measure it then.
         exposure = fired + self.latency_s
         await self._clock.sleep_until(exposure)
-        position, velocity, speed, age = measured_state(
-            self._vehicle.telemetry, exposure, self.rules.link_latency_s
-        )
+        measured_at = self._vehicle.telemetry
         try:
             accepted, result = await sending
         except VehicleError as error:
             accepted, result = False, f"failed: {error}"
-            log.warning("trigger %d failed: %s", vp.index, error)
-        along, across = self._offsets(vp, position)
-        self._emit(
-            TriggerEvent(
-                index=vp.index,
-                backend=self.backend.name,
-                fired_by=method,
-                t_viewpoint=vp.t_viewpoint,
-                t_fire_planned=window.fallback_at - origin,
-                t_fire_actual=fired - origin,
-                t_exposure=exposure - origin,
-                fired_monotonic_s=fired,
-                fired_utc_s=utc,
-                position_ned=position,
-                velocity_ned=velocity,
-                speed=speed,
-                telemetry_age_s=age,
-                accepted=accepted,
-                result=result,
-                ack_latency_s=(acked_at[0] if acked_at else self._clock.monotonic()) - fired,
-                viewpoint_ned=vp.position_ned,
-                planned_velocity_ned=vp.velocity_ned,
-                along_m=along,
-                across_m=across,
-                lag_s=lag,
-                reason=reason,
-            )
-        )
+            log.warning("trigger %d failed: %s", index, error)
+        ack_latency_s = (acked_at[0] if acked_at else self._clock.monotonic()) - fired
+        outcome = (accepted, result, ack_latency_s)
+        self._emit(self._event(due, method, fired, exposure, outcome, reason, utc, measured_at))
 
     async def _collect_feedback(self) -> None:
         stream = self.backend.feedback()
@@ -916,8 +905,4 @@ class CameraTrigger:
             index = self._unmatched.pop(0) if self._unmatched else None
             item = TriggerFeedback(index, message, seq, time_usec, self._clock.monotonic())
             self.feedback.append(item)
-            if self._on_feedback is not None:
-                try:
-                    self._on_feedback(item)
-                except Exception:
-                    log.exception("trigger feedback recorder failed")
+            notify(self._on_feedback, item, log, "trigger feedback recorder")
