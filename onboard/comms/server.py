@@ -16,7 +16,7 @@ import logging
 import threading
 import time
 from collections.abc import Awaitable, Callable
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import msgspec
 import zenoh
@@ -40,25 +40,6 @@ _NOT_SERVING = "the daemon is not serving"
 SurveyHandler = Callable[[bytes], Awaitable[SurveyReply]]
 CommandHandler = Callable[[Command], Awaitable[CommandReply]]
 _Kind = Literal["survey", "command"]
-
-
-class Bus(Protocol):
-    """What the daemon needs of the ground link; a scripted fake implements it in tests."""
-
-    def start(
-        self,
-        loop: asyncio.AbstractEventLoop,
-        on_survey: SurveyHandler,
-        on_command: CommandHandler,
-    ) -> None: ...
-
-    def publish_status(self, status: Status) -> None: ...
-
-    def publish_telemetry(self, telemetry: Telemetry) -> None: ...
-
-    def publish_event(self, event: Event) -> None: ...
-
-    def close(self) -> None: ...
 
 
 class TokenBucket:
