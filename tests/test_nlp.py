@@ -7,6 +7,7 @@ import math
 import numpy as np
 from planner_cases import lawnmower, paper_grid
 
+from onboard.planning.dynamics import ThrustBall
 from onboard.planning.nlp import solve_nlp
 from onboard.planning.pipeline import plan
 from onboard.planning.problem import make_problem
@@ -14,8 +15,9 @@ from onboard.planning.socp import solve_socp
 from onboard.planning.verify import verify
 
 
-def _solve(problem, thrust_set="ball", time_limit_s=None):
+def _solve(problem, sphere=False, time_limit_s=None):
     warm = solve_socp(problem)
+    thrust_set = ThrustBall.of(problem, sphere=sphere)
     result = solve_nlp(problem, warm.layout, dt=warm.dt, thrust=warm.thrust,
                        knot_velocities=warm.knot_velocities, thrust_set=thrust_set,
                        time_limit_s=time_limit_s)
@@ -31,7 +33,7 @@ def test_ball_beats_the_warm_start_on_the_paper_grid():
 
 def test_sphere_keeps_full_thrust_on_every_piece():
     problem = paper_grid()
-    _, result = _solve(problem, "sphere")
+    _, result = _solve(problem, sphere=True)
     assert result.success, result.return_status
     live = result.dt > 1e-6
     assert np.allclose(np.linalg.norm(result.thrust[live], axis=1), problem.u_max, rtol=1e-5)

@@ -88,7 +88,7 @@ def test_ipopt_failure_moves_down_the_chain(monkeypatch):
 
     def ball_fails(problem, layout, **kwargs):
         honest = real(problem, layout, **kwargs)
-        if kwargs["thrust_set"] == "ball" and layout.pieces_per_leg == 4:
+        if not kwargs["thrust_set"].sphere and layout.pieces_per_leg == 4:
             return dataclasses.replace(honest, success=False,
                                        return_status="Restoration_Failed")
         return honest

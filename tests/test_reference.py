@@ -11,7 +11,6 @@ from onboard.planning.problem import make_problem
 from onboard.planning.reference import (
     ReferenceSolveError,
     limit_result,
-    limit_solution,
     refine_guess,
 )
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
@@ -73,7 +72,7 @@ def test_limit_is_no_slower_than_the_planner_and_verifies(grid_problem, grid_pla
 
 def test_limit_beats_the_thrust_box_it_contains(grid_problem) -> None:
     bsb = bang_singular_bang(grid_problem)
-    limit = limit_solution(grid_problem, bsb)
+    limit = limit_result(grid_problem, bsb).trajectory
     assert verify(grid_problem, limit).ok
     # the ball holds the box: strictly faster (the paper: about 8 %)
     assert limit.duration < 0.97 * bsb.duration
@@ -90,7 +89,7 @@ def test_limit_keeps_v_blur_and_min_thrust_from_a_moving_start() -> None:
         min_thrust_up=2.0,
     )
     warm = plan(problem, method="nlp").trajectory
-    limit = limit_solution(problem, warm)
+    limit = limit_result(problem, warm).trajectory
     report = verify(problem, limit)
     assert report.ok, report.failures
     assert report.max_waypoint_speed <= 4.0 * (1 + 1e-6)
@@ -102,17 +101,17 @@ def test_limit_keeps_v_blur_and_min_thrust_from_a_moving_start() -> None:
 def test_limit_refuses_a_warm_start_from_another_problem(grid_problem, grid_plan) -> None:
     other = make_problem(paper_grid()[:6], u_max=12.0, v_max=10.0)
     with pytest.raises(ValueError, match=r"warm\.waypoint_piece_index"):
-        limit_solution(other, grid_plan.trajectory)
+        limit_result(other, grid_plan.trajectory)
     moved = make_problem(paper_grid(), u_max=12.0, v_max=10.0, start_velocity=[1.0, 0.0, 0.0])
     with pytest.raises(ValueError, match=r"warm\.start_velocity"):
-        limit_solution(moved, grid_plan.trajectory)
+        limit_result(moved, grid_plan.trajectory)
     with pytest.raises(ValueError, match="pieces_per_leg"):
-        limit_solution(grid_problem, grid_plan.trajectory, pieces_per_leg=8)
+        limit_result(grid_problem, grid_plan.trajectory, pieces_per_leg=8)
 
 
 def test_an_ipopt_failure_is_an_error_not_a_trajectory(grid_problem, grid_plan) -> None:
     with pytest.raises(ReferenceSolveError, match="Maximum_Iterations_Exceeded") as info:
-        limit_solution(grid_problem, grid_plan.trajectory, max_iter=2)
+        limit_result(grid_problem, grid_plan.trajectory, max_iter=2)
     assert info.value.iterations == 2
 
 

@@ -19,7 +19,7 @@ from onboard.planning.baselines import bang_singular_bang, conventional_survey
 from onboard.planning.pipeline import plan
 from onboard.planning.planfile import problem_from_json, problem_to_json
 from onboard.planning.problem import ProblemError, make_problem
-from onboard.planning.reference import limit_solution
+from onboard.planning.reference import limit_result
 from onboard.planning.stopgo import stop_and_go
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 from onboard.planning.verify import verify, verify_sampled
@@ -83,7 +83,7 @@ def test_climb_and_descent_bind_and_every_solver_keeps_them():
         "stop-and-go": stop_and_go(problem),
         "bsb": bang_singular_bang(problem),
         "conventional": conventional_survey(problem).trajectory,
-        "limit": limit_solution(problem, result.trajectory),
+        "limit": limit_result(problem, result.trajectory).trajectory,
     }
     for name, trajectory in others.items():
         check = verify(problem, trajectory)

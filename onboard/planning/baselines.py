@@ -34,16 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.planning.dynamics import in_thrust_set
+from onboard.planning.dynamics import AccelerationBox, in_thrust_set
 from onboard.planning.legs import axis_acceleration, cruise_speed_cap
 from onboard.planning.lines import phase_distance, ramp_time, rest_to_rest
 from onboard.planning.problem import FloatArray, PlanningProblem
-from onboard.planning.reference import (
-    AccelerationBox,
-    ShootingResult,
-    refine_guess,
-    solve_shooting,
-)
+from onboard.planning.reference import ShootingResult, refine_guess, solve_shooting
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 
 PX4_MPC_ACC_HOR_DEFAULT = 3.0  # m/s^2, PX4 v1.16 default horizontal acceleration

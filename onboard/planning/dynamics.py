@@ -27,6 +27,7 @@ The thrust set is convex too: the ball ``|u| <= u_max``, PX4's tilt cone
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -128,25 +129,63 @@ def tilt_tangent(problem: PlanningProblem) -> float | None:
     return math.tan(math.radians(problem.tilt_max_deg))
 
 
-def clip_thrust(problem: PlanningProblem, thrust: FloatArray) -> FloatArray:
-    """Pull thrusts back into the thrust set: the tilt cone, then the ball, then min-up.
+@dataclass(frozen=True)
+class ThrustBall:
+    """``|u| <= u_max`` (``|u| = u_max`` with ``sphere``: the seed paper's Pontryagin boundary
+    control), optionally ``-u_z >= min_thrust_up`` and PX4's tilt cone
+    ``|u_xy| <= tan_tilt (-u_z)``: what the rotors can do."""
 
-    Used on the small corrections of a re-shoot, where a radial pull-back is all it takes.
+    u_max: float
+    min_thrust_up: float = 0.0
+    tan_tilt: float | None = None
+    sphere: bool = False
+
+    @classmethod
+    def of(cls, problem: PlanningProblem, *, sphere: bool = False) -> ThrustBall:
+        """The problem's own thrust set."""
+        return cls(problem.u_max, problem.min_thrust_up, tilt_tangent(problem), sphere)
+
+    def clip(self, thrust: FloatArray, gravity: FloatArray) -> FloatArray:
+        """Pull thrusts back into the set: the tilt cone, then the ball, then min-up.
+
+        Used on the small corrections of a re-shoot, where a radial pull-back is all it takes
+        (the sphere is clipped as its ball: a re-shoot never needs to push thrust outwards).
+        """
+        del gravity  # the ball is centred on zero thrust
+        out = np.array(thrust, dtype=float, copy=True).reshape(-1, 3)
+        if self.tan_tilt is not None:
+            up = np.maximum(-out[:, 2], 0.0)
+            xy = np.linalg.norm(out[:, :2], axis=1)
+            allowed = self.tan_tilt * up
+            over = xy > allowed
+            out[over, :2] *= (allowed[over] / xy[over])[:, None]
+        norm = np.linalg.norm(out, axis=1)
+        over = norm > self.u_max
+        out[over] *= (self.u_max / norm[over])[:, None]
+        if self.min_thrust_up > 0.0:
+            out[:, 2] = np.minimum(out[:, 2], -self.min_thrust_up)
+        return out
+
+
+@dataclass(frozen=True)
+class AccelerationBox:
+    """Kinematic acceleration ``a = u + g`` limited per axis: ``|a_i| <= half_width[i]``.
+
+    The box is centred on hover (gravity compensated), so ``u = a - g``: the thrust set of the
+    bang-singular-bang baseline.
     """
-    out = np.array(thrust, dtype=float, copy=True).reshape(-1, 3)
-    tan_tilt = tilt_tangent(problem)
-    if tan_tilt is not None:
-        up = np.maximum(-out[:, 2], 0.0)
-        xy = np.linalg.norm(out[:, :2], axis=1)
-        allowed = tan_tilt * up
-        over = xy > allowed
-        out[over, :2] *= (allowed[over] / xy[over])[:, None]
-    norm = np.linalg.norm(out, axis=1)
-    over = norm > problem.u_max
-    out[over] *= (problem.u_max / norm[over])[:, None]
-    if problem.min_thrust_up > 0.0:
-        out[:, 2] = np.minimum(out[:, 2], -problem.min_thrust_up)
-    return out
+
+    half_width: FloatArray
+
+    def clip(self, thrust: FloatArray, gravity: FloatArray) -> FloatArray:
+        """Thrusts clipped into the box, per axis."""
+        half = np.asarray(self.half_width, dtype=float)
+        g = np.asarray(gravity, dtype=float)
+        out: FloatArray = np.clip(np.asarray(thrust, dtype=float), -half - g, half - g)
+        return out
+
+
+ThrustSet = ThrustBall | AccelerationBox
 
 
 def in_thrust_set(problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.0) -> np.ndarray:

@@ -27,16 +27,13 @@ import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Literal
 
 import casadi as ca
 import numpy as np
 
-from onboard.planning.dynamics import clip_thrust, piece_factors, tilt_tangent
+from onboard.planning.dynamics import ThrustBall, piece_factors
 from onboard.planning.legs import LegLayout
 from onboard.planning.problem import FloatArray, PlanningProblem
-
-ThrustSet = Literal["sphere", "ball"]
 
 # Bounds the NLP sees are pulled in by this much (relative) so IPOPT's tolerance and the
 # re-shoot's corrections stay inside the verifier's limits.
@@ -125,13 +122,35 @@ class Features:
     horizontal: bool = False
 
 
-def _key(layout: LegLayout, thrust_set: ThrustSet, features: Features) -> tuple:
+def piece_motion(k: float | ca.SX, dt: ca.SX, v_start: ca.SX, acc: ca.SX, *, drag: bool
+                 ) -> tuple[tuple[ca.SX, ca.SX], tuple[ca.SX, ca.SX]]:
+    """The knot update of constant-thrust pieces (one per column) as CasADi expressions: the
+    one place both shooting NLPs (this planner's and the limit solver's,
+    :mod:`onboard.planning.reference`) write it.
+
+    Returns the two terms of each piece's displacement and of its end velocity,
+    ``r+ - r = p1 + p2`` and ``v+ = w1 + w2``; callers subtract them one by one, so the
+    expressions (and IPOPT's iterates, to the last bit) are those each solver was measured
+    with. ``dt`` is a row of piece lengths, ``acc = u + g``; ``drag`` False gives the
+    drag-free terms exactly, so the seed paper's problem pays nothing for the airframe model.
+    """
+    h = ca.repmat(dt, 3, 1)
+    if drag:
+        decay, phi1, phi2 = (ca.repmat(f, 3, 1)
+                             for f in piece_factors(k, dt, exp=ca.exp, where=ca.if_else))
+        return (phi1 * v_start, phi2 * acc), (decay * v_start, phi1 * acc)
+    return (v_start * h, 0.5 * acc * h * h), (v_start, acc * h)
+
+
+_Key = tuple[int, int, Features]
+
+
+def _key(layout: LegLayout, features: Features) -> _Key:
     # sphere and ball differ only in the thrust constraint's lower bound: one solver serves both
     return (layout.n_legs, layout.pieces_per_leg, features)
 
 
-def _build(layout: LegLayout, thrust_set: ThrustSet,
-           features: Features) -> tuple[ca.Function, _Deadline]:
+def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadline]:
     m = layout.n_pieces
     n_legs = layout.n_legs
     n_wp = len(layout.speed_bounded_knots) if features.blur else 0
@@ -142,16 +161,10 @@ def _build(layout: LegLayout, thrust_set: ThrustSet,
     p = ca.SX.sym("p", 8 + n_wp)
     u_max, g, t_ref = p[0], p[1:4], p[4]
     drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8:]
-    h = ca.repmat(dt.T, 3, 1)
     acc = u + ca.repmat(g, 1, m)
-    if features.drag:
-        decay, phi1, phi2 = piece_factors(drag, dt.T, exp=ca.exp, where=ca.if_else)
-        decay, phi1, phi2 = (ca.repmat(x, 3, 1) for x in (decay, phi1, phi2))
-        defect = v[:, 1:] - decay * v[:, :-1] - phi1 * acc
-        step = phi1 * v[:, :-1] + phi2 * acc
-    else:
-        defect = v[:, 1:] - v[:, :-1] - acc * h
-        step = v[:, :-1] * h + 0.5 * acc * h * h
+    (p1, p2), (w1, w2) = piece_motion(drag, dt.T, v[:, :-1], acc, drag=features.drag)
+    defect = v[:, 1:] - w1 - w2
+    step = p1 + p2
     # leg sums as one sparse matrix product: piece k belongs to leg k // pieces_per_leg
     leg_sum = ca.DM(ca.Sparsity.triplet(m, n_legs, list(range(m)),
                                         [int(x) for x in layout.leg_of_piece]), 1.0)
@@ -218,14 +231,13 @@ _cache_lock = threading.Lock()
 _building: dict[tuple, threading.Event] = {}
 
 
-def _solver(layout: LegLayout, thrust_set: ThrustSet,
-            features: Features) -> tuple[ca.Function, _Deadline, float]:
+def _solver(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadline, float]:
     """The cached solver for this shape, built here or by a :func:`prepare_solver` thread.
 
     The build time returned includes any wait for another thread's build of the same
     shape (0.0 when the solver was ready): it is what this call cost.
     """
-    key = _key(layout, thrust_set, features)
+    key = _key(layout, features)
     started = time.perf_counter()
     waited = False
     while True:
@@ -242,7 +254,7 @@ def _solver(layout: LegLayout, thrust_set: ThrustSet,
             waited = True
             continue
         try:
-            built = _build(layout, thrust_set, features)
+            built = _build(layout, features)
             with _cache_lock:
                 _solvers[key] = built
                 while len(_solvers) > _CACHE_SIZE:
@@ -272,7 +284,57 @@ def prepare_solver(layout: LegLayout, features: Features) -> float:
     solves the warm start (both release the GIL: measured 1.3 s for the pair instead of 1.65).
     A solver instance is not re-entrant: two threads must not solve the same shape at once.
     """
-    return _solver(layout, "ball", features)[2]
+    return _solver(layout, features)[2]
+
+
+@dataclass(frozen=True)
+class _Bounds:
+    lbx: FloatArray
+    ubx: FloatArray
+    lbg: FloatArray
+    ubg: FloatArray
+
+
+def _bounds(problem: PlanningProblem, layout: LegLayout, thrust_set: ThrustBall,
+            features: Features, n_blur: int) -> _Bounds:
+    """Variable bounds ``[dt, u, v]`` and constraint bounds in :func:`_build`'s order."""
+    m = layout.n_pieces
+    inf = np.inf
+    lb_u = np.full((m, 3), -inf)
+    ub_u = np.full((m, 3), inf)
+    if thrust_set.min_thrust_up > 0.0:
+        ub_u[:, 2] = -thrust_set.min_thrust_up * (1.0 + MARGIN)
+    elif features.tilt:
+        ub_u[:, 2] = 0.0  # the cone's upper nappe: thrust points up
+    lb_v = np.tile(problem.velocity_lower * (1.0 - MARGIN), (m + 1, 1))
+    ub_v = np.tile(problem.velocity_upper * (1.0 - MARGIN), (m + 1, 1))
+    lb_v[0] = ub_v[0] = problem.v0
+    lb_v[-1] = ub_v[-1] = problem.v_end
+    n_tilt = m if features.tilt else 0
+    n_xy = m - 1 if features.horizontal else 0
+    disp = layout.leg_displacements.ravel()
+    lower_thrust = 0.0 if thrust_set.sphere else -inf
+    return _Bounds(
+        lbx=np.concatenate([np.zeros(m), lb_u.ravel(), lb_v.ravel()]),
+        ubx=np.concatenate([np.full(m, inf), ub_u.ravel(), ub_v.ravel()]),
+        lbg=np.concatenate([np.zeros(3 * m), disp, np.full(m, lower_thrust),
+                            np.full(n_blur + n_tilt + n_xy, -inf)]),
+        ubg=np.concatenate([np.zeros(3 * m), disp, np.zeros(m),
+                            np.zeros(n_blur + n_tilt + n_xy)]))
+
+
+def _parameters(problem: PlanningProblem, layout: LegLayout, thrust_set: ThrustBall,
+                features: Features, t_ref: float) -> FloatArray:
+    """``p`` of :func:`_build`: the limits in force, pulled in by :data:`MARGIN`."""
+    blur = problem.waypoint_v_blur
+    v_blur = (blur[np.asarray(layout.speed_bounded_waypoints, dtype=np.int64)] * (1.0 - MARGIN)
+              if features.blur and blur is not None else np.zeros(0))
+    tan_tilt = thrust_set.tan_tilt
+    tilt_param = 1.0 if tan_tilt is None else tan_tilt * (1.0 - MARGIN)
+    v_xy = (1.0 if problem.v_max_horizontal is None
+            else problem.v_max_horizontal * (1.0 - MARGIN))
+    return np.concatenate([[thrust_set.u_max * (1.0 - MARGIN)], problem.gravity,
+                           [t_ref, problem.drag_per_s, tilt_param, v_xy], v_blur])
 
 
 def solve_nlp(
@@ -282,79 +344,50 @@ def solve_nlp(
     dt: FloatArray,
     thrust: FloatArray,
     knot_velocities: FloatArray,
-    thrust_set: ThrustSet = "ball",
+    thrust_set: ThrustBall | None = None,
     time_limit_s: float | None = None,
 ) -> NlpResult:
-    """Minimise total time from the warm start (dt, thrust, knot velocities)."""
+    """Minimise total time from the warm start (dt, thrust, knot velocities).
+
+    ``thrust_set`` defaults to the problem's ball (:meth:`ThrustBall.of`); with ``sphere``
+    the thrust is held on ``|u| = u_max``.
+    """
     m = layout.n_pieces
+    thrust_set = ThrustBall.of(problem) if thrust_set is None else thrust_set
     features = solver_features(problem, layout)
-    solver, deadline, build_time = _solver(layout, thrust_set, features)
-    u_max = problem.u_max * (1.0 - MARGIN)
-    v_lower = problem.velocity_lower * (1.0 - MARGIN)
-    v_upper = problem.velocity_upper * (1.0 - MARGIN)
-    blur = problem.waypoint_v_blur
-    v_blur = (blur[np.asarray(layout.speed_bounded_waypoints, dtype=np.int64)] * (1.0 - MARGIN)
-              if features.blur and blur is not None else np.zeros(0))
-    tan_tilt = tilt_tangent(problem)
-    tilt_param = 1.0 if tan_tilt is None else tan_tilt * (1.0 - MARGIN)
-    v_xy = (1.0 if problem.v_max_horizontal is None
-            else problem.v_max_horizontal * (1.0 - MARGIN))
-    t_ref = max(float(np.sum(dt)), 1e-3)
-
-    inf = np.inf
-    lb_dt, ub_dt = np.zeros(m), np.full(m, inf)
-    lb_u = np.full((m, 3), -inf)
-    ub_u = np.full((m, 3), inf)
-    if problem.min_thrust_up > 0.0:
-        ub_u[:, 2] = -problem.min_thrust_up * (1.0 + MARGIN)
-    elif features.tilt:
-        ub_u[:, 2] = 0.0  # the cone's upper nappe: thrust points up
-    lb_v = np.tile(v_lower, (m + 1, 1))
-    ub_v = np.tile(v_upper, (m + 1, 1))
-    lb_v[0] = ub_v[0] = problem.v0
-    lb_v[-1] = ub_v[-1] = problem.v_end
-    lbx = np.concatenate([lb_dt, lb_u.ravel(), lb_v.ravel()])
-    ubx = np.concatenate([ub_dt, ub_u.ravel(), ub_v.ravel()])
-
-    n_wp = v_blur.size
-    n_tilt = m if features.tilt else 0
-    n_xy = m - 1 if features.horizontal else 0
-    disp = layout.leg_displacements.ravel()
-    lower_thrust = 0.0 if thrust_set == "sphere" else -inf
-    lbg = np.concatenate([np.zeros(3 * m), disp, np.full(m, lower_thrust),
-                          np.full(n_wp + n_tilt + n_xy, -inf)])
-    ubg = np.concatenate([np.zeros(3 * m), disp, np.zeros(m), np.zeros(n_wp + n_tilt + n_xy)])
-
+    solver, deadline, build_time = _solver(layout, features)
+    params = _parameters(problem, layout, thrust_set, features, max(float(np.sum(dt)), 1e-3))
+    bounds = _bounds(problem, layout, thrust_set, features,
+                     len(layout.speed_bounded_knots) if features.blur else 0)
     u0 = np.asarray(thrust, dtype=float).reshape(m, 3)
-    if thrust_set == "sphere":
+    if thrust_set.sphere:
         norm = np.linalg.norm(u0, axis=1, keepdims=True)
-        u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * u_max, u0)
+        u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * params[0], u0)
     if features.tilt:  # start inside the cone: IPOPT's feasibility phase is slower
-        u0 = clip_thrust(problem, u0)
-    v_init = np.clip(np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3), v_lower, v_upper)
+        u0 = thrust_set.clip(u0, problem.gravity)
+    v_init = np.clip(np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3),
+                     problem.velocity_lower * (1.0 - MARGIN),
+                     problem.velocity_upper * (1.0 - MARGIN))
     x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
-    x0 = np.clip(x0, lbx, ubx)
-    params = np.concatenate([[u_max], problem.gravity,
-                             [t_ref, problem.drag_per_s, tilt_param, v_xy], v_blur])
+    x0 = np.clip(x0, bounds.lbx, bounds.ubx)
 
     started = time.perf_counter()
     deadline.set(None if time_limit_s is None else started + time_limit_s)
     try:
-        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=params)
+        sol = solver(x0=x0, lbx=bounds.lbx, ubx=bounds.ubx, lbg=bounds.lbg, ubg=bounds.ubg,
+                     p=params)
     finally:
         deadline.set(None)
     elapsed = time.perf_counter() - started
     stats = solver.stats()
     x = np.asarray(sol["x"], dtype=float).ravel()
     out_dt = np.maximum(x[:m], 0.0)
-    out_u = x[m:4 * m].reshape(m, 3)
-    out_v = x[4 * m:].reshape(m + 1, 3)
     status = str(stats.get("return_status", "unknown"))
     if status == "User_Requested_Stop":
         status = "Maximum_WallTime_Exceeded"
-    success = status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-    return NlpResult(dt=out_dt, thrust=out_u, knot_velocities=out_v, success=success,
+    return NlpResult(dt=out_dt, thrust=x[m:4 * m].reshape(m, 3),
+                     knot_velocities=x[4 * m:].reshape(m + 1, 3),
+                     success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},
                      return_status=status, iterations=int(stats.get("iter_count", 0)),
                      solve_time_s=elapsed, build_time_s=build_time,
                      duration_s=float(np.sum(out_dt)))
-

@@ -22,9 +22,9 @@ from typing import Literal
 
 import numpy as np
 
-from onboard.planning.dynamics import propagate
+from onboard.planning.dynamics import ThrustBall, propagate
 from onboard.planning.legs import LegLayout, make_layout
-from onboard.planning.nlp import NlpResult, ThrustSet, prepare_solver, solve_nlp, solver_features
+from onboard.planning.nlp import NlpResult, prepare_solver, solve_nlp, solver_features
 from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.shooting import reshoot
 from onboard.planning.socp import SocpFailed, SocpResult, polish, solve_socp
@@ -84,7 +84,8 @@ def _trajectory(problem: PlanningProblem, layout: LegLayout, dt: FloatArray, thr
                 knot_velocities: FloatArray) -> PiecewiseThrustTrajectory:
     per = layout.pieces_per_leg
     leg_end_v = np.asarray(knot_velocities)[per::per]
-    u = reshoot(problem, layout, dt, thrust, leg_end_v)
+    u = reshoot(problem, dt, thrust, layout.waypoint_piece_index, leg_end_v,
+                ThrustBall.of(problem))
     return PiecewiseThrustTrajectory(problem.r0, problem.v0, np.asarray(dt, dtype=float), u,
                                      layout.waypoint_piece_index, problem.gravity,
                                      drag_per_s=problem.drag_per_s)
@@ -218,10 +219,11 @@ def plan(
     # 2. the NLP chain
     if method == "nlp" and socp is not None:
         layout = socp.layout
-        chain: list[tuple[str, ThrustSet, bool]] = [
-            ("nlp-ball", "ball", False),
-            ("nlp-sphere", "sphere", False),
-            (f"nlp-ball-K{2 * layout.pieces_per_leg - 1}", "ball", True),
+        ball, sphere = ThrustBall.of(problem), ThrustBall.of(problem, sphere=True)
+        chain: list[tuple[str, ThrustBall, bool]] = [
+            ("nlp-ball", ball, False),
+            ("nlp-sphere", sphere, False),
+            (f"nlp-ball-K{2 * layout.pieces_per_leg - 1}", ball, True),
         ]
         t0 = time.perf_counter()
         for name, thrust_set, finer in chain:

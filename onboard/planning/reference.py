@@ -6,24 +6,25 @@ continuously and admits singular arcs on the velocity box, so its optimum is wit
 of a percent of the continuous minimum time. The benchmark divides the planner's time by
 this one; it never flies.
 
-The multiple-shooting NLP here is shared with the bang-singular-bang baseline, which only
-swaps the thrust ball for an acceleration box (:mod:`onboard.planning.baselines`).
+The multiple-shooting NLP here (knot positions as variables, so legs of any number of pieces
+fit) is shared with the bang-singular-bang baseline, which only swaps the thrust ball for an
+acceleration box (:mod:`onboard.planning.baselines`); its piece dynamics are the planner's
+own CasADi expressions (:func:`onboard.planning.nlp.piece_motion`).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import partial
 
 import casadi as ca
 import numpy as np
 
-from onboard.planning.dynamics import clip_thrust, piece_factors, tilt_tangent
+from onboard.planning.dynamics import ThrustBall, ThrustSet
 from onboard.planning.legs import leg_piece_ranges
+from onboard.planning.nlp import piece_motion
 from onboard.planning.problem import FloatArray, PlanningProblem
-from onboard.planning.shooting import reshoot_legs
+from onboard.planning.shooting import reshoot
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 
 DEFAULT_PIECES_PER_LEG = 16
@@ -61,29 +62,6 @@ class ReferenceSolveError(RuntimeError):
 
 
 @dataclass(frozen=True)
-class ThrustBall:
-    """``|u| <= u_max`` (optionally ``-u_z >= min_thrust_up`` and PX4's tilt cone
-    ``|u_xy| <= tan_tilt (-u_z)``): what the rotors can do."""
-
-    u_max: float
-    min_thrust_up: float = 0.0
-    tan_tilt: float | None = None
-
-
-@dataclass(frozen=True)
-class AccelerationBox:
-    """Kinematic acceleration ``a = u + g`` limited per axis: ``|a_i| <= half_width[i]``.
-
-    The box is centred on hover (gravity compensated), so ``u = a - g``.
-    """
-
-    half_width: FloatArray
-
-
-ThrustSet = ThrustBall | AccelerationBox
-
-
-@dataclass(frozen=True)
 class ShootingGuess:
     """Initial guess for the multiple-shooting NLP: M pieces, M + 1 knots."""
 
@@ -105,6 +83,18 @@ class ShootingResult:
     build_time_s: float
 
 
+@dataclass(frozen=True)
+class _Model:
+    """The multiple-shooting NLP and its bounds, ``x`` as a (10, M) column-major matrix."""
+
+    nlp: dict[str, ca.SX]
+    lbx: FloatArray
+    ubx: FloatArray
+    lbg: FloatArray
+    ubg: FloatArray
+    x0: FloatArray
+
+
 def _check_warm(problem: PlanningProblem, warm: PiecewiseThrustTrajectory) -> None:
     if len(warm.waypoint_piece_index) != problem.n_waypoints:
         raise ValueError(
@@ -124,6 +114,26 @@ def _check_warm(problem: PlanningProblem, warm: PiecewiseThrustTrajectory) -> No
         raise ValueError("warm.start_velocity: differs from the problem's start velocity")
 
 
+def _split_counts(leg_dt: FloatArray, pieces_per_leg: int) -> np.ndarray:
+    """How many equal sub-pieces each warm piece of a leg becomes (sum ``pieces_per_leg``):
+    one per non-empty piece, the spare ones in proportion to the pieces' durations."""
+    nonempty = np.flatnonzero(leg_dt > 1e-12)
+    counts = np.zeros(leg_dt.size, dtype=int)
+    counts[nonempty] = 1
+    spare = pieces_per_leg - nonempty.size
+    if spare:
+        share = leg_dt[nonempty] / float(np.sum(leg_dt)) * pieces_per_leg
+        extra = np.floor(np.maximum(share - 1.0, 0.0)).astype(int)
+        while extra.sum() > spare:
+            extra[np.argmax(extra)] -= 1
+        counts[nonempty] += extra
+        left = spare - int(extra.sum())
+        order = np.argsort(-(share - counts[nonempty]))
+        for j in order[:left]:
+            counts[nonempty[j]] += 1
+    return counts
+
+
 def refine_guess(warm: PiecewiseThrustTrajectory, pieces_per_leg: int) -> ShootingGuess:
     """Cut every leg of ``warm`` into ``pieces_per_leg`` pieces that fly the same path.
 
@@ -136,44 +146,25 @@ def refine_guess(warm: PiecewiseThrustTrajectory, pieces_per_leg: int) -> Shooti
         raise ValueError("pieces_per_leg: must be >= 1")
     dts: list[float] = []
     thrusts: list[FloatArray] = []
-    wp_index: list[int] = []
-    if warm.waypoint_piece_index[0] == -1:
-        wp_index.append(-1)
+    wp_index: list[int] = [-1] if warm.waypoint_piece_index[0] == -1 else []
     for first, stop in leg_piece_ranges(warm.waypoint_piece_index):
         leg_dt = warm.dt[first:stop]
-        leg_u = warm.thrust[first:stop]
         leg_time = float(np.sum(leg_dt))
-        nonempty = np.flatnonzero(leg_dt > 1e-12)
         if leg_time <= 0.0:
             raise ValueError(f"warm: leg ending at piece {stop - 1} has zero duration")
-        if nonempty.size <= pieces_per_leg:
-            counts = np.zeros(leg_dt.size, dtype=int)
-            counts[nonempty] = 1
-            spare = pieces_per_leg - nonempty.size
-            if spare:
-                share = leg_dt[nonempty] / leg_time * pieces_per_leg
-                extra = np.floor(np.maximum(share - 1.0, 0.0)).astype(int)
-                while extra.sum() > spare:
-                    extra[np.argmax(extra)] -= 1
-                counts[nonempty] += extra
-                left = spare - int(extra.sum())
-                order = np.argsort(-(share - counts[nonempty]))
-                for j in order[:left]:
-                    counts[nonempty[j]] += 1
-            for k in nonempty:
-                for _ in range(counts[k]):
-                    dts.append(float(leg_dt[k]) / counts[k])
-                    thrusts.append(leg_u[k])
+        if np.count_nonzero(leg_dt > 1e-12) <= pieces_per_leg:
+            counts = _split_counts(leg_dt, pieces_per_leg)
+            for k in np.flatnonzero(counts):
+                dts += [float(leg_dt[k]) / counts[k]] * int(counts[k])
+                thrusts += [warm.thrust[first + k]] * int(counts[k])
         else:
-            t0 = float(warm.knot_times[first])
             step = leg_time / pieces_per_leg
-            mids = t0 + step * (np.arange(pieces_per_leg) + 0.5)
+            mids = float(warm.knot_times[first]) + step * (np.arange(pieces_per_leg) + 0.5)
             piece = np.clip(
                 np.searchsorted(warm.knot_times, mids, side="right") - 1, first, stop - 1
             )
-            for k in piece:
-                dts.append(step)
-                thrusts.append(warm.thrust[k])
+            dts += [step] * pieces_per_leg
+            thrusts += [warm.thrust[k] for k in piece]
         wp_index.append(len(dts) - 1)
     dt = np.asarray(dts)
     knot_t = np.concatenate(([0.0], np.cumsum(dt)))
@@ -189,6 +180,141 @@ def refine_guess(warm: PiecewiseThrustTrajectory, pieces_per_leg: int) -> Shooti
     )
 
 
+def _rows(expr: ca.SX, lower: float | FloatArray, upper: float | FloatArray, n: int
+          ) -> tuple[ca.SX, FloatArray, FloatArray]:
+    return expr, np.broadcast_to(lower, (1, n)), np.broadcast_to(upper, (1, n))
+
+
+def _constraints(problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet,
+                 x: ca.SX) -> tuple[ca.SX, FloatArray, FloatArray]:
+    """Dynamics defects, the thrust ball and tilt cone, the horizontal speed norm (per piece,
+    interleaved so the Jacobian is banded), then the waypoint speed cones."""
+    m = x.shape[1]
+    dt, u, r, v = x[0, :], x[1:4, :], x[4:7, :], x[7:10, :]
+    r_prev = ca.horzcat(ca.DM(problem.r0), r[:, : m - 1]) if m > 1 else ca.DM(problem.r0)
+    v_prev = ca.horzcat(ca.DM(problem.v0), v[:, : m - 1]) if m > 1 else ca.DM(problem.v0)
+    acc = u + ca.repmat(ca.DM(np.asarray(problem.gravity, dtype=float)), 1, m)
+    (p1, p2), (w1, w2) = piece_motion(problem.drag_per_s, dt, v_prev, acc,
+                                      drag=problem.drag_per_s > 0.0)
+    rows = [(r - r_prev - p1 - p2, np.zeros((3, m)), np.zeros((3, m))),
+            (v - w1 - w2, np.zeros((3, m)), np.zeros((3, m)))]
+    if isinstance(thrust_set, ThrustBall):
+        rows.append(_rows(ca.sum1(u * u), -np.inf, (thrust_set.u_max * (1.0 - _MARGIN)) ** 2, m))
+        if thrust_set.tan_tilt is not None:
+            # the cone as the convex sqrt(|u_xy|^2 + d^2) <= tan (-u_z), d a hair of u_max:
+            # the difference-of-squares form is not convex and IPOPT wandered for thousands
+            # of iterations on it (measured on the paper grid at 16 N/kg, 45 deg)
+            smooth = (_TILT_SMOOTHING * thrust_set.u_max) ** 2
+            cone = (ca.sqrt(ca.sum1(u[:2, :] * u[:2, :]) + smooth)
+                    + thrust_set.tan_tilt * (1.0 - _MARGIN) * u[2, :])
+            rows.append(_rows(cone, -np.inf, 0.0, m))
+    if problem.v_max_horizontal is not None:
+        limit = (problem.v_max_horizontal * (1.0 - _MARGIN)) ** 2
+        rows.append(_rows(ca.sum1(v[:2, :] * v[:2, :]), -np.inf, limit, m))
+    g_expr = ca.vec(ca.vertcat(*(row[0] for row in rows)))
+    lbg = [np.vstack([row[1] for row in rows]).reshape(-1, order="F")]
+    ubg = [np.vstack([row[2] for row in rows]).reshape(-1, order="F")]
+    wp_knots = [k for k in guess.waypoint_piece_index if k >= 0]
+    blur = problem.waypoint_v_blur
+    if blur is not None and wp_knots:
+        wp_of_knot = [i for i, k in enumerate(guess.waypoint_piece_index) if k >= 0]
+        v_wp = v[:, wp_knots]
+        g_expr = ca.vertcat(g_expr, ca.sum1(v_wp * v_wp).T)
+        lbg.append(np.full(len(wp_knots), -np.inf))
+        ubg.append((blur[wp_of_knot] * (1.0 - _MARGIN)) ** 2)
+    return g_expr, np.concatenate(lbg), np.concatenate(ubg)
+
+
+def _bounds(problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet
+            ) -> tuple[FloatArray, FloatArray]:
+    """Variable bounds as (10, M) arrays: durations, the thrust box, the velocity box, and
+    the waypoints and the end velocity pinned on their knots."""
+    m = int(guess.dt.shape[0])
+    lbx = np.full((10, m), -np.inf)
+    ubx = np.full((10, m), np.inf)
+    lbx[0, :] = 0.0
+    lbx[7:10, :] = (problem.velocity_lower * (1.0 - _MARGIN))[:, None]
+    ubx[7:10, :] = (problem.velocity_upper * (1.0 - _MARGIN))[:, None]
+    # An axis whose acceleration is pinned to zero (a box of zero width) already holds its
+    # position and velocity through the dynamics; pinning them again at the waypoints
+    # would make the constraints redundant and the Jacobian rank-deficient.
+    free = np.ones(3, dtype=bool)
+    if isinstance(thrust_set, ThrustBall):
+        lbx[1:4, :] = -thrust_set.u_max
+        ubx[1:4, :] = thrust_set.u_max
+        if thrust_set.min_thrust_up > 0.0:
+            ubx[3, :] = -thrust_set.min_thrust_up
+        elif thrust_set.tan_tilt is not None:
+            ubx[3, :] = 0.0  # the tilt cone's upper nappe
+    else:
+        half = np.asarray(thrust_set.half_width, dtype=float)
+        g = np.asarray(problem.gravity, dtype=float)
+        lbx[1:4, :] = (-half - g)[:, None]
+        ubx[1:4, :] = (half - g)[:, None]
+        free = half > 0.0
+    rows_r = 4 + np.flatnonzero(free)
+    rows_v = 7 + np.flatnonzero(free)
+    for i, k in enumerate(guess.waypoint_piece_index):
+        if k >= 0:
+            lbx[rows_r, k] = problem.waypoints[i, free]
+            ubx[rows_r, k] = problem.waypoints[i, free]
+    lbx[rows_v, m - 1] = problem.v_end[free]
+    ubx[rows_v, m - 1] = problem.v_end[free]
+    return lbx, ubx
+
+
+def _objective(guess: ShootingGuess, dt: ca.SX, split_regularisation: float) -> ca.SX:
+    """Total time, plus the split regulariser within each leg (see :func:`solve_shooting`)."""
+    m = int(guess.dt.shape[0])
+    objective = ca.sum2(dt)
+    if split_regularisation > 0.0 and m > 1:
+        within_leg = np.ones(m - 1)
+        for first, _ in leg_piece_ranges(guess.waypoint_piece_index):
+            if first > 0:
+                within_leg[first - 1] = 0.0
+        step = dt[1:] - dt[: m - 1]
+        objective = objective + split_regularisation * ca.sum2(ca.DM(within_leg).T * step * step)
+    return objective
+
+
+def _model(problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet,
+           split_regularisation: float) -> _Model:
+    """Knot states are decision variables, interleaved per piece as ``[dt, u, r+, v+]`` so
+    the KKT matrix is banded; waypoints, the end velocity and the boxes are variable bounds."""
+    m = int(guess.dt.shape[0])
+    x = ca.SX.sym("x", 10, m)
+    g_expr, lbg, ubg = _constraints(problem, guess, thrust_set, x)
+    lbx, ubx = _bounds(problem, guess, thrust_set)
+    x0 = np.vstack((guess.dt[None, :], guess.thrust.T, guess.knot_positions[1:].T,
+                    guess.knot_velocities[1:].T))
+    nlp = {"x": ca.vec(x), "f": _objective(guess, x[0, :], split_regularisation), "g": g_expr}
+    return _Model(nlp, lbx, ubx, lbg, ubg, np.clip(x0, lbx, ubx))
+
+
+def _ipopt_options(tol: float, max_iter: int, overrides: dict[str, object] | None
+                   ) -> dict[str, object]:
+    ipopt: dict[str, object] = {
+        "tol": tol,
+        "constr_viol_tol": 1e-9,
+        # The time converges long before the multipliers do (the optimum's piece
+        # splits are not unique, so the reduced Hessian is singular): stop once the
+        # time has stopped moving. The re-shoot absorbs the looser constraint
+        # tolerance, the thrust and speed margins the 1e-7.
+        "acceptable_tol": 1e-5,
+        "acceptable_constr_viol_tol": 1e-7,
+        "acceptable_obj_change_tol": 1e-8,
+        "acceptable_iter": 10,
+        "max_iter": max_iter,
+        "print_level": 0,
+        "sb": "yes",
+        "mu_strategy": "adaptive",
+        "linear_solver": "mumps",
+    }
+    ipopt.update(overrides or {})
+    ipopt.update(SHOOTING_IPOPT_OVERRIDES)
+    return {"ipopt": ipopt, "print_time": False}
+
+
 def solve_shooting(
     problem: PlanningProblem,
     guess: ShootingGuess,
@@ -202,10 +328,8 @@ def solve_shooting(
 ) -> ShootingResult:
     """Minimise the total time of the multiple-shooting problem with free piece durations.
 
-    Knot states are decision variables (multiple shooting), interleaved per piece as
-    ``[dt, u, r+, v+]`` so the KKT matrix is banded; waypoints, the end velocity, the velocity
-    box and the thrust box enter as variable bounds, and only the dynamics, the thrust ball
-    and the waypoint speed cones as constraints.
+    Only the dynamics, the thrust ball and the waypoint speed cones are constraints; the rest
+    are variable bounds (:func:`_model`).
 
     ``split_regularisation`` (1/s) adds ``eps * sum (dt[k+1] - dt[k])^2`` within each leg.
     With many pieces per leg the time optimum is not unique (neighbouring pieces of equal
@@ -215,140 +339,13 @@ def solve_shooting(
     """
     t_build = time.perf_counter()
     m = int(guess.dt.shape[0])
-    g = np.asarray(problem.gravity, dtype=float)
-    x = ca.SX.sym("x", 10, m)
-    dt = x[0, :]
-    u = x[1:4, :]
-    r = x[4:7, :]
-    v = x[7:10, :]
-    r_prev = ca.horzcat(ca.DM(problem.r0), r[:, : m - 1]) if m > 1 else ca.DM(problem.r0)
-    v_prev = ca.horzcat(ca.DM(problem.v0), v[:, : m - 1]) if m > 1 else ca.DM(problem.v0)
-    acc = u + ca.repmat(ca.DM(g), 1, m)
-    dt3 = ca.repmat(dt, 3, 1)
-    if problem.drag_per_s > 0.0:
-        decay, phi1, phi2 = (ca.repmat(f, 3, 1) for f in piece_factors(
-            problem.drag_per_s, dt, exp=ca.exp, where=ca.if_else))
-        dyn_r = r - r_prev - phi1 * v_prev - phi2 * acc
-        dyn_v = v - decay * v_prev - phi1 * acc
-    else:
-        dyn_r = r - r_prev - v_prev * dt3 - 0.5 * acc * dt3 * dt3
-        dyn_v = v - v_prev - acc * dt3
-    rows = [dyn_r, dyn_v]
-    lower = [np.zeros((6, m))]
-    upper = [np.zeros((6, m))]
-    if isinstance(thrust_set, ThrustBall):
-        rows.append(ca.sum1(u * u))
-        lower.append(np.full((1, m), -np.inf))
-        upper.append(np.full((1, m), (thrust_set.u_max * (1.0 - _MARGIN)) ** 2))
-        if thrust_set.tan_tilt is not None:
-            # the cone as the convex sqrt(|u_xy|^2 + d^2) <= tan (-u_z), d a hair of u_max:
-            # the difference-of-squares form is not convex and IPOPT wandered for thousands
-            # of iterations on it (measured on the paper grid at 16 N/kg, 45 deg)
-            smooth = (_TILT_SMOOTHING * thrust_set.u_max) ** 2
-            rows.append(ca.sqrt(ca.sum1(u[:2, :] * u[:2, :]) + smooth)
-                        + thrust_set.tan_tilt * (1.0 - _MARGIN) * u[2, :])
-            lower.append(np.full((1, m), -np.inf))
-            upper.append(np.zeros((1, m)))
-    if problem.v_max_horizontal is not None:
-        rows.append(ca.sum1(v[:2, :] * v[:2, :]))
-        lower.append(np.full((1, m), -np.inf))
-        upper.append(np.full((1, m), (problem.v_max_horizontal * (1.0 - _MARGIN)) ** 2))
-    g_expr = ca.vec(ca.vertcat(*rows))
-    lbg = [np.vstack(lower).reshape(-1, order="F")]
-    ubg = [np.vstack(upper).reshape(-1, order="F")]
-
-    wp_knots = [k for k in guess.waypoint_piece_index if k >= 0]
-    blur = problem.waypoint_v_blur
-    if blur is not None and wp_knots:
-        wp_of_knot = [i for i, k in enumerate(guess.waypoint_piece_index) if k >= 0]
-        v_wp = v[:, wp_knots]
-        g_expr = ca.vertcat(g_expr, ca.sum1(v_wp * v_wp).T)
-        lbg.append(np.full(len(wp_knots), -np.inf))
-        ubg.append((blur[wp_of_knot] * (1.0 - _MARGIN)) ** 2)
-
-    # Variable bounds, as a (10, M) array flattened column-major like x.
-    lbx = np.full((10, m), -np.inf)
-    ubx = np.full((10, m), np.inf)
-    lbx[0, :] = 0.0
-    lbx[7:10, :] = (problem.velocity_lower * (1.0 - _MARGIN))[:, None]
-    ubx[7:10, :] = (problem.velocity_upper * (1.0 - _MARGIN))[:, None]
-    if isinstance(thrust_set, ThrustBall):
-        lbx[1:4, :] = -thrust_set.u_max
-        ubx[1:4, :] = thrust_set.u_max
-        if thrust_set.min_thrust_up > 0.0:
-            ubx[3, :] = -thrust_set.min_thrust_up
-        elif thrust_set.tan_tilt is not None:
-            ubx[3, :] = 0.0  # the tilt cone's upper nappe
-    else:
-        half = np.asarray(thrust_set.half_width, dtype=float)
-        lbx[1:4, :] = (-half - g)[:, None]
-        ubx[1:4, :] = (half - g)[:, None]
-    # An axis whose acceleration is pinned to zero (a box of zero width) already holds its
-    # position and velocity through the dynamics; pinning them again at the waypoints
-    # would make the constraints redundant and the Jacobian rank-deficient.
-    free = np.ones(3, dtype=bool)
-    if isinstance(thrust_set, AccelerationBox):
-        free = np.asarray(thrust_set.half_width, dtype=float) > 0.0
-    rows_r = 4 + np.flatnonzero(free)
-    rows_v = 7 + np.flatnonzero(free)
-    for i, k in enumerate(guess.waypoint_piece_index):
-        if k >= 0:
-            lbx[rows_r, k] = problem.waypoints[i, free]
-            ubx[rows_r, k] = problem.waypoints[i, free]
-    lbx[rows_v, m - 1] = problem.v_end[free]
-    ubx[rows_v, m - 1] = problem.v_end[free]
-
-    x0 = np.vstack(
-        (
-            guess.dt[None, :],
-            guess.thrust.T,
-            guess.knot_positions[1:].T,
-            guess.knot_velocities[1:].T,
-        )
-    )
-    x0 = np.clip(x0, lbx, ubx)
-
-    objective = ca.sum2(dt)
-    if split_regularisation > 0.0 and m > 1:
-        within_leg = np.ones(m - 1)
-        for first, _ in leg_piece_ranges(guess.waypoint_piece_index):
-            if first > 0:
-                within_leg[first - 1] = 0.0
-        step = dt[1:] - dt[: m - 1]
-        objective = objective + split_regularisation * ca.sum2(ca.DM(within_leg).T * step * step)
-    nlp = {"x": ca.vec(x), "f": objective, "g": g_expr}
-    options = {
-        "ipopt": {
-            "tol": tol,
-            "constr_viol_tol": 1e-9,
-            # The time converges long before the multipliers do (the optimum's piece
-            # splits are not unique, so the reduced Hessian is singular): stop once the
-            # time has stopped moving. The re-shoot below absorbs the looser constraint
-            # tolerance, the thrust and speed margins the 1e-7.
-            "acceptable_tol": 1e-5,
-            "acceptable_constr_viol_tol": 1e-7,
-            "acceptable_obj_change_tol": 1e-8,
-            "acceptable_iter": 10,
-            "max_iter": max_iter,
-            "print_level": 0,
-            "sb": "yes",
-            "mu_strategy": "adaptive",
-            "linear_solver": "mumps",
-        },
-        "print_time": False,
-    }
-    options["ipopt"].update(ipopt_options or {})
-    options["ipopt"].update(SHOOTING_IPOPT_OVERRIDES)
-    solver = ca.nlpsol("shooting", "ipopt", nlp, options)
+    model = _model(problem, guess, thrust_set, split_regularisation)
+    solver = ca.nlpsol("shooting", "ipopt", model.nlp,
+                       _ipopt_options(tol, max_iter, ipopt_options))
     build_time = time.perf_counter() - t_build
     t_solve = time.perf_counter()
-    sol = solver(
-        x0=x0.reshape(-1, order="F"),
-        lbx=lbx.reshape(-1, order="F"),
-        ubx=ubx.reshape(-1, order="F"),
-        lbg=np.concatenate(lbg),
-        ubg=np.concatenate(ubg),
-    )
+    sol = solver(x0=model.x0.reshape(-1, order="F"), lbx=model.lbx.reshape(-1, order="F"),
+                 ubx=model.ubx.reshape(-1, order="F"), lbg=model.lbg, ubg=model.ubg)
     solve_time = time.perf_counter() - t_solve
     stats = solver.stats()
     status = str(stats.get("return_status", "unknown"))
@@ -358,72 +355,22 @@ def solve_shooting(
     xs = np.asarray(sol["x"]).reshape(10, m, order="F")
     dt_opt = np.maximum(xs[0], 0.0)
     # The thrust constraints were tightened by _MARGIN, so IPOPT's thrust needs no clipping
-    # (clipping every piece would perturb them all and the errors would add up in flight).
-    u_opt = _reshoot(
-        problem, dt_opt, xs[1:4].T.copy(), guess.waypoint_piece_index, xs[7:10].T, thrust_set
-    )
+    # (clipping every piece would perturb them all and the errors would add up in flight);
+    # the re-shoot lands each leg on its waypoint at the NLP's velocity.
+    leg_end_v = np.array([xs[7:10, stop - 1]
+                          for _, stop in leg_piece_ranges(guess.waypoint_piece_index)])
+    u_opt = reshoot(problem, dt_opt, xs[1:4].T.copy(), guess.waypoint_piece_index, leg_end_v,
+                    thrust_set)
     trajectory = PiecewiseThrustTrajectory(
         start_position=problem.r0.copy(),
         start_velocity=problem.v0.copy(),
         dt=dt_opt,
         thrust=u_opt,
         waypoint_piece_index=guess.waypoint_piece_index,
-        gravity=g.copy(),
+        gravity=np.asarray(problem.gravity, dtype=float).copy(),
         drag_per_s=problem.drag_per_s,
     )
     return ShootingResult(trajectory, status, iterations, solve_time, build_time)
-
-
-def _clip(problem: PlanningProblem, thrust_set: ThrustSet) -> Callable[[FloatArray], FloatArray]:
-    """Pull thrusts that stray outside the set back onto its boundary."""
-    if isinstance(thrust_set, AccelerationBox):
-        half = np.asarray(thrust_set.half_width, dtype=float)
-        g = np.asarray(problem.gravity, dtype=float)
-        return lambda u: np.clip(u, -half - g, half - g)
-    return partial(clip_thrust, problem)
-
-
-def _reshoot(
-    problem: PlanningProblem,
-    dt: FloatArray,
-    thrust: FloatArray,
-    waypoint_piece_index: Sequence[int],
-    knot_velocities: FloatArray,
-    thrust_set: ThrustSet,
-) -> FloatArray:
-    """Least-norm thrust corrections, leg by leg, so the pieces land on every waypoint.
-
-    IPOPT meets the dynamics to its tolerance per piece; integrated open-loop over
-    thousands of pieces (as the verifier and the streamer do) that drifts by millimetres.
-    Re-shooting each leg from the state the previous leg really reached, onto its waypoint
-    at the NLP's velocity, keeps the error to one leg's worth (the planner's own correction,
-    :func:`onboard.planning.shooting.reshoot_legs`).
-    """
-    wp_targets = [i for i, k in enumerate(waypoint_piece_index) if k >= 0]
-    ranges = leg_piece_ranges(waypoint_piece_index)
-    target_v = np.array([knot_velocities[stop - 1] for _, stop in ranges])
-    target_v[-1] = problem.v_end
-    return reshoot_legs(problem, dt, thrust, ranges, problem.waypoints[wp_targets], target_v,
-                        _clip(problem, thrust_set))
-
-
-def limit_solution(
-    problem: PlanningProblem,
-    warm: PiecewiseThrustTrajectory,
-    pieces_per_leg: int = DEFAULT_PIECES_PER_LEG,
-    *,
-    max_iter: int = 3000,
-    split_regularisation: float = DEFAULT_SPLIT_REGULARISATION,
-) -> PiecewiseThrustTrajectory:
-    """The near-continuous minimum-time trajectory, refined from the planner's ``warm``.
-
-    The guess reproduces ``warm`` exactly, so IPOPT starts on a feasible point and improves
-    on it (up to the split regulariser's ~1e-6); a limit slower than ``warm`` is returned as
-    it is (never swapped for ``warm``) so that the benchmark shows it.
-    """
-    return limit_result(
-        problem, warm, pieces_per_leg, max_iter=max_iter, split_regularisation=split_regularisation
-    ).trajectory
 
 
 def limit_result(
@@ -434,7 +381,13 @@ def limit_result(
     max_iter: int = 3000,
     split_regularisation: float = DEFAULT_SPLIT_REGULARISATION,
 ) -> ShootingResult:
-    """:func:`limit_solution` with IPOPT's status, iterations and timings."""
+    """The near-continuous minimum-time trajectory, refined from the planner's ``warm``, with
+    IPOPT's status, iterations and timings.
+
+    The guess reproduces ``warm`` exactly, so IPOPT starts on a feasible point and improves
+    on it (up to the split regulariser's ~1e-6); a limit slower than ``warm`` is returned as
+    it is (never swapped for ``warm``) so that the benchmark shows it.
+    """
     if pieces_per_leg < 16:
         raise ValueError("pieces_per_leg: the limit needs at least 16 pieces per leg")
     _check_warm(problem, warm)
@@ -447,7 +400,7 @@ def limit_result(
             return solve_shooting(
                 problem,
                 guess,
-                ThrustBall(problem.u_max, problem.min_thrust_up, tilt_tangent(problem)),
+                ThrustBall.of(problem),
                 what="limit solution",
                 max_iter=max_iter,
                 split_regularisation=split_regularisation,
