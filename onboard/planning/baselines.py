@@ -30,7 +30,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -250,6 +250,77 @@ class ConventionalSurvey:
         return self.trajectory.duration
 
 
+def _lane_table(problem: PlanningProblem, lanes: Sequence[tuple[int, int]] | None
+                ) -> tuple[list[tuple[int, int]], dict[int, int]]:
+    """The lanes (detected unless given), checked, and each lane's last viewpoint by its first."""
+    lane_list = (
+        detect_lanes(problem.waypoints) if lanes is None else [(int(a), int(b)) for a, b in lanes]
+    )
+    lane_at: dict[int, int] = {}
+    previous_last = -1
+    for first, last in lane_list:
+        if not 0 <= first < last < problem.n_waypoints:
+            raise ValueError(f"lanes: ({first}, {last}) is not a waypoint range")
+        if first <= previous_last:
+            raise ValueError(f"lanes: ({first}, {last}) overlaps or precedes the lane before it")
+        _check_straight(problem.waypoints[first : last + 1], first, last)
+        lane_at[first] = last
+        previous_last = last
+    return lane_list, lane_at
+
+
+@dataclass
+class _Flight:
+    """The conventional survey's pieces as they are flown: kinematic accelerations."""
+
+    problem: PlanningProblem
+    a_nominal: float
+    position: FloatArray
+    dts: list[float] = field(default_factory=list)
+    accels: list[FloatArray] = field(default_factory=list)
+
+    def brake(self, velocity: FloatArray) -> None:
+        """Stop first if the vehicle is moving."""
+        speed0 = float(np.linalg.norm(velocity))
+        if speed0 <= 1e-9:
+            return
+        drag = self.problem.drag_per_s
+        heading = velocity / speed0
+        brake = segment_acceleration(self.problem, heading, self.a_nominal + drag * speed0)
+        t_brake = ramp_time(drag, speed0, 0.0, -brake)
+        self.dts.append(t_brake)
+        self.accels.append(-brake * heading)
+        self.position = self.position + phase_distance(drag, speed0, -brake, t_brake) * heading
+
+    def fly(self, points: Sequence[FloatArray], v_cap: float) -> list[int]:
+        """Rest-to-rest along the polyline ``points`` (collinear); piece ends at each point."""
+        problem, drag = self.problem, self.problem.drag_per_s
+        start, end = points[0], points[-1]
+        delta = end - start
+        length = float(np.linalg.norm(delta))
+        if length <= 1e-9:
+            self.position = end
+            return [len(self.dts) - 1] * (len(points) - 1)
+        direction = delta / length
+        # PX4 limits the kinematic acceleration to a_max and adds the thrust that beats drag:
+        # a constant-thrust phase gets a_max plus the drag at cruise speed
+        accel = segment_acceleration(problem, direction, self.a_nominal + drag * v_cap)
+        v_cap = min(v_cap, cruise_speed_cap(problem, direction, accel))  # speed bounds, drag
+        arcs = [float((p - start) @ direction) for p in points[1:]]
+        ends: list[int] = []
+        while len(ends) < len(arcs) and arcs[len(ends)] <= 1e-9:
+            ends.append(len(self.dts) - 1)  # on the polyline's start: reached by the last piece
+        for dt, a, travelled in rest_to_rest(length, v_cap, accel, drag, arcs):
+            self.dts.append(dt)
+            self.accels.append(a * direction)
+            while len(ends) < len(arcs) and travelled >= arcs[len(ends)] - 1e-9:
+                ends.append(len(self.dts) - 1)
+        while len(ends) < len(arcs):
+            ends.append(len(self.dts) - 1)
+        self.position = end
+        return ends
+
+
 def conventional_survey(
     problem: PlanningProblem,
     a_max: float | None = None,
@@ -275,100 +346,38 @@ def conventional_survey(
         raise ValueError("turnaround_m: must be >= 0")
     blur = problem.waypoint_v_blur
     cruise = problem.v_max if blur is None else min(float(np.min(blur)), problem.v_max)
-    lane_list = (
-        detect_lanes(problem.waypoints) if lanes is None else [(int(a), int(b)) for a, b in lanes]
-    )
-    lane_at: dict[int, int] = {}
-    previous_last = -1
-    for first, last in lane_list:
-        if not 0 <= first < last < problem.n_waypoints:
-            raise ValueError(f"lanes: ({first}, {last}) is not a waypoint range")
-        if first <= previous_last:
-            raise ValueError(f"lanes: ({first}, {last}) overlaps or precedes the lane before it")
-        _check_straight(problem.waypoints[first : last + 1], first, last)
-        lane_at[first] = last
-        previous_last = last
+    lane_list, lane_at = _lane_table(problem, lanes)
     if np.linalg.norm(problem.v_end) > 1e-9:
         raise ValueError("end_velocity_ned: the conventional survey ends at rest")
-
-    drag = problem.drag_per_s
-    dts: list[float] = []
-    accels: list[FloatArray] = []
+    flight = _Flight(problem, a_nominal, problem.r0.astype(float))
+    flight.brake(problem.v0)
     wp_index: list[int] = [-2] * problem.n_waypoints
-    position = problem.r0.astype(float)
-
-    speed0 = float(np.linalg.norm(problem.v0))
-    if speed0 > 1e-9:
-        heading = problem.v0 / speed0
-        brake = segment_acceleration(problem, heading, a_nominal + drag * speed0)
-        t_brake = ramp_time(drag, speed0, 0.0, -brake)
-        dts.append(t_brake)
-        accels.append(-brake * heading)
-        position = position + phase_distance(drag, speed0, -brake, t_brake) * heading
-
-    def fly(points: Sequence[FloatArray], v_cap: float) -> list[int]:
-        """Rest-to-rest along the polyline ``points`` (collinear); piece ends at each point."""
-        nonlocal position
-        start, end = points[0], points[-1]
-        delta = end - start
-        length = float(np.linalg.norm(delta))
-        if length <= 1e-9:
-            position = end
-            return [len(dts) - 1] * (len(points) - 1)
-        direction = delta / length
-        # PX4 limits the kinematic acceleration to a_max and adds the thrust that beats drag:
-        # a constant-thrust phase gets a_max plus the drag at cruise speed
-        accel = segment_acceleration(problem, direction, a_nominal + drag * v_cap)
-        v_cap = min(v_cap, cruise_speed_cap(problem, direction, accel))  # speed bounds, drag
-        arcs = [float((p - start) @ direction) for p in points[1:]]
-        ends: list[int] = []
-        while len(ends) < len(arcs) and arcs[len(ends)] <= 1e-9:
-            ends.append(len(dts) - 1)  # on the polyline's start: reached by the last piece
-        for dt, a, travelled in rest_to_rest(length, v_cap, accel, drag, arcs):
-            dts.append(dt)
-            accels.append(a * direction)
-            while len(ends) < len(arcs) and travelled >= arcs[len(ends)] - 1e-9:
-                ends.append(len(dts) - 1)
-        while len(ends) < len(arcs):
-            ends.append(len(dts) - 1)
-        position = end
-        return ends
-
     i = 0
     if problem.starts_on_first_waypoint and 0 not in lane_at:
         wp_index[0] = -1
         i = 1
     while i < problem.n_waypoints:
-        if i in lane_at:
-            last = lane_at[i]
-            lane_dir = problem.waypoints[last] - problem.waypoints[i]
-            lane_dir = lane_dir / np.linalg.norm(lane_dir)
-            entry = problem.waypoints[i] - turnaround_m * lane_dir
-            exit_point = problem.waypoints[last] + turnaround_m * lane_dir
-            fly([position, entry], problem.v_max)
-            points = [entry, *problem.waypoints[i : last + 1], exit_point]
-            ends = fly(points, cruise)
-            for j, k in zip(range(i, last + 1), ends[:-1], strict=True):
-                wp_index[j] = k
-            i = last + 1
-        else:
-            (k,) = fly([position, problem.waypoints[i]], problem.v_max)
-            wp_index[i] = k
+        if i not in lane_at:
+            (wp_index[i],) = flight.fly([flight.position, problem.waypoints[i]], problem.v_max)
             i += 1
-
+            continue
+        last = lane_at[i]
+        lane_dir = problem.waypoints[last] - problem.waypoints[i]
+        lane_dir = lane_dir / np.linalg.norm(lane_dir)
+        entry = problem.waypoints[i] - turnaround_m * lane_dir
+        exit_point = problem.waypoints[last] + turnaround_m * lane_dir
+        flight.fly([flight.position, entry], problem.v_max)
+        ends = flight.fly([entry, *problem.waypoints[i : last + 1], exit_point], cruise)
+        wp_index[i : last + 1] = ends[:-1]
+        i = last + 1
     trajectory = PiecewiseThrustTrajectory(
         start_position=problem.r0.copy(),
         start_velocity=problem.v0.copy(),
-        dt=np.asarray(dts),
-        thrust=np.asarray(accels) - g,
+        dt=np.asarray(flight.dts),
+        thrust=np.asarray(flight.accels) - g,
         waypoint_piece_index=tuple(wp_index),
         gravity=g.copy(),
-        drag_per_s=drag,
+        drag_per_s=problem.drag_per_s,
     )
-    return ConventionalSurvey(
-        trajectory=trajectory,
-        lanes=tuple(lane_list),
-        cruise_speed=cruise,
-        a_max=a_nominal,
-        turnaround_m=turnaround_m,
-    )
+    return ConventionalSurvey(trajectory=trajectory, lanes=tuple(lane_list), cruise_speed=cruise,
+                              a_max=a_nominal, turnaround_m=turnaround_m)

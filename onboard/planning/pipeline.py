@@ -65,6 +65,7 @@ class _Attempts:
 
     started: float
     deadline: float | None
+    time_limit_s: float | None
     failures: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=lambda: {"socp": 0.0, "nlp": 0.0})
     iterations: int = 0
@@ -150,51 +151,14 @@ def _fallback(problem: PlanningProblem, attempts: _Attempts, socp_traj:
     return "stop-and-go", trajectory, report
 
 
-def plan(
-    problem: PlanningProblem,
-    *,
-    method: Method = "nlp",
-    time_limit_s: float | None = None,
-) -> Plan:
-    """The fastest verified trajectory the chosen method finds within ``time_limit_s``."""
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if time_limit_s is not None and not time_limit_s > 0.0:
-        raise ValueError("time_limit_s must be > 0 (or None)")
-    started = time.perf_counter()
-    attempts = _Attempts(started, None if time_limit_s is None else started + time_limit_s)
-    notes = list(problem.notes)
+_Verified = tuple[PiecewiseThrustTrajectory, VerificationReport]
 
-    def finish(name: str, trajectory: PiecewiseThrustTrajectory, report: VerificationReport,
-               status: str, reason: str) -> Plan:
-        attempts.timings["total"] = time.perf_counter() - started
-        return Plan(trajectory=trajectory, method=name, status=status, reason=reason,
-                    notes=tuple(notes), timings_s=dict(attempts.timings),
-                    ipopt_iterations=attempts.iterations, verification=report, problem=problem)
 
-    if method == "bangbang":
-        from onboard.planning.baselines import bang_singular_bang
-
-        t0 = time.perf_counter()
-        trajectory = bang_singular_bang(problem)
-        attempts.timings["bangbang"] = time.perf_counter() - t0
-        report = verify(problem, trajectory)
-        if report.ok:
-            return finish("bangbang", trajectory, report, "optimal",
-                          "bang-singular-bang baseline (thrust box), as requested")
-        attempts.failures.append("bangbang: " + "; ".join(report.failures))
-        name, trajectory, report = _fallback(problem, attempts, None, notes)
-        return finish(name, trajectory, report, "fallback", "; ".join(attempts.failures))
-
-    # 0. the NLP solver's build needs only the problem's shape: overlap it with the SOCP
-    if method == "nlp":
-        shape = make_layout(problem)
-        threading.Thread(target=prepare_solver, args=(shape, solver_features(problem, shape)),
-                         name="nlp-build", daemon=True).start()
-
-    # 1. the SOCP warm start
+def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
+                ) -> tuple[SocpResult | None, _Verified | None]:
+    """The SOCP, re-shot and verified (a verified SOCP is the first fallback)."""
     socp: SocpResult | None = None
-    socp_traj: tuple[PiecewiseThrustTrajectory, VerificationReport] | None = None
+    socp_traj: _Verified | None = None
     t0 = time.perf_counter()
     try:
         socp = solve_socp(problem, time_limit_s=attempts.remaining())
@@ -211,62 +175,118 @@ def plan(
     attempts.timings["socp"] = time.perf_counter() - t0
     if socp is not None:
         notes.append(f"socp: {socp.mode}, {socp.solves} Clarabel solve(s), scale {socp.scale:.4g}")
+    return socp, socp_traj
 
-    if method == "socp" and socp_traj is not None:
-        return finish("socp", socp_traj[0], socp_traj[1], "optimal",
-                      "fixed-step SOCP, as requested")
 
-    # 2. the NLP chain
-    if method == "nlp" and socp is not None:
-        layout = socp.layout
-        ball, sphere = ThrustBall.of(problem), ThrustBall.of(problem, sphere=True)
-        chain: list[tuple[str, ThrustBall, bool]] = [
-            ("nlp-ball", ball, False),
-            ("nlp-sphere", sphere, False),
-            (f"nlp-ball-K{2 * layout.pieces_per_leg - 1}", ball, True),
-        ]
-        t0 = time.perf_counter()
-        for name, thrust_set, finer in chain:
-            if attempts.out_of_time():
+def _nlp_chain(problem: PlanningProblem, socp: SocpResult, socp_traj: _Verified | None,
+               attempts: _Attempts, notes: list[str]) -> tuple[str, _Verified] | None:
+    """The NLP attempts in order (module docstring); the first verified one that is not
+    slower than the SOCP wins."""
+    layout = socp.layout
+    ball, sphere = ThrustBall.of(problem), ThrustBall.of(problem, sphere=True)
+    chain: list[tuple[str, ThrustBall, bool]] = [
+        ("nlp-ball", ball, False),
+        ("nlp-sphere", sphere, False),
+        (f"nlp-ball-K{2 * layout.pieces_per_leg - 1}", ball, True),
+    ]
+    for name, thrust_set, finer in chain:
+        if attempts.out_of_time():
+            attempts.timed_out = True
+            return None
+        if finer:
+            lay, dt, thrust, vel = _split(layout, problem, socp)
+        else:
+            lay, dt, thrust, vel = layout, socp.dt, socp.thrust, socp.knot_velocities
+        result = solve_nlp(problem, lay, dt=dt, thrust=thrust, knot_velocities=vel,
+                           thrust_set=thrust_set, time_limit_s=attempts.remaining())
+        attempts.iterations += result.iterations
+        attempts.timings["nlp_build"] = (attempts.timings.get("nlp_build", 0.0)
+                                         + result.build_time_s)
+        if not result.success:
+            attempts.failures.append(f"{name}: IPOPT {result.return_status}")
+            if result.return_status == "Maximum_WallTime_Exceeded":
                 attempts.timed_out = True
-                break
-            if finer:
-                lay, dt, thrust, vel = _split(layout, problem, socp)
-            else:
-                lay, dt, thrust, vel = layout, socp.dt, socp.thrust, socp.knot_velocities
-            result = solve_nlp(problem, lay, dt=dt, thrust=thrust, knot_velocities=vel,
-                               thrust_set=thrust_set, time_limit_s=attempts.remaining())
-            attempts.iterations += result.iterations
-            attempts.timings["nlp_build"] = (attempts.timings.get("nlp_build", 0.0)
-                                             + result.build_time_s)
-            if not result.success:
-                attempts.failures.append(f"{name}: IPOPT {result.return_status}")
-                if result.return_status == "Maximum_WallTime_Exceeded":
-                    attempts.timed_out = True
-                    break
-                continue
-            trajectory, report = _finish_nlp(problem, lay, result, attempts, notes)
-            if not report.ok:
-                attempts.failures.append(f"{name}: verification failed: "
-                                         + "; ".join(report.failures))
-                continue
-            if socp_traj is not None and (
-                trajectory.duration > socp_traj[0].duration * (1.0 + 1e-6)
-            ):
-                attempts.failures.append(
-                    f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's "
-                    f"{socp_traj[0].duration:.3f} s")
-                continue
-            attempts.timings["nlp"] = time.perf_counter() - t0
+                return None
+            continue
+        trajectory, report = _finish_nlp(problem, lay, result, attempts, notes)
+        if not report.ok:
+            attempts.failures.append(f"{name}: verification failed: "
+                                     + "; ".join(report.failures))
+            continue
+        if socp_traj is not None and (
+            trajectory.duration > socp_traj[0].duration * (1.0 + 1e-6)
+        ):
+            attempts.failures.append(
+                f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's "
+                f"{socp_traj[0].duration:.3f} s")
+            continue
+        notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
+        return name, (trajectory, report)
+    return None
+
+
+def _bangbang(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
+              ) -> tuple[str, _Verified, str, str]:
+    from onboard.planning.baselines import bang_singular_bang
+
+    t0 = time.perf_counter()
+    trajectory = bang_singular_bang(problem)
+    attempts.timings["bangbang"] = time.perf_counter() - t0
+    report = verify(problem, trajectory)
+    if report.ok:
+        return ("bangbang", (trajectory, report), "optimal",
+                "bang-singular-bang baseline (thrust box), as requested")
+    attempts.failures.append("bangbang: " + "; ".join(report.failures))
+    name, trajectory, report = _fallback(problem, attempts, None, notes)
+    return name, (trajectory, report), "fallback", "; ".join(attempts.failures)
+
+
+def _attempt(problem: PlanningProblem, method: Method, attempts: _Attempts, notes: list[str]
+             ) -> tuple[str, _Verified, str, str]:
+    """(method reached, verified trajectory, status, reason) for :func:`plan`."""
+    if method == "bangbang":
+        return _bangbang(problem, attempts, notes)
+    # 0. the NLP solver's build needs only the problem's shape: overlap it with the SOCP
+    if method == "nlp":
+        shape = make_layout(problem)
+        threading.Thread(target=prepare_solver, args=(shape, solver_features(problem, shape)),
+                         name="nlp-build", daemon=True).start()
+    socp, socp_traj = _warm_start(problem, attempts, notes)
+    if method == "socp" and socp_traj is not None:
+        return "socp", socp_traj, "optimal", "fixed-step SOCP, as requested"
+    if method == "nlp" and socp is not None:
+        t0 = time.perf_counter()
+        found = _nlp_chain(problem, socp, socp_traj, attempts, notes)
+        attempts.timings["nlp"] = time.perf_counter() - t0
+        if found is not None:
             reason = "; ".join(attempts.failures) if attempts.failures else (
                 "free-step NLP solved from the SOCP warm start")
-            notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
-            return finish(name, trajectory, report, "optimal", reason)
-        attempts.timings["nlp"] = time.perf_counter() - t0
-
+            return found[0], found[1], "optimal", reason
     name, trajectory, report = _fallback(problem, attempts, socp_traj, notes)
-    status = "time_limit" if attempts.timed_out else "fallback"
     reason = "; ".join(attempts.failures) or "no NLP attempted"
     if attempts.timed_out:
-        reason = f"time limit {time_limit_s} s reached; {reason}"
-    return finish(name, trajectory, report, status, reason)
+        return (name, (trajectory, report), "time_limit",
+                f"time limit {attempts.time_limit_s} s reached; {reason}")
+    return name, (trajectory, report), "fallback", reason
+
+
+def plan(
+    problem: PlanningProblem,
+    *,
+    method: Method = "nlp",
+    time_limit_s: float | None = None,
+) -> Plan:
+    """The fastest verified trajectory the chosen method finds within ``time_limit_s``."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if time_limit_s is not None and not time_limit_s > 0.0:
+        raise ValueError("time_limit_s must be > 0 (or None)")
+    started = time.perf_counter()
+    attempts = _Attempts(started, None if time_limit_s is None else started + time_limit_s,
+                         time_limit_s)
+    notes = list(problem.notes)
+    name, (trajectory, report), status, reason = _attempt(problem, method, attempts, notes)
+    attempts.timings["total"] = time.perf_counter() - started
+    return Plan(trajectory=trajectory, method=name, status=status, reason=reason,
+                notes=tuple(notes), timings_s=dict(attempts.timings),
+                ipopt_iterations=attempts.iterations, verification=report, problem=problem)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from onboard.planning.problem import PlanningProblem, ProblemError, make_problem
+from onboard.planning.problem import GRAVITY_NED, PlanningProblem, ProblemError, make_problem
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 
 if TYPE_CHECKING:
@@ -66,6 +66,12 @@ def _number(data: dict[str, Any], field: str) -> float:
     return _float(value, field)
 
 
+def _require(obj: dict[str, Any], keys: tuple[str, ...]) -> None:
+    for key in keys:
+        if key not in obj:
+            raise ProblemError(key, "is required")
+
+
 def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
     """Decode and validate PROBLEM.json."""
     obj = _load(data, "problem")
@@ -74,9 +80,7 @@ def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
             raise ProblemError(
                 key or "problem", f"unknown field {key!r} (known: {', '.join(PROBLEM_FIELDS)})"
             )
-    for key in ("waypoints_ned", "u_max", "v_max"):
-        if key not in obj:
-            raise ProblemError(key, "is required")
+    _require(obj, ("waypoints_ned", "u_max", "v_max"))
     waypoints = obj["waypoints_ned"]
     if not isinstance(waypoints, list):
         raise ProblemError("waypoints_ned", "must be a list of [n, e, d] triples")
@@ -178,15 +182,13 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
 def trajectory_from_plan_json(data: bytes | str | dict[str, Any]) -> PiecewiseThrustTrajectory:
     """The flyable trajectory of a PLAN.json (the inverse of :func:`plan_to_json`)."""
     obj = _load(data, "plan")
-    for key in ("start", "pieces", "waypoint_piece_index"):
-        if key not in obj:
-            raise ProblemError(key, "is required")
+    _require(obj, ("start", "pieces", "waypoint_piece_index"))
     start = obj["start"]
     if not isinstance(start, dict):
         raise ProblemError("start", "must be an object")
     position = _triple(start.get("position_ned"), "start.position_ned")
     velocity = _triple(start.get("velocity_ned"), "start.velocity_ned")
-    gravity = _triple(obj.get("gravity_ned", [0.0, 0.0, 9.81]), "gravity_ned")
+    gravity = _triple(obj.get("gravity_ned", list(GRAVITY_NED)), "gravity_ned")
     drag = obj.get("drag_per_s", 0.0)  # absent in plans from before the airframe model
     if not _is_number(drag) or not (math.isfinite(_float(drag, "drag_per_s")) and drag >= 0.0):
         raise ProblemError("drag_per_s", "must be a number >= 0")

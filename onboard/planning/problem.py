@@ -12,7 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-GRAVITY_NED = (0.0, 0.0, 9.81)
+# The one gravity of the code base (m/s^2, standard value rounded as PX4 SIH uses it), and as a
+# NED vector (down is +). Rooms that must not import planning/ take it from the mission side.
+GRAVITY = 9.81
+GRAVITY_NED = (0.0, 0.0, GRAVITY)
 MERGE_TOLERANCE_M = 1e-3  # consecutive waypoints closer than this are one viewpoint
 MAX_COORDINATE_M = 1.0e7
 MAX_DRAG_PER_S = 10.0  # 1/s: a multicopter with more would not reach 1 m/s per g of thrust  # a quarter of the Earth's circumference: beyond it, a typo
@@ -103,22 +106,25 @@ class PlanningProblem:
 
     @property
     def r0(self) -> FloatArray:
-        assert self.start_position is not None
-        return self.start_position
+        return _given(self.start_position)
 
     @property
     def v0(self) -> FloatArray:
-        assert self.start_velocity is not None
-        return self.start_velocity
+        return _given(self.start_velocity)
 
     @property
     def v_end(self) -> FloatArray:
-        assert self.end_velocity is not None
-        return self.end_velocity
+        return _given(self.end_velocity)
 
     @property
     def starts_on_first_waypoint(self) -> bool:
         return bool(np.linalg.norm(self.r0 - self.waypoints[0]) < MERGE_TOLERANCE_M)
+
+
+def _given(value: FloatArray | None) -> FloatArray:
+    """A start or end state :func:`make_problem` always fills in."""
+    assert value is not None, "PlanningProblem: build it with make_problem()"
+    return value
 
 
 def _vector(value: object, field_name: str, length: int = 3) -> FloatArray:
@@ -158,6 +164,118 @@ def _scalar(value: object, field_name: str) -> float:
     return number
 
 
+def _waypoints(waypoints: object) -> FloatArray:
+    try:
+        points = np.asarray(waypoints, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ProblemError("waypoints_ned", "must be a list of [n, e, d] triples") from None
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ProblemError("waypoints_ned", f"must be N x 3, got shape {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise ProblemError("waypoints_ned", "must be finite (no NaN or inf)")
+    _within_reach(points, "waypoints_ned")
+    return points
+
+
+def _optional_positive(value: float | None, name: str, message: str) -> float | None:
+    if value is None:
+        return None
+    number = _scalar(value, name)
+    if number <= 0.0:
+        raise ProblemError(name, message)
+    return number
+
+
+def _v_blur(v_blur: object, n: int) -> float | FloatArray | None:
+    """One bound for every waypoint, or one per waypoint (N,)."""
+    if v_blur is None:
+        return None
+    if np.ndim(v_blur) == 0:  # type: ignore[call-overload]  # any object: np.ndim says 0 for a scalar
+        v_blur_f = _scalar(v_blur, "v_blur")
+        if v_blur_f <= 0.0:
+            raise ProblemError("v_blur", "must be > 0 (or null for no bound)")
+        return v_blur_f
+    v_blur_each = _vector(v_blur, "v_blur", n)
+    if np.any(v_blur_each <= 0.0):
+        bad = int(np.flatnonzero(v_blur_each <= 0.0)[0])
+        raise ProblemError(f"v_blur[{bad}]", "must be > 0")
+    return v_blur_each
+
+
+def _airframe(drag_per_s: float, tilt_max_deg: float | None, u_max: float, g: float
+              ) -> tuple[float, float | None]:
+    drag = _scalar(drag_per_s, "drag_per_s")
+    if not 0.0 <= drag <= MAX_DRAG_PER_S:
+        raise ProblemError("drag_per_s", f"must be in [0, {MAX_DRAG_PER_S:g}] 1/s")
+    if tilt_max_deg is None:
+        return drag, None
+    tilt = _scalar(tilt_max_deg, "tilt_max_deg")
+    if not 0.0 < tilt < 90.0:
+        raise ProblemError("tilt_max_deg", "must be in (0, 90) degrees (or null for none)")
+    if u_max * math.cos(math.radians(tilt)) < g:
+        raise ProblemError(
+            "tilt_max_deg",
+            f"u_max = {u_max:g} N/kg cannot hover at the tilt limit {tilt:g} deg "
+            f"(u_max cos(tilt) = {u_max * math.cos(math.radians(tilt)):.3f} < {g:.2f})",
+        )
+    return drag, tilt
+
+
+def _switching_points(switching_points: int) -> int:
+    if isinstance(switching_points, bool) or not isinstance(switching_points, (int, np.integer)):
+        raise ProblemError("switching_points", "must be an integer")
+    if not 1 <= int(switching_points) <= 32:
+        raise ProblemError("switching_points", "must be in [1, 32]")
+    return int(switching_points)
+
+
+def _merge_duplicates(points: FloatArray, v_blur: float | FloatArray | None
+                      ) -> tuple[FloatArray, float | FloatArray | None, list[str]]:
+    """Consecutive viewpoints closer than :data:`MERGE_TOLERANCE_M` become one, which keeps
+    the tighter speed bound."""
+    notes: list[str] = []
+    keep = [0]
+    for i in range(1, points.shape[0]):
+        if _norm(points[i] - points[keep[-1]]) < MERGE_TOLERANCE_M:
+            notes.append(f"waypoint {i} duplicates waypoint {keep[-1]}: merged")
+        else:
+            keep.append(i)
+    if isinstance(v_blur, np.ndarray):
+        groups = np.cumsum(np.isin(np.arange(points.shape[0]), keep)) - 1
+        merged = np.full(len(keep), np.inf)
+        np.minimum.at(merged, groups, v_blur)
+        v_blur = merged
+    if len(keep) < 2:
+        raise ProblemError("waypoints_ned", "needs at least 2 distinct waypoints")
+    return points[keep], v_blur, notes
+
+
+def _check_end_states(problem: PlanningProblem) -> None:
+    """The start and end velocities inside the speed bounds (each named by its own field)."""
+    v_xy = problem.v_max_horizontal
+    up_name = "v_max" if problem.v_max_up is None else "v_max_up"
+    down_name = "v_max" if problem.v_max_down is None else "v_max_down"
+    for name, vel in (("start.velocity_ned", problem.v0), ("end_velocity_ned", problem.v_end)):
+        if np.max(np.abs(vel[:2])) > problem.v_max + 1e-9:
+            raise ProblemError(name, f"a horizontal axis exceeds v_max = {problem.v_max} m/s")
+        if vel[2] > problem.v_down + 1e-9:
+            raise ProblemError(name, f"descends faster than {down_name} = {problem.v_down} m/s")
+        if vel[2] < -problem.v_up - 1e-9:
+            raise ProblemError(name, f"climbs faster than {up_name} = {problem.v_up} m/s")
+        if v_xy is not None and math.hypot(vel[0], vel[1]) > v_xy + 1e-9:
+            raise ProblemError(name, f"horizontal speed exceeds v_max_horizontal = {v_xy} m/s")
+    blur = problem.waypoint_v_blur
+    if blur is None:
+        return
+    if _norm(problem.v_end) > float(blur[-1]) + 1e-9:
+        raise ProblemError("end_velocity_ned",
+                           f"speed exceeds v_blur = {float(blur[-1])} m/s at the last waypoint")
+    if (_norm(problem.r0 - problem.waypoints[0]) < MERGE_TOLERANCE_M
+            and _norm(problem.v0) > float(blur[0]) + 1e-9):
+        raise ProblemError("start.velocity_ned",
+                           f"speed exceeds v_blur = {float(blur[0])} m/s on the first waypoint")
+
+
 def make_problem(
     waypoints: object,
     *,
@@ -181,15 +299,7 @@ def make_problem(
     Consecutive duplicate waypoints are merged (a zero-length leg has no minimum-time
     solution with a speed bound of zero duration) and the merge is reported in ``notes``.
     """
-    try:
-        points = np.asarray(waypoints, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        raise ProblemError("waypoints_ned", "must be a list of [n, e, d] triples") from None
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ProblemError("waypoints_ned", f"must be N x 3, got shape {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise ProblemError("waypoints_ned", "must be finite (no NaN or inf)")
-    _within_reach(points, "waypoints_ned")
+    points = _waypoints(waypoints)
     gravity_v = _vector(gravity, "gravity_ned")
     g = _norm(gravity_v)
     u_max_f = _scalar(u_max, "u_max")
@@ -198,111 +308,27 @@ def make_problem(
     v_max_f = _scalar(v_max, "v_max")
     if v_max_f <= 0.0:
         raise ProblemError("v_max", "must be > 0")
-    vertical: dict[str, float | None] = {"v_max_up": None, "v_max_down": None}
-    for name, value in (("v_max_up", v_max_up), ("v_max_down", v_max_down)):
-        if value is not None:
-            number = _scalar(value, name)
-            if number <= 0.0:
-                raise ProblemError(name, "must be > 0 m/s (or null for v_max)")
-            vertical[name] = number
-    up_bound, down_bound = vertical["v_max_up"], vertical["v_max_down"]
-    up_name = "v_max" if up_bound is None else "v_max_up"
-    down_name = "v_max" if down_bound is None else "v_max_down"
-    v_up = v_max_f if up_bound is None else up_bound
-    v_down = v_max_f if down_bound is None else down_bound
-    v_blur_f: float | None = None
-    v_blur_each: FloatArray | None = None
-    if v_blur is not None and np.ndim(v_blur) == 0:
-        v_blur_f = _scalar(v_blur, "v_blur")
-        if v_blur_f <= 0.0:
-            raise ProblemError("v_blur", "must be > 0 (or null for no bound)")
-    elif v_blur is not None:
-        v_blur_each = _vector(v_blur, "v_blur", points.shape[0])
-        if np.any(v_blur_each <= 0.0):
-            bad = int(np.flatnonzero(v_blur_each <= 0.0)[0])
-            raise ProblemError(f"v_blur[{bad}]", "must be > 0")
-    drag = _scalar(drag_per_s, "drag_per_s")
-    if not 0.0 <= drag <= MAX_DRAG_PER_S:
-        raise ProblemError("drag_per_s", f"must be in [0, {MAX_DRAG_PER_S:g}] 1/s")
-    tilt: float | None = None
-    if tilt_max_deg is not None:
-        tilt = _scalar(tilt_max_deg, "tilt_max_deg")
-        if not 0.0 < tilt < 90.0:
-            raise ProblemError("tilt_max_deg", "must be in (0, 90) degrees (or null for none)")
-        if u_max_f * math.cos(math.radians(tilt)) < g:
-            raise ProblemError(
-                "tilt_max_deg",
-                f"u_max = {u_max_f:g} N/kg cannot hover at the tilt limit {tilt:g} deg "
-                f"(u_max cos(tilt) = {u_max_f * math.cos(math.radians(tilt)):.3f} < {g:.2f})",
-            )
-    v_xy: float | None = None
-    if v_max_horizontal is not None:
-        v_xy = _scalar(v_max_horizontal, "v_max_horizontal")
-        if v_xy <= 0.0:
-            raise ProblemError("v_max_horizontal", "must be > 0 m/s (or null for none)")
-    if isinstance(switching_points, bool) or not isinstance(switching_points, (int, np.integer)):
-        raise ProblemError("switching_points", "must be an integer")
-    if not 1 <= int(switching_points) <= 32:
-        raise ProblemError("switching_points", "must be in [1, 32]")
+    vertical = "must be > 0 m/s (or null for v_max)"
+    up_bound = _optional_positive(v_max_up, "v_max_up", vertical)
+    down_bound = _optional_positive(v_max_down, "v_max_down", vertical)
+    blur = _v_blur(v_blur, points.shape[0])
+    drag, tilt = _airframe(drag_per_s, tilt_max_deg, u_max_f, g)
+    v_xy = _optional_positive(v_max_horizontal, "v_max_horizontal",
+                              "must be > 0 m/s (or null for none)")
+    k = _switching_points(switching_points)
     min_up = _scalar(min_thrust_up, "min_thrust_up")
     if not 0.0 <= min_up < g:
         raise ProblemError("min_thrust_up", f"must be in [0, {g:.2f})")
-
-    notes: list[str] = []
-    keep = [0]
-    for i in range(1, points.shape[0]):
-        if _norm(points[i] - points[keep[-1]]) < MERGE_TOLERANCE_M:
-            notes.append(f"waypoint {i} duplicates waypoint {keep[-1]}: merged")
-        else:
-            keep.append(i)
-    if v_blur_each is not None:  # a merged viewpoint keeps the tighter bound
-        groups = np.cumsum(np.isin(np.arange(points.shape[0]), keep)) - 1
-        merged = np.full(len(keep), np.inf)
-        np.minimum.at(merged, groups, v_blur_each)
-        v_blur_each = merged
-    points = points[keep]
-    if points.shape[0] < 2:
-        raise ProblemError("waypoints_ned", "needs at least 2 distinct waypoints")
-
+    points, blur, notes = _merge_duplicates(points, blur)
     r0 = points[0].copy() if start_position is None else _vector(start_position, "start.position_ned")
     v0 = np.zeros(3) if start_velocity is None else _vector(start_velocity, "start.velocity_ned")
     v_end = np.zeros(3) if end_velocity is None else _vector(end_velocity, "end_velocity_ned")
     _within_reach(r0, "start.position_ned")
-    for name, vel in (("start.velocity_ned", v0), ("end_velocity_ned", v_end)):
-        if np.max(np.abs(vel[:2])) > v_max_f + 1e-9:
-            raise ProblemError(name, f"a horizontal axis exceeds v_max = {v_max_f} m/s")
-        if vel[2] > v_down + 1e-9:
-            raise ProblemError(name, f"descends faster than {down_name} = {v_down} m/s")
-        if vel[2] < -v_up - 1e-9:
-            raise ProblemError(name, f"climbs faster than {up_name} = {v_up} m/s")
-        if v_xy is not None and math.hypot(vel[0], vel[1]) > v_xy + 1e-9:
-            raise ProblemError(name, f"horizontal speed exceeds v_max_horizontal = {v_xy} m/s")
-    first_blur = last_blur = v_blur_f
-    if v_blur_each is not None:
-        first_blur, last_blur = float(v_blur_each[0]), float(v_blur_each[-1])
-    if last_blur is not None and _norm(v_end) > last_blur + 1e-9:
-        raise ProblemError("end_velocity_ned", f"speed exceeds v_blur = {last_blur} m/s at the last waypoint")
-    if (
-        first_blur is not None
-        and _norm(r0 - points[0]) < MERGE_TOLERANCE_M
-        and _norm(v0) > first_blur + 1e-9
-    ):
-        raise ProblemError("start.velocity_ned", f"speed exceeds v_blur = {first_blur} m/s on the first waypoint")
-    return PlanningProblem(
-        waypoints=points,
-        u_max=u_max_f,
-        v_max=v_max_f,
-        v_blur=v_blur_f if v_blur_each is None else v_blur_each,
-        switching_points=int(switching_points),
-        start_position=r0,
-        start_velocity=v0,
-        end_velocity=v_end,
-        min_thrust_up=min_up,
-        gravity=gravity_v,
-        notes=tuple(notes),
-        v_max_up=up_bound,
-        v_max_down=down_bound,
-        drag_per_s=drag,
-        tilt_max_deg=tilt,
-        v_max_horizontal=v_xy,
+    problem = PlanningProblem(
+        waypoints=points, u_max=u_max_f, v_max=v_max_f, v_blur=blur, switching_points=k,
+        start_position=r0, start_velocity=v0, end_velocity=v_end, min_thrust_up=min_up,
+        gravity=gravity_v, notes=tuple(notes), v_max_up=up_bound, v_max_down=down_bound,
+        drag_per_s=drag, tilt_max_deg=tilt, v_max_horizontal=v_xy,
     )
+    _check_end_states(problem)
+    return problem

@@ -280,6 +280,128 @@ def polish(
                       bisection_rtol=2e-3, first_scale=1.0 + 1e-6)
 
 
+_RETRY = {"MaxIterations", "InsufficientProgress", "NumericalError"}
+
+
+@dataclass
+class _Search:
+    """One search for the smallest feasible scale: the fixed inputs and the solve count."""
+
+    problem: PlanningProblem
+    layout: LegLayout
+    tau: FloatArray
+    deadline: float | None
+    started: float
+    solves: int = 0
+
+    def remaining(self) -> float | None:
+        if self.deadline is None:
+            return None
+        left = self.deadline - time.perf_counter()
+        if left <= 0.0:
+            raise SocpFailed("time limit reached in the SOCP")
+        return left
+
+    def solve(self, fixed_scale: float | None, coefficient_scale: float = 1.0
+              ) -> tuple[str, np.ndarray]:
+        """One Clarabel solve: at a fixed scale, or the time-scaled program (``None``) with
+        the drag coefficients taken at ``coefficient_scale``."""
+        self.solves += 1
+        if fixed_scale is None:
+            return _solve(_build(self.problem, self.layout, self.tau, None, coefficient_scale),
+                          self.remaining())
+        return _solve(_build(self.problem, self.layout, self.tau, fixed_scale), self.remaining())
+
+    def result(self, x: np.ndarray, scale: float, lam: float, mode: str) -> SocpResult:
+        dt, thrust, vel = _decode(self.problem, self.layout, self.tau, x, scale, lam)
+        return SocpResult(self.layout, dt, thrust, vel, scale, self.solves, mode,
+                          time.perf_counter() - self.started)
+
+    def feasible(self, scale: float) -> np.ndarray | None:
+        status, x = self.solve(scale)
+        if status in _SOLVED:
+            return x
+        if status in _INFEASIBLE or status in _RETRY:
+            return None
+        raise SocpFailed(f"Clarabel: {status}")
+
+
+def _scaled(search: _Search, first_scale: float) -> SocpResult:
+    """From rest to rest: the time-scaled program, one solve without drag.
+
+    With drag its coefficients depend on the scale: the scale the program returns, as a
+    function of the scale its coefficients were taken at, converges linearly to the fixed
+    point (ratio 0.25-0.45 measured), so two solves and Aitken's extrapolation find it, a third
+    confirms it; one exact fixed-scale solve just above it makes the result feasible.
+    """
+    problem = search.problem
+    iterates = [first_scale]
+    for _ in range(1 if problem.drag_per_s == 0.0 else 2):
+        status, x = search.solve(None, iterates[-1])
+        if status not in _SOLVED:
+            raise SocpFailed(f"Clarabel: {status}")
+        lam = float(x[0])
+        if problem.drag_per_s == 0.0:
+            return search.result(x, math.sqrt(lam), lam, "scaled")
+        iterates.append(math.sqrt(lam))
+    s0, s1, s2 = iterates
+    curvature = s2 - 2.0 * s1 + s0
+    guess = s2 - (s2 - s1) ** 2 / curvature if abs(curvature) > 1e-12 * s2 else s2
+    if not (math.isfinite(guess) and min(s1, s2) <= guess <= 2.0 * max(s1, s2)):
+        guess = max(s1, s2)
+    # one more scaled solve at the extrapolation takes the error down by the ratio again
+    # (Aitken alone was 6e-4 short on the paper grid, the warm start's quality is IPOPT's
+    # iteration count: 145 instead of 55 at 800 viewpoints with a scale 1.4e-3 too high)
+    status, x = search.solve(None, guess)
+    if status not in _SOLVED:
+        raise SocpFailed(f"Clarabel: {status}")
+    scale = max(guess, math.sqrt(float(x[0]))) * (1.0 + DRAG_FIXED_POINT_RTOL)
+    growth = 1.0 + DRAG_FIXED_POINT_RTOL
+    while True:
+        status, x = search.solve(scale)
+        if status in _SOLVED:
+            return search.result(x, scale, scale * scale, "scaled+fixed")
+        if status not in _INFEASIBLE and status not in _RETRY:
+            raise SocpFailed(f"Clarabel: {status}")
+        scale *= growth
+        growth = min(growth * growth, 2.0)
+        if scale > 1e4:
+            raise SocpFailed("no feasible time scale up to 1e4 x the estimate")
+
+
+def _bisection(search: _Search, first_scale: float, bisection_rtol: float) -> SocpResult:
+    """A start or end in motion: bracket the smallest feasible fixed scale, then bisect."""
+    hi, x_hi = first_scale, search.feasible(first_scale)
+    lo = first_scale
+    near = first_scale != 1.0  # a start from a polish: the scale is within a hair
+    growth = 1.0 + 1e-3 if near else 2.0
+    if x_hi is None:
+        while x_hi is None:
+            lo = hi
+            hi *= growth
+            growth = min(growth * growth, 2.0)
+            if hi > 1e4:
+                raise SocpFailed("no feasible time scale up to 1e4 x the estimate")
+            x_hi = search.feasible(hi)
+    else:
+        lo = hi
+        shrink = 1.0 - 1e-3 if near else 0.6
+        while lo > 1e-3:
+            lo *= shrink
+            x_lo = search.feasible(lo)
+            if x_lo is None:
+                break
+            hi, x_hi = lo, x_lo
+    while hi - lo > bisection_rtol * hi:
+        mid = 0.5 * (lo + hi)
+        x_mid = search.feasible(mid)
+        if x_mid is None:
+            lo = mid
+        else:
+            hi, x_hi = mid, x_mid
+    return search.result(x_hi, hi, hi * hi, "bisection")
+
+
 def solve_socp(
     problem: PlanningProblem,
     *,
@@ -301,104 +423,7 @@ def solve_socp(
         layout = make_layout(problem, switching_points)
     if tau is None:
         tau = piece_time_estimates(problem, layout)
-
-    def remaining() -> float | None:
-        if deadline is None:
-            return None
-        left = deadline - time.perf_counter()
-        if left <= 0.0:
-            raise SocpFailed("time limit reached in the SOCP")
-        return left
-
-    at_rest = not np.any(problem.v0) and not np.any(problem.v_end)
-    solves = 0
-    if at_rest:
-        # Without drag the time-scaled program is exact at every scale: one solve. With drag
-        # its coefficients depend on the scale: the scale the program returns, as a function
-        # of the scale its coefficients were taken at, converges linearly to the fixed point
-        # (ratio 0.25-0.45 measured), so two solves and Aitken's extrapolation find it, a third
-        # confirms it; one exact fixed-scale solve just above it makes the result feasible.
-        iterates = [first_scale]
-        for _ in range(1 if problem.drag_per_s == 0.0 else 2):
-            status, x = _solve(_build(problem, layout, tau, None, iterates[-1]), remaining())
-            solves += 1
-            if status not in _SOLVED:
-                raise SocpFailed(f"Clarabel: {status}")
-            lam = float(x[0])
-            scale = math.sqrt(lam)
-            if problem.drag_per_s == 0.0:
-                dt, thrust, vel = _decode(problem, layout, tau, x, scale, lam)
-                return SocpResult(layout, dt, thrust, vel, scale, 1, "scaled",
-                                  time.perf_counter() - started)
-            iterates.append(scale)
-        s0, s1, s2 = iterates
-        curvature = s2 - 2.0 * s1 + s0
-        guess = s2 - (s2 - s1) ** 2 / curvature if abs(curvature) > 1e-12 * s2 else s2
-        if not (math.isfinite(guess) and min(s1, s2) <= guess <= 2.0 * max(s1, s2)):
-            guess = max(s1, s2)
-        # one more scaled solve at the extrapolation takes the error down by the ratio again
-        # (Aitken alone was 6e-4 short on the paper grid, the warm start's quality is IPOPT's
-        # iteration count: 145 instead of 55 at 800 viewpoints with a scale 1.4e-3 too high)
-        status, x = _solve(_build(problem, layout, tau, None, guess), remaining())
-        solves += 1
-        if status not in _SOLVED:
-            raise SocpFailed(f"Clarabel: {status}")
-        scale = max(guess, math.sqrt(float(x[0]))) * (1.0 + DRAG_FIXED_POINT_RTOL)
-        growth = 1.0 + DRAG_FIXED_POINT_RTOL
-        while True:
-            solves += 1
-            status, x = _solve(_build(problem, layout, tau, scale), remaining())
-            if status in _SOLVED:
-                dt, thrust, vel = _decode(problem, layout, tau, x, scale, scale * scale)
-                return SocpResult(layout, dt, thrust, vel, scale, solves, "scaled+fixed",
-                                  time.perf_counter() - started)
-            if status not in _INFEASIBLE and status not in {
-                    "MaxIterations", "InsufficientProgress", "NumericalError"}:
-                raise SocpFailed(f"Clarabel: {status}")
-            scale *= growth
-            growth = min(growth * growth, 2.0)
-            if scale > 1e4:
-                raise SocpFailed("no feasible time scale up to 1e4 x the estimate")
-
-    def feasible(scale: float) -> np.ndarray | None:
-        nonlocal solves
-        solves += 1
-        status, x = _solve(_build(problem, layout, tau, scale), remaining())
-        if status in _SOLVED:
-            return x
-        if status in _INFEASIBLE or status in {"MaxIterations", "InsufficientProgress",
-                                                "NumericalError"}:
-            return None
-        raise SocpFailed(f"Clarabel: {status}")
-
-    hi, x_hi = first_scale, feasible(first_scale)
-    lo = first_scale
-    near = first_scale != 1.0  # a start from a polish: the scale is within a hair
-    growth = 1.0 + 1e-3 if near else 2.0
-    if x_hi is None:
-        while x_hi is None:
-            lo = hi
-            hi *= growth
-            growth = min(growth * growth, 2.0)
-            if hi > 1e4:
-                raise SocpFailed("no feasible time scale up to 1e4 x the estimate")
-            x_hi = feasible(hi)
-    else:
-        lo = hi
-        shrink = 1.0 - 1e-3 if near else 0.6
-        while lo > 1e-3:
-            lo *= shrink
-            x_lo = feasible(lo)
-            if x_lo is None:
-                break
-            hi, x_hi = lo, x_lo
-    while hi - lo > bisection_rtol * hi:
-        mid = 0.5 * (lo + hi)
-        x_mid = feasible(mid)
-        if x_mid is None:
-            lo = mid
-        else:
-            hi, x_hi = mid, x_mid
-    dt, thrust, vel = _decode(problem, layout, tau, x_hi, hi, hi * hi)
-    return SocpResult(layout, dt, thrust, vel, hi, solves, "bisection",
-                      time.perf_counter() - started)
+    search = _Search(problem, layout, tau, deadline, started)
+    if not np.any(problem.v0) and not np.any(problem.v_end):
+        return _scaled(search, first_scale)
+    return _bisection(search, first_scale, bisection_rtol)

@@ -150,24 +150,11 @@ def _limits_failures(
     return failures
 
 
-def verify(
-    problem: PlanningProblem,
-    trajectory: PiecewiseThrustTrajectory,
-    *,
-    position_tol_m: float = 0.01,
-) -> VerificationReport:
-    """Re-simulate ``trajectory``'s pieces from ``problem.r0, problem.v0`` and check all limits."""
+def _shape_failures(problem: PlanningProblem, dt: np.ndarray, thrust: np.ndarray,
+                    index: tuple[int, ...]) -> list[str]:
+    """What makes the pieces impossible to integrate at all."""
     failures: list[str] = []
-    dt = np.asarray(trajectory.dt, dtype=float).reshape(-1)
-    thrust = np.asarray(trajectory.thrust, dtype=float).reshape(-1, 3)
     n = int(dt.shape[0])
-    index = tuple(int(i) for i in trajectory.waypoint_piece_index)
-    nan = float("nan")
-
-    def report(**values: float) -> VerificationReport:
-        return VerificationReport(ok=not failures, failures=tuple(failures),
-                                  n_pieces=n, position_tol_m=position_tol_m, **values)
-
     if not (np.all(np.isfinite(dt)) and np.all(np.isfinite(thrust))):
         failures.append("non-finite piece duration or thrust")
     elif np.any(dt < 0.0):
@@ -180,25 +167,30 @@ def verify(
         index and (index[0] < -1 or index[-1] >= n)
     ):
         failures.append("waypoint_piece_index must increase strictly within the pieces")
-    if failures:
-        return report(max_waypoint_error_m=nan, max_thrust_ratio=nan, max_axis_speed=nan,
-                      max_horizontal_axis_speed=nan, max_climb_speed=nan,
-                      max_descent_speed=nan,
-                      max_waypoint_speed=nan, end_velocity_error=nan, min_thrust_up=nan,
-                      duration_s=nan)
+    return failures
+
+
+def _model_failures(problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory
+                    ) -> list[str]:
+    """The trajectory must start in the problem's state and integrate the problem's model."""
+    failures: list[str] = []
     if np.linalg.norm(np.asarray(trajectory.start_position) - problem.r0) > START_TOL:
         failures.append("trajectory does not start at the problem's start position")
     if np.linalg.norm(np.asarray(trajectory.start_velocity) - problem.v0) > START_TOL:
         failures.append("trajectory does not start with the problem's start velocity")
     if np.linalg.norm(np.asarray(trajectory.gravity) - problem.gravity) > 1e-9:
         failures.append("trajectory integrates a different gravity than the problem")
-
     if abs(float(getattr(trajectory, "drag_per_s", 0.0)) - problem.drag_per_s) > 1e-12:
         failures.append(f"trajectory integrates drag {trajectory.drag_per_s} 1/s, the problem "
                         f"has drag_per_s = {problem.drag_per_s}")
+    return failures
 
-    # the independent integration: one piece at a time, from the problem's start state, by
-    # the RK4 maps of [r, v, a] per axis (the same map for the three axes)
+
+def _integrate(problem: PlanningProblem, dt: np.ndarray, thrust: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Knot positions and velocities (n + 1, 3), one piece at a time from the problem's start
+    state, by the RK4 maps of [r, v, a] per axis (the same map for the three axes)."""
+    n = int(dt.shape[0])
     maps = rk4_transition(problem.drag_per_s, dt).tolist() if n else []
     gx, gy, gz = (float(c) for c in problem.gravity)
     rx, ry, rz = (float(c) for c in problem.r0)
@@ -217,12 +209,34 @@ def verify(
         rz, vz = m00 * rz + m01 * vz + m02 * az, m10 * rz + m11 * vz + m12 * az
         knot_r[k + 1] = (rx, ry, rz)
         knot_v[k + 1] = (vx, vy, vz)
+    return knot_r, knot_v
 
+
+def verify(
+    problem: PlanningProblem,
+    trajectory: PiecewiseThrustTrajectory,
+    *,
+    position_tol_m: float = 0.01,
+) -> VerificationReport:
+    """Re-simulate ``trajectory``'s pieces from ``problem.r0, problem.v0`` and check all limits."""
+    dt = np.asarray(trajectory.dt, dtype=float).reshape(-1)
+    thrust = np.asarray(trajectory.thrust, dtype=float).reshape(-1, 3)
+    n = int(dt.shape[0])
+    index = tuple(int(i) for i in trajectory.waypoint_piece_index)
+    failures = _shape_failures(problem, dt, thrust, index)
+    if failures:
+        nan = float("nan")
+        return VerificationReport(
+            ok=False, failures=tuple(failures), n_pieces=n, position_tol_m=position_tol_m,
+            max_waypoint_error_m=nan, max_thrust_ratio=nan, max_axis_speed=nan,
+            max_horizontal_axis_speed=nan, max_climb_speed=nan, max_descent_speed=nan,
+            max_waypoint_speed=nan, end_velocity_error=nan, min_thrust_up=nan, duration_s=nan)
+    failures = _model_failures(problem, trajectory)
+    knot_r, knot_v = _integrate(problem, dt, thrust)
     wp_knots = np.asarray(index) + 1
     wp_error = float(np.max(np.linalg.norm(knot_r[wp_knots] - problem.waypoints, axis=1)))
     wp_speeds = np.linalg.norm(knot_v[wp_knots], axis=1)
     thrust_ratio = float(np.max(np.linalg.norm(thrust, axis=1)) / problem.u_max) if n else 0.0
-    axis_speed = float(np.max(np.abs(knot_v)))
     end_error = float(np.linalg.norm(knot_v[-1] - problem.v_end))
     min_up = float(np.min(-thrust[:, 2])) if n else float("inf")
     tilt = _tilt_deg(thrust, problem.u_max)
@@ -233,14 +247,25 @@ def verify(
                          tilt_deg=tilt, tilt_excess=_tilt_excess(problem, thrust))
     )
     horizontal, climb, descent = _speed_extremes(knot_v)
-    return report(max_waypoint_error_m=wp_error, max_thrust_ratio=thrust_ratio,
-                  max_axis_speed=axis_speed, max_horizontal_axis_speed=horizontal,
-                  max_climb_speed=climb, max_descent_speed=descent,
-                  max_waypoint_speed=float(np.max(wp_speeds)),
-                  end_velocity_error=end_error, min_thrust_up=min_up,
-                  duration_s=float(np.sum(dt)), max_tilt_deg=tilt,
-                  max_horizontal_speed=_horizontal_speed(knot_v),
-                  drag_per_s=problem.drag_per_s)
+    return VerificationReport(
+        ok=not failures, failures=tuple(failures), n_pieces=n, position_tol_m=position_tol_m,
+        max_waypoint_error_m=wp_error, max_thrust_ratio=thrust_ratio,
+        max_axis_speed=float(np.max(np.abs(knot_v))), max_horizontal_axis_speed=horizontal,
+        max_climb_speed=climb, max_descent_speed=descent,
+        max_waypoint_speed=float(np.max(wp_speeds)), end_velocity_error=end_error,
+        min_thrust_up=min_up, duration_s=float(np.sum(dt)), max_tilt_deg=tilt,
+        max_horizontal_speed=_horizontal_speed(knot_v), drag_per_s=problem.drag_per_s)
+
+
+def _sample_times(trajectory: SampledTrajectory, dt: float) -> np.ndarray:
+    """Every ``dt`` and every waypoint time, ending just inside the end: from the end on,
+    samples hold (acceleration 0, not u + g)."""
+    duration = float(trajectory.duration)
+    wp_times = np.asarray(trajectory.waypoint_times, dtype=float)
+    n_samples = max(2, math.ceil(duration / dt) + 1)
+    times = np.unique(np.concatenate([np.linspace(0.0, duration, n_samples), wp_times]))
+    times = times[times < duration] if duration > 0.0 else times
+    return np.append(times, max(duration - 1e-9, 0.0))
 
 
 def verify_sampled(
@@ -261,11 +286,7 @@ def verify_sampled(
     duration = float(trajectory.duration)
     wp_times = np.asarray(trajectory.waypoint_times, dtype=float)
     failures: list[str] = []
-    n_samples = max(2, math.ceil(duration / dt) + 1)
-    times = np.unique(np.concatenate([np.linspace(0.0, duration, n_samples), wp_times]))
-    # just inside the end: from the end on, samples hold (acceleration 0, not u + g)
-    times = times[times < duration] if duration > 0.0 else times
-    times = np.append(times, max(duration - 1e-9, 0.0))
+    times = _sample_times(trajectory, dt)
     sample = trajectory.sample(times)
     start = trajectory.sample(0.0)
     if np.linalg.norm(start.position - problem.r0) > position_tol_m:
@@ -280,14 +301,11 @@ def verify_sampled(
         wp_speeds = np.linalg.norm(at_wp.velocity, axis=1)
     wp_speed = float(np.max(wp_speeds))
     # sample()'s acceleration is the thrust acceleration u + g (drag included)
-    needed = np.linalg.norm(sample.acceleration - problem.gravity, axis=1)
-    thrust_ratio = float(np.max(needed) / problem.u_max)
-    axis_speed = float(np.max(np.abs(sample.velocity)))
-    horizontal, climb, descent = _speed_extremes(sample.velocity)
-    end = trajectory.sample(duration)
-    end_error = float(np.linalg.norm(end.velocity - problem.v_end))
-    min_up = float(np.min(-(sample.acceleration[:, 2] - problem.gravity[2])))
     needed_thrust = sample.acceleration - problem.gravity
+    thrust_ratio = float(np.max(np.linalg.norm(needed_thrust, axis=1)) / problem.u_max)
+    horizontal, climb, descent = _speed_extremes(sample.velocity)
+    end_error = float(np.linalg.norm(trajectory.sample(duration).velocity - problem.v_end))
+    min_up = float(np.min(-needed_thrust[:, 2]))
     tilt = _tilt_deg(needed_thrust, problem.u_max)
     failures.extend(
         _limits_failures(problem, wp_error=wp_error, thrust_ratio=thrust_ratio,
@@ -297,7 +315,7 @@ def verify_sampled(
     )
     return VerificationReport(
         ok=not failures, failures=tuple(failures), max_waypoint_error_m=wp_error,
-        max_thrust_ratio=thrust_ratio, max_axis_speed=axis_speed,
+        max_thrust_ratio=thrust_ratio, max_axis_speed=float(np.max(np.abs(sample.velocity))),
         max_horizontal_axis_speed=horizontal, max_climb_speed=climb, max_descent_speed=descent,
         max_waypoint_speed=wp_speed,
         end_velocity_error=end_error, min_thrust_up=min_up, duration_s=duration,
