@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from onboard.planning.problem import FloatArray, PlanningProblem
 
@@ -188,7 +189,8 @@ class AccelerationBox:
 ThrustSet = ThrustBall | AccelerationBox
 
 
-def in_thrust_set(problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.0) -> np.ndarray:
+def in_thrust_set(problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.0
+                  ) -> NDArray[np.bool_]:
     """Per row of ``thrust`` (n, 3): inside the ball, the tilt cone and the min-up bound."""
     u = np.asarray(thrust, dtype=float).reshape(-1, 3)
     ok = np.linalg.norm(u, axis=1) <= problem.u_max * (1.0 + rtol)
@@ -197,7 +199,8 @@ def in_thrust_set(problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.
         ok &= np.linalg.norm(u[:, :2], axis=1) <= tan_tilt * (-u[:, 2]) * (1.0 + rtol) + 1e-12
     if problem.min_thrust_up > 0.0:
         ok &= -u[:, 2] >= problem.min_thrust_up * (1.0 - rtol)
-    return ok
+    result: NDArray[np.bool_] = ok
+    return result
 
 
 def line_acceleration(problem: PlanningProblem, directions: FloatArray) -> FloatArray:
@@ -235,7 +238,8 @@ def line_acceleration(problem: PlanningProblem, directions: FloatArray) -> Float
             lo = np.where(good, mid, lo)
             hi = np.where(good, hi, mid)
         a = lo
-    return np.maximum(a, 1e-6)
+    result: FloatArray = np.maximum(a, 1e-6)
+    return result
 
 
 def line_speed_cap(problem: PlanningProblem, direction: FloatArray) -> float:
@@ -271,4 +275,5 @@ def rk4_transition(k: float, h: FloatArray, doublings: int = 12) -> FloatArray:
     transition = eye + step + step2 / 2.0 + step3 / 6.0 + step4 / 24.0
     for _ in range(doublings):
         transition = transition @ transition
-    return transition
+    result: FloatArray = transition
+    return result

@@ -168,7 +168,8 @@ def leg_time_estimates(problem: PlanningProblem, layout: LegLayout) -> FloatArra
     along the polyline with corner-speed limits is enough: it gives long cruise legs and
     sharp turns their fair share of time.
     """
-    return np.maximum(np.sum(leg_phase_estimates(problem, layout), axis=1), 1e-3)
+    estimates: FloatArray = np.maximum(np.sum(leg_phase_estimates(problem, layout), axis=1), 1e-3)
+    return estimates
 
 
 def piece_time_estimates(problem: PlanningProblem, layout: LegLayout) -> FloatArray:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -55,8 +56,10 @@ SPLIT_REGULARISATION = 1e-4
 # On a dozen legs probing wandered (the paper's grid: 102 iterations against 55), so short
 # problems keep the default; both are milliseconds there.
 PROBING_MIN_LEGS = 20
-IPOPT_OVERRIDES: dict[str, object] = {}  # for experiments and benchmarks; empty in flight
-_solvers: OrderedDict[tuple, tuple[ca.Function, _Deadline]] = OrderedDict()
+# What CasADi's and IPOPT's options take (CasADi's own stubs name no public alias).
+IpoptValue = bool | int | float | str
+IPOPT_OVERRIDES: dict[str, IpoptValue] = {}  # for experiments and benchmarks; empty in flight
+_solvers: OrderedDict[_Key, tuple[ca.Function, _Deadline]] = OrderedDict()
 
 
 @dataclass(frozen=True)
@@ -104,7 +107,7 @@ class _Deadline(ca.Callback):
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)
 
-    def eval(self, arg: list) -> list:
+    def eval(self, arg: Sequence[ca.DM]) -> list[int]:
         return [1 if self.at is not None and time.perf_counter() > self.at else 0]
 
 
@@ -122,8 +125,8 @@ class Features:
     horizontal: bool = False
 
 
-def piece_motion(k: float | ca.SX, dt: ca.SX, v_start: ca.SX, acc: ca.SX, *, drag: bool
-                 ) -> tuple[tuple[ca.SX, ca.SX], tuple[ca.SX, ca.SX]]:
+def piece_motion(k: float | ca.SX, dt: ca.SX, v_start: ca.SX | ca.DM, acc: ca.SX, *, drag: bool
+                 ) -> tuple[tuple[ca.SX, ca.SX], tuple[ca.SX | ca.DM, ca.SX]]:
     """The knot update of constant-thrust pieces (one per column) as CasADi expressions: the
     one place both shooting NLPs (this planner's and the limit solver's,
     :mod:`onboard.planning.reference`) write it.
@@ -197,7 +200,7 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
          + SPLIT_REGULARISATION * split)
     nlp = {"x": x, "p": p, "f": f, "g": g_all}
     deadline = _Deadline(x.numel(), g_all.numel(), p.numel())
-    options = {
+    options: dict[str, IpoptValue | ca.Function] = {
         "print_time": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
@@ -228,7 +231,7 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
 
 
 _cache_lock = threading.Lock()
-_building: dict[tuple, threading.Event] = {}
+_building: dict[_Key, threading.Event] = {}
 
 
 def _solver(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadline, float]:

@@ -190,7 +190,7 @@ def _v_blur(v_blur: object, n: int) -> float | FloatArray | None:
     """One bound for every waypoint, or one per waypoint (N,)."""
     if v_blur is None:
         return None
-    if np.ndim(v_blur) == 0:  # type: ignore[call-overload]  # any object: np.ndim says 0 for a scalar
+    if np.ndim(v_blur) == 0:  # type: ignore[arg-type]  # any object: np.ndim says 0 for a scalar
         v_blur_f = _scalar(v_blur, "v_blur")
         if v_blur_f <= 0.0:
             raise ProblemError("v_blur", "must be > 0 (or null for no bound)")

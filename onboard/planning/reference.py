@@ -22,7 +22,7 @@ import numpy as np
 
 from onboard.planning.dynamics import ThrustBall, ThrustSet
 from onboard.planning.legs import leg_piece_ranges
-from onboard.planning.nlp import piece_motion
+from onboard.planning.nlp import IpoptValue, piece_motion
 from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.shooting import reshoot
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
@@ -38,14 +38,14 @@ _MARGIN = 1e-7
 # the cone by 1e-2 u_max at a vertical thrust, by d^2 / (2 |u_xy|) ~ 1e-4 u_max on a tilted
 # one (what the limit's time feels). At 1e-4 the apex's curvature stalled IPOPT.
 _TILT_SMOOTHING = 1e-2
-SHOOTING_IPOPT_OVERRIDES: dict[str, object] = {}  # for experiments; empty by default
+SHOOTING_IPOPT_OVERRIDES: dict[str, IpoptValue] = {}  # for experiments; empty by default
 # With drag and the tilt cone IPOPT sometimes finds the limit's optimum within ~150
 # iterations and then wanders off it for thousands more, one barrier oracle on one survey and
 # the other on the next (measured: the paper grid converged only with "probing", the paper
 # flight only with the default). The limit is a yardstick, not a flight: it tries both, then
 # a monotone barrier, and keeps the first that converges. Problems without drag or cone keep
 # the one setting their figures were measured with.
-AIRFRAME_ATTEMPTS: tuple[dict[str, object], ...] = (
+AIRFRAME_ATTEMPTS: tuple[dict[str, IpoptValue], ...] = (
     {},
     {"mu_oracle": "probing"},
     {"mu_strategy": "monotone", "mu_init": 1e-3},
@@ -291,9 +291,9 @@ def _model(problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet
     return _Model(nlp, lbx, ubx, lbg, ubg, np.clip(x0, lbx, ubx))
 
 
-def _ipopt_options(tol: float, max_iter: int, overrides: dict[str, object] | None
-                   ) -> dict[str, object]:
-    ipopt: dict[str, object] = {
+def _ipopt_options(tol: float, max_iter: int, overrides: dict[str, IpoptValue] | None
+                   ) -> dict[str, dict[str, IpoptValue] | bool]:
+    ipopt: dict[str, IpoptValue] = {
         "tol": tol,
         "constr_viol_tol": 1e-9,
         # The time converges long before the multipliers do (the optimum's piece
@@ -324,7 +324,7 @@ def solve_shooting(
     max_iter: int = 3000,
     tol: float = 1e-8,
     split_regularisation: float = 0.0,
-    ipopt_options: dict[str, object] | None = None,
+    ipopt_options: dict[str, IpoptValue] | None = None,
 ) -> ShootingResult:
     """Minimise the total time of the multiple-shooting problem with free piece durations.
 

@@ -96,7 +96,7 @@ class _Program:
     q: np.ndarray
     a: sp.csc_matrix
     b: np.ndarray
-    cones: list
+    cones: list[object]
     n_vars: int
 
 
@@ -129,7 +129,7 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
     vcol = v0_col + 3 * np.arange(n_knots)[:, None] + axes  # (n_knots, 3)
     acol = a0_col + 3 * k[:, None] + axes  # (m, 3)
     g = problem.gravity
-    cones: list = []
+    cones: list[object] = []
 
     decay, p1, p2 = _drag_terms(problem, tau, drag_scale if fixed_scale is None else fixed_scale)
     zero = _Builder()

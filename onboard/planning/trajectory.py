@@ -59,6 +59,10 @@ class PiecewiseThrustTrajectory:
     waypoint_piece_index: tuple[int, ...]
     gravity: FloatArray = field(default_factory=lambda: np.array(GRAVITY_NED))
     drag_per_s: float = 0.0
+    # the knots, integrated once by __post_init__
+    _knot_t: FloatArray = field(init=False, repr=False, compare=False)
+    _knot_r: FloatArray = field(init=False, repr=False, compare=False)
+    _knot_v: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         dt = np.asarray(self.dt, dtype=float).reshape(-1)
@@ -88,19 +92,19 @@ class PiecewiseThrustTrajectory:
 
     @property
     def duration(self) -> float:
-        return float(self._knot_t[-1])  # type: ignore[attr-defined]
+        return float(self._knot_t[-1])
 
     @property
     def knot_times(self) -> FloatArray:
-        return self._knot_t  # type: ignore[attr-defined]
+        return self._knot_t
 
     @property
     def knot_positions(self) -> FloatArray:
-        return self._knot_r  # type: ignore[attr-defined]
+        return self._knot_r
 
     @property
     def knot_velocities(self) -> FloatArray:
-        return self._knot_v  # type: ignore[attr-defined]
+        return self._knot_v
 
     @property
     def waypoint_times(self) -> FloatArray:
