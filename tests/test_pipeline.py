@@ -9,11 +9,14 @@ import pytest
 from planner_cases import lawnmower, paper_grid
 
 from onboard.planning import pipeline
+from onboard.planning.baselines import bang_singular_bang
 from onboard.planning.nlp import NlpResult
 from onboard.planning.pipeline import PlanningFailed, plan
 from onboard.planning.problem import make_problem
+from onboard.planning.reference import limit_result
 from onboard.planning.socp import SocpFailed
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
+from onboard.planning.verify import verify
 
 
 def test_paper_grid():
@@ -33,8 +36,9 @@ def test_beats_bang_singular_bang_when_the_baseline_exists():
     pytest.importorskip("onboard.planning.baselines")
     ours = plan(paper_grid())
     baseline = plan(paper_grid(), method="bangbang")
-    assert baseline.verification.ok
-    assert ours.duration_s < baseline.duration_s
+    assert baseline.verification.ok and baseline.method == "bangbang"
+    # the paper: 16.3 s against 17.5 s; measured 16.47 s against 17.42 s
+    assert ours.duration_s <= 0.95 * baseline.duration_s
 
 
 def test_duplicates_are_merged_and_said():
@@ -44,6 +48,12 @@ def test_duplicates_are_merged_and_said():
     assert problem.n_waypoints == 3
     assert any("duplicates" in n for n in result.notes)
     assert result.verification.ok
+    assert result.method == "nlp-ball" and result.status == "optimal", result.reason
+    # a level right-angle corner: K = 3 pieces per leg are 1.03 % above the limit here
+    # (measured), and below the bang-singular-bang baseline
+    baseline = bang_singular_bang(problem)
+    assert verify(problem, baseline).ok
+    assert result.duration_s <= baseline.duration, (result.duration_s, baseline.duration)
 
 
 def test_moving_start_off_the_first_waypoint():
@@ -52,6 +62,9 @@ def test_moving_start_off_the_first_waypoint():
                            start_velocity=[2.0, 1.0, 0.0], end_velocity=[0.0, 1.0, 0.0])
     result = plan(problem)
     assert result.verification.ok and result.method.startswith("nlp")
+    assert result.status == "optimal", result.reason
+    limit = limit_result(problem, result.trajectory).trajectory.duration
+    assert result.duration_s <= 1.01 * limit, (result.duration_s, limit)
     assert np.allclose(result.trajectory.sample(result.duration_s - 1e-9).velocity,
                        [0.0, 1.0, 0.0], atol=1e-3)
 

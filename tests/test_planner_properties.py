@@ -4,7 +4,8 @@ plan() only ever returns verified trajectories, so re-running the verifier shows
 planner that always fell back to stop-and-go would pass it. These check what matters: the
 NLP chain reached an optimum, and its time is no worse than the bang-singular-bang baseline
 (per-axis box thrust, which the thrust ball contains) whenever that baseline is itself a
-valid plan, and strictly better than stopping at every viewpoint.
+valid plan, else within 2 % of the limit solver's, and strictly better than stopping at
+every viewpoint.
 """
 
 from __future__ import annotations
@@ -17,11 +18,15 @@ from planner_cases import lawnmower
 from onboard.planning.baselines import bang_singular_bang
 from onboard.planning.pipeline import Plan, plan
 from onboard.planning.problem import PlanningProblem, make_problem
+from onboard.planning.reference import limit_result
 from onboard.planning.stopgo import stop_and_go
 from onboard.planning.verify import verify
 
 #: Solver tolerances: the NLP's local optimum against the baseline's.
 BASELINE_SLACK = 1.01
+#: The planner's K + 1 pieces against the near-continuous limit: <= 1.003 on the benchmark's
+#: surveys, up to ~1 % on sharp corners (measured 1.0103 on a level right angle).
+LIMIT_SLACK = 1.02
 
 
 def assert_reaches_the_optimum(problem: PlanningProblem, result: Plan) -> None:
@@ -40,6 +45,10 @@ def assert_reaches_the_optimum(problem: PlanningProblem, result: Plan) -> None:
             result.duration_s,
             baseline.duration,
         )
+        return
+    # no baseline to beat: the yardstick is the 16-pieces-per-leg limit refined from ours
+    limit = limit_result(problem, result.trajectory).trajectory.duration
+    assert result.duration_s <= LIMIT_SLACK * limit, (result.duration_s, limit)
 
 
 @settings(max_examples=12)

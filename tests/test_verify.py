@@ -96,6 +96,41 @@ def test_min_thrust_up_is_checked():
     assert any("min_thrust_up" in f for f in verify(problem, weak).failures)
 
 
+def test_a_different_gravity_is_refused():
+    """A trajectory integrated under another gravity would fly somewhere else."""
+    problem = straight_problem()
+    traj = bang_bang(problem)
+    moon = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity, traj.dt,
+                                     traj.thrust, traj.waypoint_piece_index,
+                                     np.array([0.0, 0.0, 9.80]))
+    failures = verify(problem, moon).failures
+    assert any("different gravity" in f for f in failures), failures
+    assert verify(problem, traj).ok
+
+
+def test_a_different_start_velocity_is_refused():
+    problem = straight_problem()
+    traj = bang_bang(problem)
+    moving = PiecewiseThrustTrajectory(traj.start_position, np.array([0.0, 1e-5, 0.0]), traj.dt,
+                                       traj.thrust, traj.waypoint_piece_index)
+    failures = verify(problem, moving).failures
+    assert any("start velocity" in f for f in failures), failures
+
+
+def test_negative_durations_and_piece_count_mismatches_are_refused():
+    """The trajectory class refuses both at construction; the verifier does not rely on it."""
+    problem = straight_problem()
+    backwards = bang_bang(problem)
+    object.__setattr__(backwards, "dt", np.array([-backwards.dt[0], backwards.dt[1]]))
+    report = verify(problem, backwards)
+    assert not report.ok and "negative piece duration" in report.failures
+    assert math.isnan(report.duration_s)
+    extra = bang_bang(problem)
+    object.__setattr__(extra, "thrust", np.vstack([extra.thrust, [[0.0, 0.0, -9.81]]]))
+    report = verify(problem, extra)
+    assert not report.ok and "dt and thrust have different numbers of pieces" in report.failures
+
+
 def test_it_does_not_trust_the_knot_arrays():
     """Forged knot states that hit the waypoints do not fool it: it re-integrates the pieces."""
     problem = straight_problem()
