@@ -131,7 +131,53 @@ SIH_LIMITS = {"u_max": 16.0, "v_max": 12.0, "v_max_up": 3.0, "v_max_down": 1.5}
 def cases() -> list[Case]:
     # The paper's grid: lanes at x = 0, 10, 20, 30 with points at y = 0, 10, 20.
     grid_points, grid_lanes = lawnmower(4, 3, 10.0, 10.0, 10.0)
-    return [*_drag_free_cases(grid_points, grid_lanes), *_airframe_cases(grid_points, grid_lanes)]
+    return [*_drag_free_cases(grid_points, grid_lanes), *_zigzag_cases(), *_daemon_cases(),
+            *_airframe_cases(grid_points, grid_lanes)]
+
+
+def zigzag(n_points: int, leg_m: float, turn_deg: float, altitude_m: float = 30.0
+           ) -> FloatArray:
+    """Viewpoints on a level zigzag: every leg ``leg_m`` long, the heading turning by
+    ``turn_deg`` alternately left and right (legs at +-turn/2 about north)."""
+    half = math.radians(turn_deg) / 2.0
+    points = [np.array([0.0, 0.0, -altitude_m])]
+    for i in range(n_points - 1):
+        heading = half if i % 2 == 0 else -half
+        points.append(points[-1] + leg_m * np.array([math.cos(heading), math.sin(heading), 0.0]))
+    return np.asarray(points)
+
+
+def _zigzag_cases() -> list[Case]:
+    """Sharp reversals at a low v_blur: where K + 1 pieces per leg find the wrong basin
+    (issue 12: 0.87 % above an independent optimum at +-150 deg)."""
+    return [
+        Case(f"zigzag-{turn}", make_problem(zigzag(10, 20.0, float(turn)), u_max=14.0,
+                                            v_max=10.0, v_blur=2.0),
+             None, f"10 viewpoints, 20 m legs, +-{turn} deg turns, v_blur 2")
+        for turn in (90, 150, 170)
+    ]
+
+
+def daemon_job_points() -> FloatArray:
+    """bench/streamer.py's 800-viewpoint PlanningJob: 20 lanes along east, 30 m apart,
+    viewpoints every 25 m, at 60 m (the first lane at 20 m north of the start)."""
+    points, _ = lawnmower(20, 40, 30.0, 25.0, 60.0)
+    shifted: FloatArray = points + np.array([20.0, 0.0, 0.0])
+    return shifted
+
+
+def _daemon_cases() -> list[Case]:
+    """What the daemon really plans: PX4's vertical bounds (MPC_Z_VEL_MAX_UP 3 / _DN 1.5)."""
+    _, lanes = lawnmower(20, 40, 30.0, 25.0, 60.0)
+    return [
+        Case("daemon-800", make_problem(daemon_job_points(), u_max=14.0, v_max=10.0,
+                                        v_max_up=3.0, v_max_down=1.5, v_blur=5.0,
+                                        start_position=[0.0, 0.0, -60.0]),
+             lanes, "bench/streamer.py's PlanningJob, vz 3/1.5", large=True),
+        _survey_case("km2-80m-noblur", 1000.0, 1000.0, 80.0, 0.8, 0.7, u_max=14.0, v_max=10.0,
+                     v_blur=None, v_max_up=3.0, v_max_down=1.5,
+                     note="km2-80m without a blur bound, vz 3/1.5", large=True),
+    ]
 
 
 def _airframe_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], ...]
