@@ -102,3 +102,21 @@ def test_random_3d_waypoints(points, start_velocity, v_blur, off_start):
         start_velocity=start_velocity if off_start else None,
     )
     assert_reaches_the_optimum(problem, plan(problem))
+
+
+@settings(max_examples=8)
+@given(
+    n_points=st.integers(3, 8),
+    leg_m=st.floats(8.0, 30.0),
+    turn_deg=st.floats(60.0, 175.0),
+    v_blur=st.floats(1.0, 5.0),
+)
+def test_random_zigzags(n_points, leg_m, turn_deg, v_blur):
+    """Sharp reversals at a low v_blur, where K + 1 pieces per leg are weakest."""
+    half = np.radians(turn_deg) / 2.0
+    points = [np.array([0.0, 0.0, -30.0])]
+    for i in range(n_points - 1):
+        heading = half if i % 2 == 0 else -half
+        points.append(points[-1] + leg_m * np.array([np.cos(heading), np.sin(heading), 0.0]))
+    problem = make_problem(np.array(points), u_max=14.0, v_max=10.0, v_blur=v_blur)
+    assert_reaches_the_optimum(problem, plan(problem))
