@@ -199,3 +199,40 @@ def test_cli_help_documents_the_vertical_bounds(capsys):
         main(["plan", "--help"])
     text = capsys.readouterr().out
     assert "v_max_up" in text and "v_max_down" in text and "MPC_Z_VEL_MAX_DN" in text
+
+
+def _level_lane(n: int, altitude_m: float = 60.0, **kw):
+    points = [[20.0, 25.0 * j, -altitude_m] for j in range(n)]
+    return make_problem(points, u_max=14.0, v_max=10.0, v_blur=5.0, v_max_up=UP,
+                        v_max_down=DOWN, start_position=[0.0, 0.0, -altitude_m], **kw)
+
+
+def test_a_long_level_survey_warm_starts_inside_the_vertical_box():
+    """The SOCP of a long level survey keeps a third of the vertical box in reserve; short or
+    climbing surveys keep the problem's own box."""
+    from onboard.planning.pipeline import WARM_START_VERTICAL_FRACTION, warm_start_problem
+
+    long_level = _level_lane(40)
+    warm = warm_start_problem(long_level)
+    assert warm.v_up == pytest.approx(WARM_START_VERTICAL_FRACTION * UP)
+    assert warm.v_down == pytest.approx(WARM_START_VERTICAL_FRACTION * DOWN)
+    assert np.array_equal(warm.waypoints, long_level.waypoints)
+    assert warm_start_problem(_level_lane(5)).v_up == UP
+    climbing = make_problem([[0.0, 25.0 * j, -60.0 - 0.5 * j] for j in range(40)], u_max=14.0,
+                            v_max=10.0, v_max_up=UP, v_max_down=DOWN)
+    assert warm_start_problem(climbing).v_up == UP
+
+
+def test_vertical_bounds_no_longer_make_ipopt_crawl_on_a_long_lane():
+    """One level lane of 40 viewpoints under PX4's vertical bounds: 98 IPOPT iterations from
+    the SOCP's full vertical box (measured), 22 from the reserved one; the plan keeps the
+    problem's full box (it may ride its bounds) and is verified against it."""
+    problem = _level_lane(40)
+    result = plan(problem)
+    assert result.method == "nlp-ball" and result.status == "optimal", result.reason
+    assert result.ipopt_iterations < 60
+    assert result.verification.ok
+    assert result.verification.max_climb_speed <= UP * (1.0 + 1e-6)
+    assert result.verification.max_descent_speed <= DOWN * (1.0 + 1e-6)
+    socp = plan(problem, method="socp")
+    assert result.duration_s < socp.duration_s

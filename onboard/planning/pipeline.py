@@ -17,20 +17,38 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 
 from onboard.planning.dynamics import ThrustBall, propagate
 from onboard.planning.legs import LegLayout, make_layout
-from onboard.planning.nlp import NlpResult, prepare_solver, solve_nlp, solver_features
-from onboard.planning.problem import FloatArray, PlanningProblem
+from onboard.planning.nlp import (
+    PROBING_MIN_LEGS,
+    NlpResult,
+    prepare_solver,
+    solve_nlp,
+    solver_features,
+)
+from onboard.planning.problem import MERGE_TOLERANCE_M, FloatArray, PlanningProblem
 from onboard.planning.shooting import reshoot
 from onboard.planning.socp import SocpFailed, SocpResult, polish, solve_socp
 from onboard.planning.stopgo import stop_and_go
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 from onboard.planning.verify import VerificationReport, verify
+
+# The warm start of a long level survey flies within this fraction of the vertical speed box.
+# The SOCP's minimum time dives and climbs between viewpoints to borrow thrust, riding the
+# vertical bounds on hundreds of knots; IPOPT starts there with those bounds active
+# (bound_push 1e-6) in a pattern that is not the NLP's, and an interior-point method takes
+# an iteration or more per bound it must leave. Measured on the daemon's 800-viewpoint job
+# (v_max_up 3 / v_max_down 1.5): 233 IPOPT iterations from the full box, 45 from a third of
+# it, for the same time (2164.951 s against 2164.940 s); 1 km^2 with PX4's airframe 66 -> 52,
+# 2 lanes x 20 viewpoints 279 -> 23, one lane of 40 98 -> 22. On a dozen legs it did not
+# pay (the paper's grid 55 -> 65): it applies from PROBING_MIN_LEGS legs on, and only to
+# level surveys, where no leg needs the vertical box to reach its waypoint.
+WARM_START_VERTICAL_FRACTION = 1.0 / 3.0
 
 Method = Literal["nlp", "socp", "bangbang"]
 METHODS: tuple[str, ...] = ("nlp", "socp", "bangbang")
@@ -154,6 +172,18 @@ def _fallback(problem: PlanningProblem, attempts: _Attempts, socp_traj:
 _Verified = tuple[PiecewiseThrustTrajectory, VerificationReport]
 
 
+def warm_start_problem(problem: PlanningProblem) -> PlanningProblem:
+    """The problem the SOCP warm start solves: on a long level survey, a vertical box of
+    :data:`WARM_START_VERTICAL_FRACTION` of the problem's (tighter, so its trajectory is a
+    feasible fallback for the problem itself); otherwise the problem."""
+    altitudes = np.append(problem.waypoints[:, 2], problem.r0[2])
+    level = float(np.ptp(altitudes)) < MERGE_TOLERANCE_M
+    if not level or make_layout(problem).n_legs < PROBING_MIN_LEGS:
+        return problem
+    return replace(problem, v_max_up=WARM_START_VERTICAL_FRACTION * problem.v_up,
+                   v_max_down=WARM_START_VERTICAL_FRACTION * problem.v_down)
+
+
 def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
                 ) -> tuple[SocpResult | None, _Verified | None]:
     """The SOCP, re-shot and verified (a verified SOCP is the first fallback)."""
@@ -161,7 +191,7 @@ def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
     socp_traj: _Verified | None = None
     t0 = time.perf_counter()
     try:
-        socp = solve_socp(problem, time_limit_s=attempts.remaining())
+        socp = solve_socp(warm_start_problem(problem), time_limit_s=attempts.remaining())
         trajectory = _trajectory(problem, socp.layout, socp.dt, socp.thrust,
                                  socp.knot_velocities)
         report = verify(problem, trajectory)
