@@ -10,7 +10,9 @@ only if a trajectory (ours, the limit or a baseline) fails the verifier.
 Cases ``sih-*`` fly PX4 SIH's airframe (linear drag 1 /s, 45 deg tilt cone, 12 m/s horizontal
 speed norm, 3 / 1.5 m/s climb / descent, u_max 16 N/kg); the limit solver, the baselines and
 the verifier use the same model. Columns: ``ours`` the planner's survey time; ``limit`` the 16-pieces-per-leg reference
-(:mod:`onboard.planning.reference`) refined from ours, ``ratio`` = ours / limit; ``bsb``
+(:mod:`onboard.planning.reference`): up to 100 viewpoints the best verified one of independent
+starts (ours, stop-and-go, bang-singular-bang; ``limit_from`` says which won), beyond that
+refined from ours; ``ratio`` = ours / limit; ``bsb``
 bang-singular-bang and ``conv_amax`` / ``conv_3`` the conventional survey at
 ``sqrt(u_max^2 - g^2)`` and at PX4's MPC_ACC_HOR = 3 m/s^2, each with ours / it in
 parentheses; socp/nlp/total the planner's compute time (``nlp`` includes waiting for the CasADi build that
@@ -37,13 +39,16 @@ from onboard.planning.baselines import (
 )
 from onboard.planning.pipeline import Plan, plan
 from onboard.planning.problem import FloatArray, PlanningProblem, make_problem
-from onboard.planning.reference import limit_result
+from onboard.planning.reference import best_limit, limit_result
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 from onboard.planning.verify import verify
 from onboard.survey.camera import Camera
 from onboard.survey.coverage import area_polygon, survey_grid
 
 RATIO_TARGET = 1.005
+# Up to this many viewpoints the limit is the best of independent starts (the planner's plan,
+# stop-and-go, bang-singular-bang: reference.best_limit); beyond, refined from ours only.
+INDEPENDENT_STARTS_MAX_N = 100
 BSB_TARGET = 0.95
 SMALL_N, SMALL_COMPUTE_S = 50, 0.3
 LARGE_N, LARGE_COMPUTE_S = 800, 5.0
@@ -300,7 +305,10 @@ def run_case(case: Case, misses: list[str]) -> bool:
     failures: list[str] = []
     _check("ours", problem, ours.trajectory, failures)
     t0 = time.perf_counter()
-    limit = limit_result(problem, ours.trajectory)
+    if n <= INDEPENDENT_STARTS_MAX_N:
+        limit_from, limit = best_limit(problem, ours.trajectory)
+    else:
+        limit_from, limit = "planner", limit_result(problem, ours.trajectory)
     limit_s = time.perf_counter() - t0
     _check("limit", problem, limit.trajectory, failures)
     bsb = bang_singular_bang(problem)
@@ -325,6 +333,7 @@ def run_case(case: Case, misses: list[str]) -> bool:
         f"socp={timings.get('socp', 0.0):.3f}s nlp={timings.get('nlp', 0.0):.3f}s "
         f"total={timings['total']:.3f}s ipopt_it={ours.ipopt_iterations} "
         f"method={ours.method} limit_s={limit_s:.1f} limit_it={limit.iterations} "
+        f"limit_from={limit_from} "
         + (f"tilt={ours.verification.max_tilt_deg:.1f}deg "
            f"vxy={ours.verification.max_horizontal_speed:.2f} "
            if problem.drag_per_s > 0.0 or problem.tilt_max_deg is not None else "")

@@ -125,3 +125,22 @@ def test_the_split_regulariser_costs_next_to_no_time(grid_problem) -> None:
     assert regularised.trajectory.duration == pytest.approx(exact.trajectory.duration, rel=1e-4)
     # the point of it: an even split converges in fewer iterations
     assert regularised.iterations < exact.iterations
+
+
+def test_the_best_limit_owes_nothing_to_the_planner() -> None:
+    """Independent starts: without the planner's plan it still finds a verified limit, and
+    with it never a slower one than the refinement of that plan alone."""
+    from onboard.planning.reference import best_limit
+
+    points = [[0.0, 0.0, -30.0], [19.3, 5.2, -30.0], [38.6, 0.0, -30.0], [57.9, 5.2, -30.0]]
+    problem = make_problem(points, u_max=14.0, v_max=10.0, v_blur=2.0)
+    ours = plan(problem)
+    own = limit_result(problem, ours.trajectory).trajectory
+    start, best = best_limit(problem, ours.trajectory)
+    assert start in ("planner", "stop-and-go", "bang-singular-bang")
+    assert verify(problem, best.trajectory).ok
+    assert best.trajectory.duration <= own.duration
+    alone, independent = best_limit(problem, None)
+    assert alone in ("stop-and-go", "bang-singular-bang")
+    assert verify(problem, independent.trajectory).ok
+    assert independent.trajectory.duration <= ours.duration_s * (1.0 + 1e-6)

@@ -46,8 +46,9 @@ from onboard.planning.verify import VerificationReport, verify
 # (v_max_up 3 / v_max_down 1.5): 233 IPOPT iterations from the full box, 45 from a third of
 # it, for the same time (2164.951 s against 2164.940 s); 1 km^2 with PX4's airframe 66 -> 52,
 # 2 lanes x 20 viewpoints 279 -> 23, one lane of 40 98 -> 22. On a dozen legs it did not
-# pay (the paper's grid 55 -> 65): it applies from PROBING_MIN_LEGS legs on, and only to
-# level surveys, where no leg needs the vertical box to reach its waypoint.
+# pay (the paper's grid 55 -> 65): it applies from PROBING_MIN_LEGS legs on, only to level
+# surveys, where no leg needs the vertical box to reach its waypoint, and only where a
+# vertical bound is tighter than v_max (1 km^2 with a vertical box of v_max: 21 -> 26).
 WARM_START_VERTICAL_FRACTION = 1.0 / 3.0
 
 Method = Literal["nlp", "socp", "bangbang"]
@@ -173,12 +174,14 @@ _Verified = tuple[PiecewiseThrustTrajectory, VerificationReport]
 
 
 def warm_start_problem(problem: PlanningProblem) -> PlanningProblem:
-    """The problem the SOCP warm start solves: on a long level survey, a vertical box of
-    :data:`WARM_START_VERTICAL_FRACTION` of the problem's (tighter, so its trajectory is a
-    feasible fallback for the problem itself); otherwise the problem."""
+    """The problem the SOCP warm start solves: on a long level survey under vertical bounds
+    tighter than ``v_max``, a vertical box of :data:`WARM_START_VERTICAL_FRACTION` of the
+    problem's (tighter, so its trajectory is a feasible fallback for the problem itself);
+    otherwise the problem."""
     altitudes = np.append(problem.waypoints[:, 2], problem.r0[2])
     level = float(np.ptp(altitudes)) < MERGE_TOLERANCE_M
-    if not level or make_layout(problem).n_legs < PROBING_MIN_LEGS:
+    tight = min(problem.v_up, problem.v_down) < problem.v_max
+    if not (level and tight) or make_layout(problem).n_legs < PROBING_MIN_LEGS:
         return problem
     return replace(problem, v_max_up=WARM_START_VERTICAL_FRACTION * problem.v_up,
                    v_max_down=WARM_START_VERTICAL_FRACTION * problem.v_down)

@@ -410,3 +410,56 @@ def limit_result(
             failure = exc
     assert failure is not None
     raise failure
+
+
+def _independent_starts(problem: PlanningProblem
+                        ) -> list[tuple[str, PiecewiseThrustTrajectory]]:
+    """Starts that owe nothing to the planner: stopping on every viewpoint, and the
+    bang-singular-bang baseline's optimum (each axis bang-bang in its own box)."""
+    from onboard.planning.baselines import bang_singular_bang  # baselines builds on this module
+    from onboard.planning.stopgo import stop_and_go
+
+    starts: list[tuple[str, PiecewiseThrustTrajectory]] = []
+    for name, make in (("stop-and-go", stop_and_go), ("bang-singular-bang", bang_singular_bang)):
+        try:
+            starts.append((name, make(problem)))
+        except (ValueError, ReferenceSolveError):
+            continue  # a baseline the problem does not admit is no start
+    return starts
+
+
+def best_limit(
+    problem: PlanningProblem,
+    warm: PiecewiseThrustTrajectory | None,
+    pieces_per_leg: int = DEFAULT_PIECES_PER_LEG,
+    *,
+    max_iter: int = 3000,
+) -> tuple[str, ShootingResult]:
+    """The shortest verified limit over several starts, and the start it came from.
+
+    :func:`limit_result` refines a start, so from the planner's own plan it inherits the
+    planner's basin and would call it the limit. This also refines from starts that do not
+    come from the planner (:func:`_independent_starts`) and keeps the fastest trajectory the
+    verifier accepts, so the benchmark's yardstick sees a better basin where one exists.
+    """
+    from onboard.planning.verify import verify  # the verifier judges every result
+
+    starts = _independent_starts(problem)
+    if warm is not None:
+        starts.insert(0, ("planner", warm))
+    best: tuple[str, ShootingResult] | None = None
+    failures: list[str] = []
+    for name, start in starts:
+        try:
+            result = limit_result(problem, start, pieces_per_leg, max_iter=max_iter)
+        except ReferenceSolveError as exc:
+            failures.append(f"{name}: {exc}")
+            continue
+        if not verify(problem, result.trajectory).ok:
+            failures.append(f"{name}: the limit failed verification")
+            continue
+        if best is None or result.trajectory.duration < best[1].trajectory.duration:
+            best = (name, result)
+    if best is None:
+        raise ReferenceSolveError("best limit: " + "; ".join(failures), "no verified start", 0)
+    return best
