@@ -6,6 +6,7 @@ only if a trajectory (ours, the limit or a baseline) fails the verifier.
 
     .venv/bin/python bench/planner.py            # everything (a few minutes on 2 cores)
     .venv/bin/python bench/planner.py --quick    # skip the 800- and 1000-viewpoint cases
+    .venv/bin/python bench/planner.py --only daemon-800,zigzag-150   # just these cases
 
 Cases ``sih-*`` fly PX4 SIH's airframe (linear drag 1 /s, 45 deg tilt cone, 12 m/s horizontal
 speed norm, 3 / 1.5 m/s climb / descent, u_max 16 N/kg); the limit solver, the baselines and
@@ -414,18 +415,22 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="skip the 800-viewpoint case and N = 1000 in the scaling table",
     )
+    parser.add_argument("--only", default="",
+                        help="comma-separated case names: run only these (and no scaling table)")
     args = parser.parse_args(argv)
+    only = {name for name in args.only.split(",") if name}
     # Warm up imports and CasADi/IPOPT plugin loading so the first case is not charged.
     warm_points, _ = lawnmower(1, 3, 10.0, 10.0, 10.0)
     plan(make_problem(warm_points, u_max=12.0, v_max=10.0))
     misses: list[str] = []
     ok = True
     for case in cases():
-        if args.quick and case.large:
+        if (args.quick and case.large) or (only and case.name not in only):
             continue
         ok = run_case(case, misses) and ok
     sizes = [10, 30, 100, 300] if args.quick else [10, 30, 100, 300, 1000]
-    ok = scaling(sizes, misses) and ok
+    if not only:
+        ok = scaling(sizes, misses) and ok
     for miss in misses:
         print(miss)
     if not misses:
