@@ -187,14 +187,17 @@ def warm_start_problem(problem: PlanningProblem) -> PlanningProblem:
                    v_max_down=WARM_START_VERTICAL_FRACTION * problem.v_down)
 
 
-def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
-                ) -> tuple[SocpResult | None, _Verified | None]:
-    """The SOCP, re-shot and verified (a verified SOCP is the first fallback)."""
+def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str], *,
+                for_nlp: bool) -> tuple[SocpResult | None, _Verified | None]:
+    """The SOCP, re-shot and verified (a verified SOCP is the first fallback). Only a warm
+    start for the NLP keeps a vertical reserve (:func:`warm_start_problem`); the SOCP as a
+    method of its own flies the problem's full box."""
     socp: SocpResult | None = None
     socp_traj: _Verified | None = None
     t0 = time.perf_counter()
     try:
-        socp = solve_socp(warm_start_problem(problem), time_limit_s=attempts.remaining())
+        socp = solve_socp(warm_start_problem(problem) if for_nlp else problem,
+                          time_limit_s=attempts.remaining())
         trajectory = _trajectory(problem, socp.layout, socp.dt, socp.thrust,
                                  socp.knot_velocities)
         report = verify(problem, trajectory)
@@ -284,7 +287,7 @@ def _attempt(problem: PlanningProblem, method: Method, attempts: _Attempts, note
         shape = make_layout(problem)
         threading.Thread(target=prepare_solver, args=(shape, solver_features(problem, shape)),
                          name="nlp-build", daemon=True).start()
-    socp, socp_traj = _warm_start(problem, attempts, notes)
+    socp, socp_traj = _warm_start(problem, attempts, notes, for_nlp=method == "nlp")
     if method == "socp" and socp_traj is not None:
         return "socp", socp_traj, "optimal", "fixed-step SOCP, as requested"
     if method == "nlp" and socp is not None:
