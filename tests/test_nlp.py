@@ -45,13 +45,18 @@ def test_k3_beats_k1_where_v_max_binds():
         return make_problem([[0, 0, -20], [120, 0, -20]], u_max=12.0, v_max=8.0,
                             switching_points=k)
 
-    k1 = plan(straight(1))
+    _, k1 = _solve(straight(1))
     k3 = plan(straight(3))
-    assert k1.verification.ok and k3.verification.ok
+    assert k1.success and k3.verification.ok
     a = math.sqrt(12.0**2 - 9.81**2)  # level flight: ramp to v_max, cruise, ramp down
     level = 2 * 8.0 / a + (120.0 - 8.0**2 / a) / 8.0
     assert k3.duration_s <= level * 1.002
     assert k1.duration_s > 1.03 * k3.duration_s
+    # plan() refines a short problem's answer with every piece split in two (K 1 -> 3)
+    refined = plan(straight(1))
+    assert refined.verification.ok and refined.method == "nlp-ball"
+    assert any("refined to K = 3" in note for note in refined.notes), refined.notes
+    assert refined.duration_s <= level * 1.002
 
 
 def test_solver_structure_is_cached_per_shape():

@@ -178,3 +178,23 @@ def test_polish_repairs_an_nlp_answer_the_re_shoot_cannot(monkeypatch):
     assert result.method == "nlp-ball" and result.verification.ok
     assert any("polished" in n for n in result.notes)
     assert "polish" in result.timings_s
+
+
+def test_sharp_turns_are_refined_to_within_a_hair_of_an_independent_limit():
+    """+-150 deg zigzag at v_blur 2: K = 3 alone is 0.67 % above the limit refined from
+    stop-and-go (measured); the split K = 7 refinement lands within 0.1 % of it."""
+    from onboard.planning.stopgo import stop_and_go
+
+    half = np.radians(75.0)
+    points = [np.array([0.0, 0.0, -30.0])]
+    for i in range(9):
+        heading = half if i % 2 == 0 else -half
+        points.append(points[-1] + 20.0 * np.array([np.cos(heading), np.sin(heading), 0.0]))
+    problem = make_problem(np.array(points), u_max=14.0, v_max=10.0, v_blur=2.0)
+    result = plan(problem)
+    assert result.method == "nlp-ball" and result.status == "optimal", result.reason
+    assert any("refined to K = 7" in note for note in result.notes), result.notes
+    independent = limit_result(problem, stop_and_go(problem)).trajectory
+    assert verify(problem, independent).ok
+    assert result.duration_s <= 1.003 * independent.duration, (result.duration_s,
+                                                                 independent.duration)

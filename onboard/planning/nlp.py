@@ -87,10 +87,14 @@ class _Deadline(ca.Callback):
         self._dims = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1, "p": np_,
                       "lam_p": np_}
         self.at: float | None = None
+        self.max_iterations: int | None = None
+        self.iterations = 0
         self.construct("deadline", {})
 
-    def set(self, at: float | None) -> None:
+    def set(self, at: float | None, max_iterations: int | None = None) -> None:
         self.at = at
+        self.max_iterations = max_iterations
+        self.iterations = 0
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -108,7 +112,10 @@ class _Deadline(ca.Callback):
         return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)
 
     def eval(self, arg: Sequence[ca.DM]) -> list[int]:
-        return [1 if self.at is not None and time.perf_counter() > self.at else 0]
+        self.iterations += 1
+        late = self.at is not None and time.perf_counter() > self.at
+        spent = self.max_iterations is not None and self.iterations > self.max_iterations
+        return [1 if late or spent else 0]
 
 
 @dataclass(frozen=True)
@@ -349,11 +356,13 @@ def solve_nlp(
     knot_velocities: FloatArray,
     thrust_set: ThrustBall | None = None,
     time_limit_s: float | None = None,
+    max_iterations: int | None = None,
 ) -> NlpResult:
     """Minimise total time from the warm start (dt, thrust, knot velocities).
 
     ``thrust_set`` defaults to the problem's ball (:meth:`ThrustBall.of`); with ``sphere``
-    the thrust is held on ``|u| = u_max``.
+    the thrust is held on ``|u| = u_max``. ``max_iterations`` stops IPOPT earlier than its
+    cached solver's own limit (status ``Maximum_Iterations_Exceeded``).
     """
     m = layout.n_pieces
     thrust_set = ThrustBall.of(problem) if thrust_set is None else thrust_set
@@ -375,7 +384,7 @@ def solve_nlp(
     x0 = np.clip(x0, bounds.lbx, bounds.ubx)
 
     started = time.perf_counter()
-    deadline.set(None if time_limit_s is None else started + time_limit_s)
+    deadline.set(None if time_limit_s is None else started + time_limit_s, max_iterations)
     try:
         sol = solver(x0=x0, lbx=bounds.lbx, ubx=bounds.ubx, lbg=bounds.lbg, ubg=bounds.ubg,
                      p=params)
@@ -387,7 +396,8 @@ def solve_nlp(
     out_dt = np.maximum(x[:m], 0.0)
     status = str(stats.get("return_status", "unknown"))
     if status == "User_Requested_Stop":
-        status = "Maximum_WallTime_Exceeded"
+        spent = max_iterations is not None and deadline.iterations > max_iterations
+        status = "Maximum_Iterations_Exceeded" if spent else "Maximum_WallTime_Exceeded"
     return NlpResult(dt=out_dt, thrust=x[m:4 * m].reshape(m, 3),
                      knot_velocities=x[4 * m:].reshape(m + 1, 3),
                      success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},

@@ -51,6 +51,14 @@ from onboard.planning.verify import VerificationReport, verify
 # vertical bound is tighter than v_max (1 km^2 with a vertical box of v_max: 21 -> 26).
 WARM_START_VERTICAL_FRACTION = 1.0 / 3.0
 
+# A short drag-free problem's NLP answer is refined once with every piece split in two
+# (K -> 2K + 1, an exact warm start): sharp turns want the thrust to turn within a leg.
+# Measured: zigzags of +-90/150/170 deg at v_blur 2 0.71 / 0.57 / 0.53 % faster (to within
+# 0.2 % of the independent-start limit), the paper's grid and flight 0.17 / 0.24 %, in 10-67
+# IPOPT iterations (33-156 ms); lawnmowers gained nothing (kept as they were). With the
+# airframe model it took 165-232 iterations for 0.02-0.26 %, more than the plan itself.
+REFINE_MAX_ITERATIONS = 80
+
 Method = Literal["nlp", "socp", "bangbang"]
 METHODS: tuple[str, ...] = ("nlp", "socp", "bangbang")
 
@@ -257,8 +265,36 @@ def _nlp_chain(problem: PlanningProblem, socp: SocpResult, socp_traj: _Verified 
                 f"{socp_traj[0].duration:.3f} s")
             continue
         notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
+        if name == "nlp-ball":
+            return name, _refine(problem, lay, (trajectory, report), attempts, notes)
         return name, (trajectory, report)
     return None
+
+
+def _refine(problem: PlanningProblem, layout: LegLayout, found: _Verified,
+            attempts: _Attempts, notes: list[str]) -> _Verified:
+    """``found`` with every piece split in two and re-optimised, if that verifies faster."""
+    if (layout.n_legs >= PROBING_MIN_LEGS or problem.drag_per_s > 0.0
+            or problem.tilt_max_deg is not None or attempts.out_of_time()):
+        return found
+    trajectory = found[0]
+    finer = make_layout(problem, 2 * layout.pieces_per_leg - 1)
+    dt = np.repeat(trajectory.dt / 2.0, 2)
+    thrust = np.repeat(trajectory.thrust, 2, axis=0)
+    _, velocities = propagate(problem.drag_per_s, dt, problem.r0, problem.v0,
+                              thrust + problem.gravity)
+    result = solve_nlp(problem, finer, dt=dt, thrust=thrust, knot_velocities=velocities,
+                       time_limit_s=attempts.remaining(), max_iterations=REFINE_MAX_ITERATIONS)
+    attempts.iterations += result.iterations
+    if not result.success:
+        notes.append(f"refinement K{finer.pieces_per_leg - 1}: IPOPT {result.return_status}")
+        return found
+    refined = _finish_nlp(problem, finer, result, attempts, notes)
+    if not refined[1].ok or refined[0].duration >= trajectory.duration * (1.0 - 1e-6):
+        return found
+    notes.append(f"refined to K = {finer.pieces_per_leg - 1}: {refined[0].duration:.3f} s "
+                 f"instead of {trajectory.duration:.3f} s ({result.iterations} iterations)")
+    return refined
 
 
 def _bangbang(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
