@@ -138,7 +138,7 @@ def test_it_does_not_trust_the_knot_arrays():
     wrong = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity, traj.dt * 0.9,
                                       traj.thrust, traj.waypoint_piece_index)
     forged = traj.knot_positions.copy()
-    object.__setattr__(wrong, "_knot_r", forged)
+    object.__setattr__(wrong, "knot_positions", forged)
     assert np.allclose(wrong.waypoint_positions, problem.waypoints)
     assert not verify(problem, wrong).ok
 

@@ -59,10 +59,10 @@ class PiecewiseThrustTrajectory:
     waypoint_piece_index: tuple[int, ...]
     gravity: FloatArray = field(default_factory=lambda: np.array(GRAVITY_NED))
     drag_per_s: float = 0.0
-    # the knots, integrated once by __post_init__
-    _knot_t: FloatArray = field(init=False, repr=False, compare=False)
-    _knot_r: FloatArray = field(init=False, repr=False, compare=False)
-    _knot_v: FloatArray = field(init=False, repr=False, compare=False)
+    # the knot times, positions and velocities (M + 1), integrated once by __post_init__
+    knot_times: FloatArray = field(init=False, repr=False, compare=False)
+    knot_positions: FloatArray = field(init=False, repr=False, compare=False)
+    knot_velocities: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         dt = np.asarray(self.dt, dtype=float).reshape(-1)
@@ -82,9 +82,9 @@ class PiecewiseThrustTrajectory:
         knot_t = np.concatenate(([0.0], np.cumsum(dt)))
         knot_r, knot_v = propagate(self.drag_per_s, dt, self.start_position,
                                    self.start_velocity, thrust + self.gravity)
-        object.__setattr__(self, "_knot_t", knot_t)
-        object.__setattr__(self, "_knot_v", knot_v)
-        object.__setattr__(self, "_knot_r", knot_r)
+        object.__setattr__(self, "knot_times", knot_t)
+        object.__setattr__(self, "knot_velocities", knot_v)
+        object.__setattr__(self, "knot_positions", knot_r)
 
     @property
     def n_pieces(self) -> int:
@@ -92,19 +92,7 @@ class PiecewiseThrustTrajectory:
 
     @property
     def duration(self) -> float:
-        return float(self._knot_t[-1])
-
-    @property
-    def knot_times(self) -> FloatArray:
-        return self._knot_t
-
-    @property
-    def knot_positions(self) -> FloatArray:
-        return self._knot_r
-
-    @property
-    def knot_velocities(self) -> FloatArray:
-        return self._knot_v
+        return float(self.knot_times[-1])
 
     @property
     def waypoint_times(self) -> FloatArray:
