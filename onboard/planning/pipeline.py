@@ -55,9 +55,12 @@ WARM_START_VERTICAL_FRACTION = 1.0 / 3.0
 # (K -> 2K + 1, an exact warm start): sharp turns want the thrust to turn within a leg.
 # Measured: zigzags of +-90/150/170 deg at v_blur 2 0.71 / 0.57 / 0.53 % faster (to within
 # 0.2 % of the independent-start limit), the paper's grid and flight 0.17 / 0.24 %, in 10-67
-# IPOPT iterations (33-156 ms); lawnmowers gained nothing (kept as they were). With the
-# airframe model it took 165-232 iterations for 0.02-0.26 %, more than the plan itself.
+# IPOPT iterations (33-156 ms). A straight lane gained nothing for 80 iterations (10
+# viewpoints: 0.085 -> 0.130 s), so only a path with a turn of REFINE_MIN_TURN_DEG or more
+# is refined. With the airframe model it took 165-232 iterations for 0.02-0.26 %, more than
+# the plan itself.
 REFINE_MAX_ITERATIONS = 80
+REFINE_MIN_TURN_DEG = 45.0
 
 Method = Literal["nlp", "socp", "bangbang"]
 METHODS: tuple[str, ...] = ("nlp", "socp", "bangbang")
@@ -271,11 +274,22 @@ def _nlp_chain(problem: PlanningProblem, socp: SocpResult, socp_traj: _Verified 
     return None
 
 
+def _sharpest_turn_deg(layout: LegLayout) -> float:
+    """The largest heading change between consecutive legs (degrees; 0 on one straight line)."""
+    legs = layout.leg_displacements
+    if legs.shape[0] < 2:
+        return 0.0
+    unit = legs / np.linalg.norm(legs, axis=1, keepdims=True)
+    cos_turn = np.clip(np.sum(unit[1:] * unit[:-1], axis=1), -1.0, 1.0)
+    return float(np.degrees(np.arccos(np.min(cos_turn))))
+
+
 def _refine(problem: PlanningProblem, layout: LegLayout, found: _Verified,
             attempts: _Attempts, notes: list[str]) -> _Verified:
     """``found`` with every piece split in two and re-optimised, if that verifies faster."""
     if (layout.n_legs >= PROBING_MIN_LEGS or problem.drag_per_s > 0.0
-            or problem.tilt_max_deg is not None or attempts.out_of_time()):
+            or problem.tilt_max_deg is not None or attempts.out_of_time()
+            or _sharpest_turn_deg(layout) < REFINE_MIN_TURN_DEG):
         return found
     trajectory = found[0]
     finer = make_layout(problem, 2 * layout.pieces_per_leg - 1)
