@@ -10,6 +10,11 @@ Order of attempts (each one re-shot exactly and verified; the first verified NLP
 3. ``nlp-ball-K{2K+1}``: every piece split in two (an exact warm start), more freedom.
 4. the SOCP trajectory (feasible, slower), then stop-and-go (closed form, always feasible).
 
+A verified ``nlp-ball`` answer of a short drag-free path with turns is refined once with
+every piece split in two (:data:`REFINE_MAX_ITERATIONS`); a long level survey under tight
+vertical bounds warm-starts from an SOCP inside a reduced vertical box
+(:func:`warm_start_problem`).
+
 A trajectory that fails verification never leaves this module.
 """
 
