@@ -48,12 +48,14 @@ from onboard.planning.verify import VerificationReport, verify
 # vertical bounds on hundreds of knots; IPOPT starts there with those bounds active
 # (bound_push 1e-6) in a pattern that is not the NLP's, and an interior-point method takes
 # an iteration or more per bound it must leave. Measured on the daemon's 800-viewpoint job
-# (v_max_up 3 / v_max_down 1.5): 233 IPOPT iterations from the full box, 45 from a third of
-# it, for the same time (2164.951 s against 2164.940 s); 1 km^2 with PX4's airframe 66 -> 52,
-# 2 lanes x 20 viewpoints 279 -> 23, one lane of 40 98 -> 22. On a dozen legs it did not
-# pay (the paper's grid 55 -> 65): it applies from PROBING_MIN_LEGS legs on, only to level
-# surveys, where no leg needs the vertical box to reach its waypoint, and only where a
-# vertical bound is tighter than v_max (1 km^2 with a vertical box of v_max: 21 -> 26).
+# (v_max_up 3 / v_max_down 1.5): 233 IPOPT iterations from the full box, 46 from a third of
+# it, for the same time (2164.951 s against 2164.940 s); 2 lanes x 20 viewpoints 279 -> 23,
+# one lane of 40 98 -> 22, 1 km^2 at 80 m without v_blur 153 -> 127, 1 km^2 with PX4's
+# airframe 66 -> 52 (at a fraction of 0.33). It is no cure everywhere: the daemon's job
+# without v_blur went 72 -> 103, and on a dozen legs it did not pay (the paper's grid
+# 55 -> 65), so it applies from PROBING_MIN_LEGS legs on, only to level surveys, where no
+# leg needs the vertical box to reach its waypoint, and only where a vertical bound is
+# tighter than v_max (1 km^2 with a vertical box of v_max: 21 -> 26).
 WARM_START_VERTICAL_FRACTION = 1.0 / 3.0
 
 # A short drag-free problem's NLP answer is refined once with every piece split in two
