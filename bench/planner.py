@@ -6,11 +6,14 @@ only if a trajectory (ours, the limit or a baseline) fails the verifier.
 
     .venv/bin/python bench/planner.py            # everything (a few minutes on 2 cores)
     .venv/bin/python bench/planner.py --quick    # skip the 800- and 1000-viewpoint cases
+    .venv/bin/python bench/planner.py --only daemon-800,zigzag-150   # just these cases
 
 Cases ``sih-*`` fly PX4 SIH's airframe (linear drag 1 /s, 45 deg tilt cone, 12 m/s horizontal
 speed norm, 3 / 1.5 m/s climb / descent, u_max 16 N/kg); the limit solver, the baselines and
 the verifier use the same model. Columns: ``ours`` the planner's survey time; ``limit`` the 16-pieces-per-leg reference
-(:mod:`onboard.planning.reference`) refined from ours, ``ratio`` = ours / limit; ``bsb``
+(:mod:`onboard.planning.reference`): up to 100 viewpoints the best verified one of independent
+starts (ours, stop-and-go, bang-singular-bang; ``limit_from`` says which won), beyond that
+refined from ours; ``ratio`` = ours / limit; ``bsb``
 bang-singular-bang and ``conv_amax`` / ``conv_3`` the conventional survey at
 ``sqrt(u_max^2 - g^2)`` and at PX4's MPC_ACC_HOR = 3 m/s^2, each with ours / it in
 parentheses; socp/nlp/total the planner's compute time (``nlp`` includes waiting for the CasADi build that
@@ -37,13 +40,16 @@ from onboard.planning.baselines import (
 )
 from onboard.planning.pipeline import Plan, plan
 from onboard.planning.problem import FloatArray, PlanningProblem, make_problem
-from onboard.planning.reference import limit_result
+from onboard.planning.reference import best_limit, limit_result
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 from onboard.planning.verify import verify
 from onboard.survey.camera import Camera
 from onboard.survey.coverage import area_polygon, survey_grid
 
 RATIO_TARGET = 1.005
+# Up to this many viewpoints the limit is the best of independent starts (the planner's plan,
+# stop-and-go, bang-singular-bang: reference.best_limit); beyond, refined from ours only.
+INDEPENDENT_STARTS_MAX_N = 100
 BSB_TARGET = 0.95
 SMALL_N, SMALL_COMPUTE_S = 50, 0.3
 LARGE_N, LARGE_COMPUTE_S = 800, 5.0
@@ -131,7 +137,53 @@ SIH_LIMITS = {"u_max": 16.0, "v_max": 12.0, "v_max_up": 3.0, "v_max_down": 1.5}
 def cases() -> list[Case]:
     # The paper's grid: lanes at x = 0, 10, 20, 30 with points at y = 0, 10, 20.
     grid_points, grid_lanes = lawnmower(4, 3, 10.0, 10.0, 10.0)
-    return [*_drag_free_cases(grid_points, grid_lanes), *_airframe_cases(grid_points, grid_lanes)]
+    return [*_drag_free_cases(grid_points, grid_lanes), *_zigzag_cases(), *_daemon_cases(),
+            *_airframe_cases(grid_points, grid_lanes)]
+
+
+def zigzag(n_points: int, leg_m: float, turn_deg: float, altitude_m: float = 30.0
+           ) -> FloatArray:
+    """Viewpoints on a level zigzag: every leg ``leg_m`` long, the heading turning by
+    ``turn_deg`` alternately left and right (legs at +-turn/2 about north)."""
+    half = math.radians(turn_deg) / 2.0
+    points = [np.array([0.0, 0.0, -altitude_m])]
+    for i in range(n_points - 1):
+        heading = half if i % 2 == 0 else -half
+        points.append(points[-1] + leg_m * np.array([math.cos(heading), math.sin(heading), 0.0]))
+    return np.asarray(points)
+
+
+def _zigzag_cases() -> list[Case]:
+    """Sharp reversals at a low v_blur: where K + 1 pieces per leg find the wrong basin
+    (issue 12: 0.87 % above an independent optimum at +-150 deg)."""
+    return [
+        Case(f"zigzag-{turn}", make_problem(zigzag(10, 20.0, float(turn)), u_max=14.0,
+                                            v_max=10.0, v_blur=2.0),
+             None, f"10 viewpoints, 20 m legs, +-{turn} deg turns, v_blur 2")
+        for turn in (90, 150, 170)
+    ]
+
+
+def daemon_job_points() -> FloatArray:
+    """bench/streamer.py's 800-viewpoint PlanningJob: 20 lanes along east, 30 m apart,
+    viewpoints every 25 m, at 60 m (the first lane at 20 m north of the start)."""
+    points, _ = lawnmower(20, 40, 30.0, 25.0, 60.0)
+    shifted: FloatArray = points + np.array([20.0, 0.0, 0.0])
+    return shifted
+
+
+def _daemon_cases() -> list[Case]:
+    """What the daemon really plans: PX4's vertical bounds (MPC_Z_VEL_MAX_UP 3 / _DN 1.5)."""
+    _, lanes = lawnmower(20, 40, 30.0, 25.0, 60.0)
+    return [
+        Case("daemon-800", make_problem(daemon_job_points(), u_max=14.0, v_max=10.0,
+                                        v_max_up=3.0, v_max_down=1.5, v_blur=5.0,
+                                        start_position=[0.0, 0.0, -60.0]),
+             lanes, "bench/streamer.py's PlanningJob, vz 3/1.5", large=True),
+        _survey_case("km2-80m-noblur", 1000.0, 1000.0, 80.0, 0.8, 0.7, u_max=14.0, v_max=10.0,
+                     v_blur=None, v_max_up=3.0, v_max_down=1.5,
+                     note="km2-80m without a blur bound, vz 3/1.5", large=True),
+    ]
 
 
 def _airframe_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], ...]
@@ -254,7 +306,10 @@ def run_case(case: Case, misses: list[str]) -> bool:
     failures: list[str] = []
     _check("ours", problem, ours.trajectory, failures)
     t0 = time.perf_counter()
-    limit = limit_result(problem, ours.trajectory)
+    if n <= INDEPENDENT_STARTS_MAX_N:
+        limit_from, limit = best_limit(problem, ours.trajectory)
+    else:
+        limit_from, limit = "planner", limit_result(problem, ours.trajectory)
     limit_s = time.perf_counter() - t0
     _check("limit", problem, limit.trajectory, failures)
     bsb = bang_singular_bang(problem)
@@ -279,6 +334,7 @@ def run_case(case: Case, misses: list[str]) -> bool:
         f"socp={timings.get('socp', 0.0):.3f}s nlp={timings.get('nlp', 0.0):.3f}s "
         f"total={timings['total']:.3f}s ipopt_it={ours.ipopt_iterations} "
         f"method={ours.method} limit_s={limit_s:.1f} limit_it={limit.iterations} "
+        f"limit_from={limit_from} "
         + (f"tilt={ours.verification.max_tilt_deg:.1f}deg "
            f"vxy={ours.verification.max_horizontal_speed:.2f} "
            if problem.drag_per_s > 0.0 or problem.tilt_max_deg is not None else "")
@@ -359,18 +415,22 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="skip the 800-viewpoint case and N = 1000 in the scaling table",
     )
+    parser.add_argument("--only", default="",
+                        help="comma-separated case names: run only these (and no scaling table)")
     args = parser.parse_args(argv)
+    only = {name for name in args.only.split(",") if name}
     # Warm up imports and CasADi/IPOPT plugin loading so the first case is not charged.
     warm_points, _ = lawnmower(1, 3, 10.0, 10.0, 10.0)
     plan(make_problem(warm_points, u_max=12.0, v_max=10.0))
     misses: list[str] = []
     ok = True
     for case in cases():
-        if args.quick and case.large:
+        if (args.quick and case.large) or (only and case.name not in only):
             continue
         ok = run_case(case, misses) and ok
     sizes = [10, 30, 100, 300] if args.quick else [10, 30, 100, 300, 1000]
-    ok = scaling(sizes, misses) and ok
+    if not only:
+        ok = scaling(sizes, misses) and ok
     for miss in misses:
         print(miss)
     if not misses:

@@ -7,6 +7,7 @@ import math
 import numpy as np
 from planner_cases import lawnmower, paper_grid
 
+from onboard.planning.dynamics import ThrustBall
 from onboard.planning.nlp import solve_nlp
 from onboard.planning.pipeline import plan
 from onboard.planning.problem import make_problem
@@ -14,8 +15,9 @@ from onboard.planning.socp import solve_socp
 from onboard.planning.verify import verify
 
 
-def _solve(problem, thrust_set="ball", time_limit_s=None):
+def _solve(problem, sphere=False, time_limit_s=None):
     warm = solve_socp(problem)
+    thrust_set = ThrustBall.of(problem, sphere=sphere)
     result = solve_nlp(problem, warm.layout, dt=warm.dt, thrust=warm.thrust,
                        knot_velocities=warm.knot_velocities, thrust_set=thrust_set,
                        time_limit_s=time_limit_s)
@@ -31,7 +33,7 @@ def test_ball_beats_the_warm_start_on_the_paper_grid():
 
 def test_sphere_keeps_full_thrust_on_every_piece():
     problem = paper_grid()
-    _, result = _solve(problem, "sphere")
+    _, result = _solve(problem, sphere=True)
     assert result.success, result.return_status
     live = result.dt > 1e-6
     assert np.allclose(np.linalg.norm(result.thrust[live], axis=1), problem.u_max, rtol=1e-5)
@@ -43,13 +45,18 @@ def test_k3_beats_k1_where_v_max_binds():
         return make_problem([[0, 0, -20], [120, 0, -20]], u_max=12.0, v_max=8.0,
                             switching_points=k)
 
-    k1 = plan(straight(1))
+    _, k1 = _solve(straight(1))
     k3 = plan(straight(3))
-    assert k1.verification.ok and k3.verification.ok
+    assert k1.success and k3.verification.ok
     a = math.sqrt(12.0**2 - 9.81**2)  # level flight: ramp to v_max, cruise, ramp down
     level = 2 * 8.0 / a + (120.0 - 8.0**2 / a) / 8.0
     assert k3.duration_s <= level * 1.002
     assert k1.duration_s > 1.03 * k3.duration_s
+    # a straight leg is not refined (no turn to gain on): plan() keeps K = 1's answer
+    alone = plan(straight(1))
+    assert alone.verification.ok and alone.method == "nlp-ball"
+    assert not any("refined" in note for note in alone.notes), alone.notes
+    assert alone.duration_s > 1.03 * k3.duration_s
 
 
 def test_solver_structure_is_cached_per_shape():

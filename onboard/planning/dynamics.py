@@ -27,9 +27,11 @@ The thrust set is convex too: the ball ``|u| <= u_max``, PX4's tilt cone
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from onboard.planning.problem import FloatArray, PlanningProblem
 
@@ -128,28 +130,67 @@ def tilt_tangent(problem: PlanningProblem) -> float | None:
     return math.tan(math.radians(problem.tilt_max_deg))
 
 
-def clip_thrust(problem: PlanningProblem, thrust: FloatArray) -> FloatArray:
-    """Pull thrusts back into the thrust set: the tilt cone, then the ball, then min-up.
+@dataclass(frozen=True)
+class ThrustBall:
+    """``|u| <= u_max`` (``|u| = u_max`` with ``sphere``: the seed paper's Pontryagin boundary
+    control), optionally ``-u_z >= min_thrust_up`` and PX4's tilt cone
+    ``|u_xy| <= tan_tilt (-u_z)``: what the rotors can do."""
 
-    Used on the small corrections of a re-shoot, where a radial pull-back is all it takes.
+    u_max: float
+    min_thrust_up: float = 0.0
+    tan_tilt: float | None = None
+    sphere: bool = False
+
+    @classmethod
+    def of(cls, problem: PlanningProblem, *, sphere: bool = False) -> ThrustBall:
+        """The problem's own thrust set."""
+        return cls(problem.u_max, problem.min_thrust_up, tilt_tangent(problem), sphere)
+
+    def clip(self, thrust: FloatArray, gravity: FloatArray) -> FloatArray:
+        """Pull thrusts back into the set: the tilt cone, then the ball, then min-up.
+
+        Used on the small corrections of a re-shoot, where a radial pull-back is all it takes
+        (the sphere is clipped as its ball: a re-shoot never needs to push thrust outwards).
+        """
+        del gravity  # the ball is centred on zero thrust
+        out = np.array(thrust, dtype=float, copy=True).reshape(-1, 3)
+        if self.tan_tilt is not None:
+            up = np.maximum(-out[:, 2], 0.0)
+            xy = np.linalg.norm(out[:, :2], axis=1)
+            allowed = self.tan_tilt * up
+            over = xy > allowed
+            out[over, :2] *= (allowed[over] / xy[over])[:, None]
+        norm = np.linalg.norm(out, axis=1)
+        over = norm > self.u_max
+        out[over] *= (self.u_max / norm[over])[:, None]
+        if self.min_thrust_up > 0.0:
+            out[:, 2] = np.minimum(out[:, 2], -self.min_thrust_up)
+        return out
+
+
+@dataclass(frozen=True)
+class AccelerationBox:
+    """Kinematic acceleration ``a = u + g`` limited per axis: ``|a_i| <= half_width[i]``.
+
+    The box is centred on hover (gravity compensated), so ``u = a - g``: the thrust set of the
+    bang-singular-bang baseline.
     """
-    out = np.array(thrust, dtype=float, copy=True).reshape(-1, 3)
-    tan_tilt = tilt_tangent(problem)
-    if tan_tilt is not None:
-        up = np.maximum(-out[:, 2], 0.0)
-        xy = np.linalg.norm(out[:, :2], axis=1)
-        allowed = tan_tilt * up
-        over = xy > allowed
-        out[over, :2] *= (allowed[over] / xy[over])[:, None]
-    norm = np.linalg.norm(out, axis=1)
-    over = norm > problem.u_max
-    out[over] *= (problem.u_max / norm[over])[:, None]
-    if problem.min_thrust_up > 0.0:
-        out[:, 2] = np.minimum(out[:, 2], -problem.min_thrust_up)
-    return out
+
+    half_width: FloatArray
+
+    def clip(self, thrust: FloatArray, gravity: FloatArray) -> FloatArray:
+        """Thrusts clipped into the box, per axis."""
+        half = np.asarray(self.half_width, dtype=float)
+        g = np.asarray(gravity, dtype=float)
+        out: FloatArray = np.clip(np.asarray(thrust, dtype=float), -half - g, half - g)
+        return out
 
 
-def in_thrust_set(problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.0) -> np.ndarray:
+ThrustSet = ThrustBall | AccelerationBox
+
+
+def in_thrust_set(problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.0
+                  ) -> NDArray[np.bool_]:
     """Per row of ``thrust`` (n, 3): inside the ball, the tilt cone and the min-up bound."""
     u = np.asarray(thrust, dtype=float).reshape(-1, 3)
     ok = np.linalg.norm(u, axis=1) <= problem.u_max * (1.0 + rtol)
@@ -158,7 +199,8 @@ def in_thrust_set(problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.
         ok &= np.linalg.norm(u[:, :2], axis=1) <= tan_tilt * (-u[:, 2]) * (1.0 + rtol) + 1e-12
     if problem.min_thrust_up > 0.0:
         ok &= -u[:, 2] >= problem.min_thrust_up * (1.0 - rtol)
-    return ok
+    result: NDArray[np.bool_] = ok
+    return result
 
 
 def line_acceleration(problem: PlanningProblem, directions: FloatArray) -> FloatArray:
@@ -196,7 +238,8 @@ def line_acceleration(problem: PlanningProblem, directions: FloatArray) -> Float
             lo = np.where(good, mid, lo)
             hi = np.where(good, hi, mid)
         a = lo
-    return np.maximum(a, 1e-6)
+    result: FloatArray = np.maximum(a, 1e-6)
+    return result
 
 
 def line_speed_cap(problem: PlanningProblem, direction: FloatArray) -> float:
@@ -232,4 +275,5 @@ def rk4_transition(k: float, h: FloatArray, doublings: int = 12) -> FloatArray:
     transition = eye + step + step2 / 2.0 + step3 / 6.0 + step4 / 24.0
     for _ in range(doublings):
         transition = transition @ transition
-    return transition
+    result: FloatArray = transition
+    return result

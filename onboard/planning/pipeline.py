@@ -10,6 +10,11 @@ Order of attempts (each one re-shot exactly and verified; the first verified NLP
 3. ``nlp-ball-K{2K+1}``: every piece split in two (an exact warm start), more freedom.
 4. the SOCP trajectory (feasible, slower), then stop-and-go (closed form, always feasible).
 
+A verified ``nlp-ball`` answer of a short drag-free path with turns is refined once with
+every piece split in two (:data:`REFINE_MAX_ITERATIONS`); a long level survey under tight
+vertical bounds warm-starts from an SOCP inside a reduced vertical box
+(:func:`warm_start_problem`).
+
 A trajectory that fails verification never leaves this module.
 """
 
@@ -17,20 +22,52 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 
-from onboard.planning.dynamics import propagate
+from onboard.planning.dynamics import ThrustBall, propagate
 from onboard.planning.legs import LegLayout, make_layout
-from onboard.planning.nlp import NlpResult, ThrustSet, prepare_solver, solve_nlp, solver_features
-from onboard.planning.problem import FloatArray, PlanningProblem
+from onboard.planning.nlp import (
+    PROBING_MIN_LEGS,
+    NlpResult,
+    prepare_solver,
+    solve_nlp,
+    solver_features,
+)
+from onboard.planning.problem import MERGE_TOLERANCE_M, FloatArray, PlanningProblem
 from onboard.planning.shooting import reshoot
 from onboard.planning.socp import SocpFailed, SocpResult, polish, solve_socp
 from onboard.planning.stopgo import stop_and_go
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 from onboard.planning.verify import VerificationReport, verify
+
+# The warm start of a long level survey flies within this fraction of the vertical speed box.
+# The SOCP's minimum time dives and climbs between viewpoints to borrow thrust, riding the
+# vertical bounds on hundreds of knots; IPOPT starts there with those bounds active
+# (bound_push 1e-6) in a pattern that is not the NLP's, and an interior-point method takes
+# an iteration or more per bound it must leave. Measured on the daemon's 800-viewpoint job
+# (v_max_up 3 / v_max_down 1.5): 233 IPOPT iterations from the full box, 46 from a third of
+# it, for the same time (2164.951 s against 2164.940 s); 2 lanes x 20 viewpoints 279 -> 23,
+# one lane of 40 98 -> 22, 1 km^2 at 80 m without v_blur 153 -> 127, 1 km^2 with PX4's
+# airframe 66 -> 52 (at a fraction of 0.33). It is no cure everywhere: the daemon's job
+# without v_blur went 72 -> 103, and on a dozen legs it did not pay (the paper's grid
+# 55 -> 65), so it applies from PROBING_MIN_LEGS legs on, only to level surveys, where no
+# leg needs the vertical box to reach its waypoint, and only where a vertical bound is
+# tighter than v_max (1 km^2 with a vertical box of v_max: 21 -> 26).
+WARM_START_VERTICAL_FRACTION = 1.0 / 3.0
+
+# A short drag-free problem's NLP answer is refined once with every piece split in two
+# (K -> 2K + 1, an exact warm start): sharp turns want the thrust to turn within a leg.
+# Measured: zigzags of +-90/150/170 deg at v_blur 2 0.71 / 0.57 / 0.53 % faster (to within
+# 0.2 % of the independent-start limit), the paper's grid and flight 0.17 / 0.24 %, in 10-67
+# IPOPT iterations (33-156 ms). A straight lane gained nothing for 80 iterations (10
+# viewpoints: 0.085 -> 0.130 s), so only a path with a turn of REFINE_MIN_TURN_DEG or more
+# is refined. With the airframe model it took 165-232 iterations for 0.02-0.26 %, more than
+# the plan itself.
+REFINE_MAX_ITERATIONS = 80
+REFINE_MIN_TURN_DEG = 45.0
 
 Method = Literal["nlp", "socp", "bangbang"]
 METHODS: tuple[str, ...] = ("nlp", "socp", "bangbang")
@@ -65,6 +102,7 @@ class _Attempts:
 
     started: float
     deadline: float | None
+    time_limit_s: float | None
     failures: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=lambda: {"socp": 0.0, "nlp": 0.0})
     iterations: int = 0
@@ -84,7 +122,8 @@ def _trajectory(problem: PlanningProblem, layout: LegLayout, dt: FloatArray, thr
                 knot_velocities: FloatArray) -> PiecewiseThrustTrajectory:
     per = layout.pieces_per_leg
     leg_end_v = np.asarray(knot_velocities)[per::per]
-    u = reshoot(problem, layout, dt, thrust, leg_end_v)
+    u = reshoot(problem, dt, thrust, layout.waypoint_piece_index, leg_end_v,
+                ThrustBall.of(problem))
     return PiecewiseThrustTrajectory(problem.r0, problem.v0, np.asarray(dt, dtype=float), u,
                                      layout.waypoint_piece_index, problem.gravity,
                                      drag_per_s=problem.drag_per_s)
@@ -149,54 +188,34 @@ def _fallback(problem: PlanningProblem, attempts: _Attempts, socp_traj:
     return "stop-and-go", trajectory, report
 
 
-def plan(
-    problem: PlanningProblem,
-    *,
-    method: Method = "nlp",
-    time_limit_s: float | None = None,
-) -> Plan:
-    """The fastest verified trajectory the chosen method finds within ``time_limit_s``."""
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if time_limit_s is not None and not time_limit_s > 0.0:
-        raise ValueError("time_limit_s must be > 0 (or None)")
-    started = time.perf_counter()
-    attempts = _Attempts(started, None if time_limit_s is None else started + time_limit_s)
-    notes = list(problem.notes)
+_Verified = tuple[PiecewiseThrustTrajectory, VerificationReport]
 
-    def finish(name: str, trajectory: PiecewiseThrustTrajectory, report: VerificationReport,
-               status: str, reason: str) -> Plan:
-        attempts.timings["total"] = time.perf_counter() - started
-        return Plan(trajectory=trajectory, method=name, status=status, reason=reason,
-                    notes=tuple(notes), timings_s=dict(attempts.timings),
-                    ipopt_iterations=attempts.iterations, verification=report, problem=problem)
 
-    if method == "bangbang":
-        from onboard.planning.baselines import bang_singular_bang
+def warm_start_problem(problem: PlanningProblem) -> PlanningProblem:
+    """The problem the SOCP warm start solves: on a long level survey under vertical bounds
+    tighter than ``v_max``, a vertical box of :data:`WARM_START_VERTICAL_FRACTION` of the
+    problem's (tighter, so its trajectory is a feasible fallback for the problem itself);
+    otherwise the problem."""
+    altitudes = np.append(problem.waypoints[:, 2], problem.r0[2])
+    level = float(np.ptp(altitudes)) < MERGE_TOLERANCE_M
+    tight = min(problem.v_up, problem.v_down) < problem.v_max
+    if not (level and tight) or make_layout(problem).n_legs < PROBING_MIN_LEGS:
+        return problem
+    return replace(problem, v_max_up=WARM_START_VERTICAL_FRACTION * problem.v_up,
+                   v_max_down=WARM_START_VERTICAL_FRACTION * problem.v_down)
 
-        t0 = time.perf_counter()
-        trajectory = bang_singular_bang(problem)
-        attempts.timings["bangbang"] = time.perf_counter() - t0
-        report = verify(problem, trajectory)
-        if report.ok:
-            return finish("bangbang", trajectory, report, "optimal",
-                          "bang-singular-bang baseline (thrust box), as requested")
-        attempts.failures.append("bangbang: " + "; ".join(report.failures))
-        name, trajectory, report = _fallback(problem, attempts, None, notes)
-        return finish(name, trajectory, report, "fallback", "; ".join(attempts.failures))
 
-    # 0. the NLP solver's build needs only the problem's shape: overlap it with the SOCP
-    if method == "nlp":
-        shape = make_layout(problem)
-        threading.Thread(target=prepare_solver, args=(shape, solver_features(problem, shape)),
-                         name="nlp-build", daemon=True).start()
-
-    # 1. the SOCP warm start
+def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str], *,
+                for_nlp: bool) -> tuple[SocpResult | None, _Verified | None]:
+    """The SOCP, re-shot and verified (a verified SOCP is the first fallback). Only a warm
+    start for the NLP keeps a vertical reserve (:func:`warm_start_problem`); the SOCP as a
+    method of its own flies the problem's full box."""
     socp: SocpResult | None = None
-    socp_traj: tuple[PiecewiseThrustTrajectory, VerificationReport] | None = None
+    socp_traj: _Verified | None = None
     t0 = time.perf_counter()
     try:
-        socp = solve_socp(problem, time_limit_s=attempts.remaining())
+        socp = solve_socp(warm_start_problem(problem) if for_nlp else problem,
+                          time_limit_s=attempts.remaining())
         trajectory = _trajectory(problem, socp.layout, socp.dt, socp.thrust,
                                  socp.knot_velocities)
         report = verify(problem, trajectory)
@@ -210,61 +229,157 @@ def plan(
     attempts.timings["socp"] = time.perf_counter() - t0
     if socp is not None:
         notes.append(f"socp: {socp.mode}, {socp.solves} Clarabel solve(s), scale {socp.scale:.4g}")
+    return socp, socp_traj
 
-    if method == "socp" and socp_traj is not None:
-        return finish("socp", socp_traj[0], socp_traj[1], "optimal",
-                      "fixed-step SOCP, as requested")
 
-    # 2. the NLP chain
-    if method == "nlp" and socp is not None:
-        layout = socp.layout
-        chain: list[tuple[str, ThrustSet, bool]] = [
-            ("nlp-ball", "ball", False),
-            ("nlp-sphere", "sphere", False),
-            (f"nlp-ball-K{2 * layout.pieces_per_leg - 1}", "ball", True),
-        ]
-        t0 = time.perf_counter()
-        for name, thrust_set, finer in chain:
-            if attempts.out_of_time():
+def _nlp_chain(problem: PlanningProblem, socp: SocpResult, socp_traj: _Verified | None,
+               attempts: _Attempts, notes: list[str]) -> tuple[str, _Verified] | None:
+    """The NLP attempts in order (module docstring); the first verified one that is not
+    slower than the SOCP wins."""
+    layout = socp.layout
+    ball, sphere = ThrustBall.of(problem), ThrustBall.of(problem, sphere=True)
+    chain: list[tuple[str, ThrustBall, bool]] = [
+        ("nlp-ball", ball, False),
+        ("nlp-sphere", sphere, False),
+        (f"nlp-ball-K{2 * layout.pieces_per_leg - 1}", ball, True),
+    ]
+    for name, thrust_set, finer in chain:
+        if attempts.out_of_time():
+            attempts.timed_out = True
+            return None
+        if finer:
+            lay, dt, thrust, vel = _split(layout, problem, socp)
+        else:
+            lay, dt, thrust, vel = layout, socp.dt, socp.thrust, socp.knot_velocities
+        result = solve_nlp(problem, lay, dt=dt, thrust=thrust, knot_velocities=vel,
+                           thrust_set=thrust_set, time_limit_s=attempts.remaining())
+        attempts.iterations += result.iterations
+        attempts.timings["nlp_build"] = (attempts.timings.get("nlp_build", 0.0)
+                                         + result.build_time_s)
+        if not result.success:
+            attempts.failures.append(f"{name}: IPOPT {result.return_status}")
+            if result.return_status == "Maximum_WallTime_Exceeded":
                 attempts.timed_out = True
-                break
-            if finer:
-                lay, dt, thrust, vel = _split(layout, problem, socp)
-            else:
-                lay, dt, thrust, vel = layout, socp.dt, socp.thrust, socp.knot_velocities
-            result = solve_nlp(problem, lay, dt=dt, thrust=thrust, knot_velocities=vel,
-                               thrust_set=thrust_set, time_limit_s=attempts.remaining())
-            attempts.iterations += result.iterations
-            attempts.timings["nlp_build"] = (attempts.timings.get("nlp_build", 0.0)
-                                             + result.build_time_s)
-            if not result.success:
-                attempts.failures.append(f"{name}: IPOPT {result.return_status}")
-                if result.return_status == "Maximum_WallTime_Exceeded":
-                    attempts.timed_out = True
-                    break
-                continue
-            trajectory, report = _finish_nlp(problem, lay, result, attempts, notes)
-            if not report.ok:
-                attempts.failures.append(f"{name}: verification failed: "
-                                         + "; ".join(report.failures))
-                continue
-            if socp_traj is not None and (
-                trajectory.duration > socp_traj[0].duration * (1.0 + 1e-6)
-            ):
-                attempts.failures.append(
-                    f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's "
-                    f"{socp_traj[0].duration:.3f} s")
-                continue
-            attempts.timings["nlp"] = time.perf_counter() - t0
+                return None
+            continue
+        trajectory, report = _finish_nlp(problem, lay, result, attempts, notes)
+        if not report.ok:
+            attempts.failures.append(f"{name}: verification failed: "
+                                     + "; ".join(report.failures))
+            continue
+        if socp_traj is not None and (
+            trajectory.duration > socp_traj[0].duration * (1.0 + 1e-6)
+        ):
+            attempts.failures.append(
+                f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's "
+                f"{socp_traj[0].duration:.3f} s")
+            continue
+        notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
+        if name == "nlp-ball":
+            return name, _refine(problem, lay, (trajectory, report), attempts, notes)
+        return name, (trajectory, report)
+    return None
+
+
+def _sharpest_turn_deg(layout: LegLayout) -> float:
+    """The largest heading change between consecutive legs (degrees; 0 on one straight line)."""
+    legs = layout.leg_displacements
+    if legs.shape[0] < 2:
+        return 0.0
+    unit = legs / np.linalg.norm(legs, axis=1, keepdims=True)
+    cos_turn = np.clip(np.sum(unit[1:] * unit[:-1], axis=1), -1.0, 1.0)
+    return float(np.degrees(np.arccos(np.min(cos_turn))))
+
+
+def _refine(problem: PlanningProblem, layout: LegLayout, found: _Verified,
+            attempts: _Attempts, notes: list[str]) -> _Verified:
+    """``found`` with every piece split in two and re-optimised, if that verifies faster."""
+    if (layout.n_legs >= PROBING_MIN_LEGS or problem.drag_per_s > 0.0
+            or problem.tilt_max_deg is not None or attempts.out_of_time()
+            or _sharpest_turn_deg(layout) < REFINE_MIN_TURN_DEG):
+        return found
+    trajectory = found[0]
+    finer = make_layout(problem, 2 * layout.pieces_per_leg - 1)
+    dt = np.repeat(trajectory.dt / 2.0, 2)
+    thrust = np.repeat(trajectory.thrust, 2, axis=0)
+    _, velocities = propagate(problem.drag_per_s, dt, problem.r0, problem.v0,
+                              thrust + problem.gravity)
+    result = solve_nlp(problem, finer, dt=dt, thrust=thrust, knot_velocities=velocities,
+                       time_limit_s=attempts.remaining(), max_iterations=REFINE_MAX_ITERATIONS)
+    attempts.iterations += result.iterations
+    if not result.success:
+        notes.append(f"refinement K{finer.pieces_per_leg - 1}: IPOPT {result.return_status}")
+        return found
+    refined = _finish_nlp(problem, finer, result, attempts, notes)
+    if not refined[1].ok or refined[0].duration >= trajectory.duration * (1.0 - 1e-6):
+        return found
+    notes.append(f"refined to K = {finer.pieces_per_leg - 1}: {refined[0].duration:.3f} s "
+                 f"instead of {trajectory.duration:.3f} s ({result.iterations} iterations)")
+    return refined
+
+
+def _bangbang(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
+              ) -> tuple[str, _Verified, str, str]:
+    from onboard.planning.baselines import bang_singular_bang
+
+    t0 = time.perf_counter()
+    trajectory = bang_singular_bang(problem)
+    attempts.timings["bangbang"] = time.perf_counter() - t0
+    report = verify(problem, trajectory)
+    if report.ok:
+        return ("bangbang", (trajectory, report), "optimal",
+                "bang-singular-bang baseline (thrust box), as requested")
+    attempts.failures.append("bangbang: " + "; ".join(report.failures))
+    name, trajectory, report = _fallback(problem, attempts, None, notes)
+    return name, (trajectory, report), "fallback", "; ".join(attempts.failures)
+
+
+def _attempt(problem: PlanningProblem, method: Method, attempts: _Attempts, notes: list[str]
+             ) -> tuple[str, _Verified, str, str]:
+    """(method reached, verified trajectory, status, reason) for :func:`plan`."""
+    if method == "bangbang":
+        return _bangbang(problem, attempts, notes)
+    # 0. the NLP solver's build needs only the problem's shape: overlap it with the SOCP
+    if method == "nlp":
+        shape = make_layout(problem)
+        threading.Thread(target=prepare_solver, args=(shape, solver_features(problem, shape)),
+                         name="nlp-build", daemon=True).start()
+    socp, socp_traj = _warm_start(problem, attempts, notes, for_nlp=method == "nlp")
+    if method == "socp" and socp_traj is not None:
+        return "socp", socp_traj, "optimal", "fixed-step SOCP, as requested"
+    if method == "nlp" and socp is not None:
+        t0 = time.perf_counter()
+        found = _nlp_chain(problem, socp, socp_traj, attempts, notes)
+        attempts.timings["nlp"] = time.perf_counter() - t0
+        if found is not None:
             reason = "; ".join(attempts.failures) if attempts.failures else (
                 "free-step NLP solved from the SOCP warm start")
-            notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
-            return finish(name, trajectory, report, "optimal", reason)
-        attempts.timings["nlp"] = time.perf_counter() - t0
-
+            return found[0], found[1], "optimal", reason
     name, trajectory, report = _fallback(problem, attempts, socp_traj, notes)
-    status = "time_limit" if attempts.timed_out else "fallback"
     reason = "; ".join(attempts.failures) or "no NLP attempted"
     if attempts.timed_out:
-        reason = f"time limit {time_limit_s} s reached; {reason}"
-    return finish(name, trajectory, report, status, reason)
+        return (name, (trajectory, report), "time_limit",
+                f"time limit {attempts.time_limit_s} s reached; {reason}")
+    return name, (trajectory, report), "fallback", reason
+
+
+def plan(
+    problem: PlanningProblem,
+    *,
+    method: Method = "nlp",
+    time_limit_s: float | None = None,
+) -> Plan:
+    """The fastest verified trajectory the chosen method finds within ``time_limit_s``."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if time_limit_s is not None and not time_limit_s > 0.0:
+        raise ValueError("time_limit_s must be > 0 (or None)")
+    started = time.perf_counter()
+    attempts = _Attempts(started, None if time_limit_s is None else started + time_limit_s,
+                         time_limit_s)
+    notes = list(problem.notes)
+    name, (trajectory, report), status, reason = _attempt(problem, method, attempts, notes)
+    attempts.timings["total"] = time.perf_counter() - started
+    return Plan(trajectory=trajectory, method=name, status=status, reason=reason,
+                notes=tuple(notes), timings_s=dict(attempts.timings),
+                ipopt_iterations=attempts.iterations, verification=report, problem=problem)
