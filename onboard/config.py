@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 import msgspec
 
+from onboard.constants import GRAVITY as G
 from onboard.decoding import field_problem, join_path
 from onboard.resources import Traversable, resource
 
@@ -26,7 +27,6 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10 on the Jetson
     import tomli as tomllib  # type: ignore[import-not-found]  # only installed on 3.10
 
-G = 9.81
 REPO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 """A checkout's config/: the drone's example config, the access-control notes and the
 Foxglove layout, for people and tests. The package reads nothing from it."""

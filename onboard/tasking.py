@@ -19,7 +19,8 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from onboard.comms.messages import CameraSpec, SurveyRequest
-from onboard.config import Config, G
+from onboard.config import Config
+from onboard.constants import GRAVITY as G
 from onboard.survey.camera import Camera, check_blur, check_shutter
 from onboard.survey.coverage import (
     MAX_COORDINATE_M,

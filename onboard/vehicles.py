@@ -13,7 +13,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from onboard.config import Config, ConfigError, G, read_library
+from onboard.config import Config, ConfigError, read_library
+from onboard.constants import GRAVITY as G
 from onboard.resources import Traversable, resource
 
 DEFAULT_VEHICLE_LIBRARY_PATH = resource("vehicles.toml")

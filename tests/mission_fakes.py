@@ -23,10 +23,10 @@ from analysis_flight import REQUEST as ANALYSIS_REQUEST
 
 from onboard.cameras import load_camera_library
 from onboard.config import config_from_dict
+from onboard.constants import GRAVITY_NED
 from onboard.mission.daemon import Daemon
 from onboard.mission.planner import PlanningJob
 from onboard.mission.states import MissionState
-from onboard.planning.problem import GRAVITY_NED
 from onboard.testing.bus import CollectingBus
 from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.testing.recorder import MemoryRecorder

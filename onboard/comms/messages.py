@@ -14,6 +14,8 @@ from typing import Literal, get_args
 
 import msgspec
 
+from onboard.constants import GRAVITY_NED
+
 
 class _Message(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, omit_defaults=False):
     pass
@@ -231,7 +233,7 @@ class PlanRecord(_Outbound, kw_only=True):
     mission_id: str | None = None
     start_position: Vec3
     start_velocity: Vec3
-    gravity: Vec3 = (0.0, 0.0, 9.81)
+    gravity: Vec3 = GRAVITY_NED
     pieces: list[PlanPiece]
     waypoint_piece_index: list[int]
     waypoint_times: list[float] = []

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from onboard.config import Config
+from onboard.constants import GRAVITY_NED
 from onboard.mission.planner import SMOOTHED_KEY, PlanningJob, WorkerError, smoothed_trajectory
 from onboard.mission.preflight import PATH_SAMPLES, check_preflight, preflight_facts
 from onboard.mission.records import plan_record
@@ -23,7 +24,6 @@ from onboard.mission.states import Mission, MissionState
 from onboard.mission.supervise import unless_set
 from onboard.mission.survey_run import SurveyRun
 from onboard.planning.planfile import trajectory_from_plan_json
-from onboard.planning.problem import GRAVITY_NED
 from onboard.planning.trajectory import SampledTrajectory
 from onboard.record import foxglove
 from onboard.tasking import SurveyTask

@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from onboard.planning.problem import GRAVITY_NED, PlanningProblem, ProblemError, make_problem
+from onboard.constants import GRAVITY_NED
+from onboard.planning.problem import PlanningProblem, ProblemError, make_problem
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 
 if TYPE_CHECKING:

@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from onboard.constants import GRAVITY_NED
+
 # The one gravity of the code base (m/s^2, standard value rounded as PX4 SIH uses it), and as a
 # NED vector (down is +). Rooms that must not import planning/ take it from the mission side.
-GRAVITY = 9.81
-GRAVITY_NED = (0.0, 0.0, GRAVITY)
 MERGE_TOLERANCE_M = 1e-3  # consecutive waypoints closer than this are one viewpoint
 MAX_COORDINATE_M = 1.0e7
 MAX_DRAG_PER_S = 10.0  # 1/s: a multicopter with more would not reach 1 m/s per g of thrust  # a quarter of the Earth's circumference: beyond it, a typo

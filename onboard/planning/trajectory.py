@@ -12,8 +12,9 @@ from typing import Protocol, overload
 
 import numpy as np
 
+from onboard.constants import GRAVITY_NED
 from onboard.planning.dynamics import piece_factors, propagate
-from onboard.planning.problem import GRAVITY_NED, FloatArray
+from onboard.planning.problem import FloatArray
 
 
 @dataclass(frozen=True)

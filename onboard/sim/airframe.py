@@ -23,9 +23,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from onboard.constants import GRAVITY as G
 from onboard.sim.rotation import Quat, Vec3, quat_integrate, rotate
-
-G = 9.81
 
 # SIH_* parameters and PX4 v1.16 defaults (sih_params.c), SI units.
 SIH_DEFAULTS: dict[str, float] = {

@@ -71,10 +71,10 @@ import random
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from onboard.constants import GRAVITY as G
 from onboard.sim.rotation import Quat, rotate
 
 Vec3 = tuple[float, float, float]
-G = 9.81
 
 ESTIMATOR_DEFAULTS: dict[str, float] = {
     "EKF2_GPS_P_NOISE": 0.5,

@@ -32,10 +32,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
 
+from onboard.constants import GRAVITY as G
 from onboard.sim.airframe import SIH_DEFAULTS
 from onboard.sim.px4_control import CONTROL_DEFAULTS
 
-G = 9.81
 Array = NDArray[np.float64]
 
 

@@ -29,9 +29,9 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from onboard.constants import GRAVITY as G
 from onboard.sim.rotation import Quat, Vec3, from_dcm_columns
 
-G = 9.81
 OptVec3 = tuple[float | None, float | None, float | None]
 
 # PX4 v1.16 defaults of the parameters this cascade reads (mc_pos_control, mc_att_control,
