@@ -41,6 +41,13 @@ MIN_BOUND_FRACTION = 0.3
 INITIAL_PASSAGE_SLOPE = 0.5
 PASSAGE_SLOPE_RANGE = (0.2, 1.0)
 RELAX_BAND_M_S = 0.15
+#: A leg is part of a lane (pictures at both ends, flown straight on) when its heading is
+#: within this of the leg before or after it; every other leg is a transit (the climb to the
+#: first viewpoint, a turn between lanes), where no picture is taken between its ends.
+LANE_HEADING_DEG = 20.0
+#: How much the predicted passage at a lane's first viewpoint slows per m/s the transit
+#: into it is capped lower (a first guess, as :data:`INITIAL_PASSAGE_SLOPE`).
+TRANSIT_PASSAGE_SLOPE = 0.5
 
 
 @dataclass(frozen=True)
@@ -173,7 +180,8 @@ class FlyablePlan:
     v_blur_bounds: FloatArray | None  # the per-viewpoint bounds the plan was made with
     replans: int
     blur_ok: bool  # every predicted passage within the camera's v_blur
-    horizontal_cap: float | None = None  # the speed cap of the last resort, if it was used
+    horizontal_cap: float | None = None  # the lanes' speed cap (or the last resort's)
+    leg_bounds: FloatArray | None = None  # the per-leg horizontal bounds it was made with
 
     def to_json(self, v_blur: float | None, target_fraction: float) -> dict[str, Any]:
         pred = self.prediction
@@ -197,6 +205,7 @@ class FlyablePlan:
                     "v_blur_bound": (
                         None if self.v_blur_bounds is None else float(self.v_blur_bounds[i])
                     ),
+                    "leg_speed_bound_m_s": _finite_or_none(self.leg_bounds, i),
                 }
                 for i in range(len(pred.speed_m_s))
             ],
@@ -241,28 +250,36 @@ def plan_flyable(
         result = plan(variant, time_limit_s=limit)
         prediction = predict_passages(result.trajectory, problem.waypoints, params)
         within = camera is None or bool(np.all(prediction.speed_m_s <= target))
-        return FlyablePlan(result, prediction, bounds, replans, within, horizontal_cap=cap)
+        return FlyablePlan(
+            result,
+            prediction,
+            bounds,
+            replans,
+            within,
+            horizontal_cap=cap,
+            leg_bounds=variant.v_max_horizontal_legs,
+        )
 
     camera = problem.waypoint_v_blur
     cap: float | None = None
     if speed_cap and camera is not None:
         cap = float(np.min(camera) * target_fraction)
-        problem = _capped(problem, cap)
+        problem = _lane_capped(problem, cap)
     target = None if camera is None else camera * target_fraction
     best = attempt(problem, None if camera is None else np.array(camera, dtype=float), 0, cap)
     if camera is None or target is None:
         return best
     current, previous, replans = best, None, 0
+    transits = ~lane_legs(problem)
     while replans < max_replans:
-        assert current.v_blur_bounds is not None
-        bounds = _lowered_bounds(
-            current.v_blur_bounds, current.prediction.speed_m_s, previous, target, camera
-        )
-        if bounds is None:
+        step = _next_bounds(current, previous, target, camera, transits, cap)
+        if step is None:
             break
+        bounds, legs = step
         previous = (current.v_blur_bounds, current.prediction.speed_m_s)
         replans += 1
-        current = attempt(replace(problem, v_blur=bounds.copy()), bounds, replans, cap)
+        variant = replace(problem, v_blur=bounds.copy(), v_max_horizontal_legs=legs)
+        current = attempt(variant, bounds, replans, cap)
         best = current if _better(current, best) else best
     if cap is None and not np.all(best.prediction.speed_m_s <= camera):
         # Sparse viewpoints: the plan sprints between them and PX4 passes each one at
@@ -275,12 +292,63 @@ def plan_flyable(
     return replace(best, replans=replans, blur_ok=bool(np.all(best.prediction.speed_m_s <= camera)))
 
 
+def _finite_or_none(values: FloatArray | None, i: int) -> float | None:
+    return None if values is None or not math.isfinite(values[i]) else float(values[i])
+
+
+def _next_bounds(
+    current: FlyablePlan,
+    previous: tuple[FloatArray, FloatArray] | None,
+    target: FloatArray,
+    camera: FloatArray,
+    transits: np.ndarray,
+    cap: float | None,
+) -> tuple[FloatArray, FloatArray | None] | None:
+    """The next (viewpoint bounds, leg bounds), or None when every passage is as it should be.
+
+    A lane's first viewpoint passed too fast after a transit is PX4 carrying the transit's
+    speed into the lane: lowering the viewpoint's own bound only deepens a dip PX4 smooths
+    over, so the transit is capped lower instead, down to the lanes' cap; past that, the
+    viewpoint's bound as everywhere else.
+    """
+    assert current.v_blur_bounds is not None
+    speed = current.prediction.speed_m_s
+    legs = current.leg_bounds
+    lowered_legs: FloatArray | None = None
+    skip = np.zeros(len(speed), dtype=bool)
+    if legs is not None and cap is not None:
+        flown = _leg_speeds(current.plan.trajectory, len(speed))
+        skip = transits & (speed > target) & (np.minimum(legs, flown) > cap + 1e-6)
+        if skip.any():
+            lowered_legs = legs.copy()
+            step = (speed[skip] - target[skip]) / TRANSIT_PASSAGE_SLOPE
+            lowered_legs[skip] = np.maximum(np.minimum(legs[skip], flown[skip]) - step, cap)
+    bounds = _lowered_bounds(current.v_blur_bounds, speed, previous, target, camera, skip)
+    if bounds is None and lowered_legs is None:
+        return None
+    return (
+        current.v_blur_bounds.copy() if bounds is None else bounds,
+        legs if lowered_legs is None else lowered_legs,
+    )
+
+
+def _leg_speeds(trajectory: SampledTrajectory, n: int, period: float = 0.02) -> FloatArray:
+    """The planned largest horizontal speed on the leg into each of the ``n`` viewpoints."""
+    t = np.arange(0.0, trajectory.duration, period)
+    velocity = np.asarray(trajectory.sample(t).velocity, dtype=float)
+    leg = np.minimum(np.searchsorted(np.asarray(trajectory.waypoint_times), t, "left"), n - 1)
+    fastest = np.zeros(n)
+    np.maximum.at(fastest, leg, np.hypot(velocity[:, 0], velocity[:, 1]))
+    return fastest
+
+
 def _lowered_bounds(
     bounds: FloatArray,
     speed: FloatArray,
     previous: tuple[FloatArray, FloatArray] | None,
     target: FloatArray,
     camera: FloatArray,
+    skip: np.ndarray | None = None,
 ) -> FloatArray | None:
     """The next per-viewpoint bounds, or None when every passage is where it should be.
 
@@ -289,6 +357,8 @@ def _lowered_bounds(
     (well under the target) gives half of its shortfall back.
     """
     over = speed > target
+    if skip is not None:  # handled by their transit's bound
+        over &= ~skip
     under = (speed < target - RELAX_BAND_M_S) & (bounds < camera)
     if not over.any() and not under.any():
         return None
@@ -303,6 +373,29 @@ def _lowered_bounds(
     lowered[over] += step[over]
     lowered[under] += 0.5 * step[under]
     return np.clip(lowered, camera * MIN_BOUND_FRACTION, camera)
+
+
+def lane_legs(problem: PlanningProblem) -> np.ndarray:
+    """(N,) bool: is the leg into viewpoint ``i`` part of a lane (see :data:`LANE_HEADING_DEG`)?
+
+    Entry 0, the leg from the start position, is never one.
+    """
+    legs = np.diff(problem.waypoints, axis=0)
+    length = np.linalg.norm(legs, axis=1)
+    unit = legs / np.maximum(length, 1e-9)[:, None]
+    straight = np.sum(unit[1:] * unit[:-1], axis=1) >= math.cos(math.radians(LANE_HEADING_DEG))
+    lane = np.zeros(len(legs), dtype=bool)
+    lane[1:] |= straight  # continues the leg before it
+    lane[:-1] |= straight  # continued by the leg after it
+    return np.concatenate([[False], lane])
+
+
+def _lane_capped(problem: PlanningProblem, cap: float) -> PlanningProblem:
+    """The lanes capped at ``cap``, the transits between them left to the airframe's limits."""
+    legs = np.where(lane_legs(problem), cap, np.inf)
+    if problem.v_max_horizontal_legs is not None:
+        legs = np.minimum(legs, problem.v_max_horizontal_legs)
+    return replace(problem, v_max_horizontal_legs=legs)
 
 
 def _capped(problem: PlanningProblem, cap: float) -> PlanningProblem:

@@ -9,7 +9,7 @@ import pytest
 from onboard.planning.pipeline import plan
 from onboard.planning.problem import make_problem
 from onboard.planning_job import PlanningJob, run_planning_job
-from onboard.prediction import plan_flyable, predict_passages, setpoint_stream
+from onboard.prediction import lane_legs, plan_flyable, predict_passages, setpoint_stream
 from onboard.sim.predict import predict_flight
 from onboard.vehicles import VehicleProfile
 
@@ -114,13 +114,62 @@ def test_dense_viewpoints_are_slowed_one_by_one_without_a_speed_cap() -> None:
 
 
 def test_by_default_lanes_are_capped_just_under_the_blur_speed() -> None:
-    """The cap PX4 tracks best: a constant lane speed, no dips at the viewpoints."""
+    """The cap PX4 tracks best: a constant lane speed, no dips at the viewpoints; it is a
+    bound per leg, on the legs between the viewpoints of a lane."""
     flyable = plan_flyable(_lane_problem(), params=SIH.px4_params(), target_fraction=0.9)
     assert flyable.horizontal_cap == pytest.approx(0.9 * V_BLUR) and flyable.blur_ok
-    assert flyable.plan.problem.v_max_horizontal == pytest.approx(0.9 * V_BLUR)
-    samples = flyable.plan.trajectory.sample(np.linspace(0, flyable.plan.duration_s, 500))
+    legs = flyable.plan.problem.v_max_horizontal_legs
+    assert legs is not None and np.all(legs[1:] == pytest.approx(0.9 * V_BLUR))
+    assert flyable.plan.problem.v_max_horizontal == 12.0  # the airframe's, untouched
+    first = flyable.plan.trajectory.waypoint_times[0]
+    samples = flyable.plan.trajectory.sample(np.linspace(first, flyable.plan.duration_s, 500))
     assert np.hypot(samples.velocity[:, 0], samples.velocity[:, 1]).max() <= 0.9 * V_BLUR + 1e-6
     assert np.all(flyable.prediction.speed_m_s <= V_BLUR)
+
+
+def test_lanes_are_the_legs_flown_straight_on_and_the_rest_transits() -> None:
+    turn = [
+        [0.0, 0.0, -20.0],
+        [10.0, 0.0, -20.0],
+        [20.0, 0.0, -20.0],
+        [20.0, 20.0, -20.0],
+        [10.0, 20.0, -20.0],
+        [0.0, 20.0, -20.0],
+        [0.0, 40.0, -20.0],
+        [10.0, 40.0, -20.0],
+    ]
+    problem = make_problem(turn, u_max=16.0, v_max=10.0, start_position=[-30.0, 0.0, -10.0])
+    # the leg from the start and the two turns are transits; so is a lane of only two
+    # viewpoints (its one leg is straight on with nothing): the prediction still guards it
+    assert lane_legs(problem).tolist() == [False, True, True, False, True, True, False, False]
+
+
+def test_a_lane_entered_too_fast_after_a_sprinted_transit_caps_that_transit() -> None:
+    """PX4 carries a transit's speed into the lane: the transit is capped lower, not the
+    lane's first viewpoint dipped deeper (which PX4 smooths over)."""
+    lanes = [[10.0 * i, 0.0, -20.0] for i in range(4)] + [
+        [10.0 * i, 30.0, -20.0] for i in range(3, -1, -1)
+    ]
+    problem = make_problem(
+        lanes,
+        u_max=16.0,
+        v_max=10.0,
+        v_blur=V_BLUR,
+        drag_per_s=1.0,
+        tilt_max_deg=35.0,
+        v_max_horizontal=12.0,
+        v_max_up=3.0,
+        v_max_down=1.5,
+    )
+    first = plan_flyable(problem, params=SIH.px4_params(), target_fraction=0.9, max_replans=0)
+    assert first.leg_bounds is not None and not np.isfinite(first.leg_bounds[4])
+    assert first.prediction.speed_m_s[4] > 0.9 * V_BLUR  # the sprint carried into lane 2
+    flyable = plan_flyable(problem, params=SIH.px4_params(), target_fraction=0.9)
+    assert flyable.replans >= 1 and flyable.blur_ok
+    assert 0.9 * V_BLUR - 1e-9 <= flyable.leg_bounds[4] < 12.0  # the transit, capped
+    assert flyable.v_blur_bounds[4] == pytest.approx(V_BLUR)  # its viewpoint left alone
+    assert np.all(flyable.prediction.speed_m_s <= V_BLUR)
+    assert flyable.plan.verification.ok
 
 
 def test_without_a_blur_bound_nothing_is_replanned() -> None:
@@ -155,7 +204,10 @@ def test_the_planning_job_carries_the_prediction_in_plan_json() -> None:
     bounds = encoded["problem"]["v_blur"]
     cap = prediction["horizontal_speed_cap_m_s"]
     assert cap == pytest.approx(job.passage_speed_target * V_BLUR)  # speed_cap, the default
-    assert encoded["problem"]["v_max_horizontal"] == pytest.approx(cap)
+    # the lanes' cap is a bound per leg (the leg from the start is a transit)
+    legs = [v["leg_speed_bound_m_s"] for v in prediction["viewpoints"]]
+    assert legs[1:] == pytest.approx([cap] * (len(LANE) - 1))
+    assert legs[0] is None or legs[0] >= cap
     assert isinstance(bounds, (list, float))
     # without predictor parameters: the plan alone, as before
     plain = run_planning_job(PlanningJob(**{**job.__dict__, "predictor_params": None}))

@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 from onboard.planning.dynamics import clip_thrust, piece_factors, tilt_tangent
+from onboard.planning.leg_speed import knot_horizontal_bounds
 from onboard.planning.legs import LegLayout
 from onboard.planning.problem import FloatArray, PlanningProblem
 
@@ -41,6 +42,7 @@ ThrustSet = Literal["sphere", "ball"]
 # Bounds the NLP sees are pulled in by this much (relative) so IPOPT's tolerance and the
 # re-shoot's corrections stay inside the verifier's limits.
 MARGIN = 1e-7
+UNBOUNDED_XY_M_S = 1.0e3  # an inner knot without a horizontal bound of its own
 
 _CACHE_SIZE = 8
 REGULARISATION = 0.0
@@ -123,6 +125,8 @@ class Features:
     drag: bool = False
     tilt: bool = False
     horizontal: bool = False
+    # a horizontal bound per inner knot in the parameter vector (v_max_horizontal_legs)
+    horizontal_legs: bool = False
 
 
 def _key(layout: LegLayout, thrust_set: ThrustSet, features: Features) -> tuple:
@@ -139,9 +143,11 @@ def _build(layout: LegLayout, thrust_set: ThrustSet,
     u = ca.SX.sym("u", 3, m)
     v = ca.SX.sym("v", 3, m + 1)
     # p = [u_max, g (3), time scale, drag k, tan(tilt), v_max_horizontal, v_blur (n_wp)]
-    p = ca.SX.sym("p", 8 + n_wp)
+    # ... + [v_xy per inner knot (m - 1)] with horizontal_legs
+    n_xy_p = m - 1 if features.horizontal_legs else 0
+    p = ca.SX.sym("p", 8 + n_wp + n_xy_p)
     u_max, g, t_ref = p[0], p[1:4], p[4]
-    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8:]
+    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8:8 + n_wp]
     h = ca.repmat(dt.T, 3, 1)
     acc = u + ca.repmat(g, 1, m)
     if features.drag:
@@ -166,9 +172,10 @@ def _build(layout: LegLayout, thrust_set: ThrustSet,
         # |u_xy|^2 <= tan^2 u_z^2 with u_z <= 0 (a bound): the upper nappe of PX4's tilt cone
         constraints.append(((ca.sum1(u[:2, :] * u[:2, :]) - tan_tilt**2 * u[2, :] ** 2)
                             / (u_max * u_max)).T)
-    if features.horizontal:
+    if features.horizontal or features.horizontal_legs:
         inner = v[:2, 1:m]
-        constraints.append((ca.sum1(inner * inner) / (v_xy * v_xy) - 1.0).T)
+        limit = p[8 + n_wp:].T if features.horizontal_legs else v_xy
+        constraints.append((ca.sum1(inner * inner) / (limit * limit) - 1.0).T)
     x = ca.vertcat(dt, ca.vec(u), ca.vec(v))
     g_all = ca.vertcat(*constraints)
     # A tiny penalty on uneven piece lengths removes the flat directions (two pieces with equal
@@ -261,6 +268,7 @@ def solver_features(problem: PlanningProblem, layout: LegLayout) -> Features:
         drag=problem.drag_per_s > 0.0,
         tilt=problem.tilt_max_deg is not None,
         horizontal=problem.v_max_horizontal is not None and layout.n_pieces > 1,
+        horizontal_legs=problem.v_max_horizontal_legs is not None and layout.n_pieces > 1,
     )
 
 
@@ -273,6 +281,17 @@ def prepare_solver(layout: LegLayout, features: Features) -> float:
     A solver instance is not re-entrant: two threads must not solve the same shape at once.
     """
     return _solver(layout, "ball", features)[2]
+
+
+def _knot_xy_param(problem: PlanningProblem, layout: LegLayout, features: Features) -> FloatArray:
+    """The inner knots' horizontal bounds for the parameter vector (empty without per-leg
+    bounds); a knot without one gets a bound no multicopter reaches."""
+    if not features.horizontal_legs:
+        return np.zeros(0)
+    bounds = knot_horizontal_bounds(problem, layout)
+    inner = (np.full(layout.n_pieces - 1, np.inf) if bounds is None
+             else bounds[1:layout.n_pieces])
+    return np.where(np.isfinite(inner), inner * (1.0 - MARGIN), UNBOUNDED_XY_M_S)
 
 
 def solve_nlp(
@@ -318,7 +337,7 @@ def solve_nlp(
 
     n_wp = v_blur.size
     n_tilt = m if features.tilt else 0
-    n_xy = m - 1 if features.horizontal else 0
+    n_xy = m - 1 if features.horizontal or features.horizontal_legs else 0
     disp = layout.leg_displacements.ravel()
     lower_thrust = 0.0 if thrust_set == "sphere" else -inf
     lbg = np.concatenate([np.zeros(3 * m), disp, np.full(m, lower_thrust),
@@ -335,7 +354,8 @@ def solve_nlp(
     x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
     x0 = np.clip(x0, lbx, ubx)
     params = np.concatenate([[u_max], problem.gravity,
-                             [t_ref, problem.drag_per_s, tilt_param, v_xy], v_blur])
+                             [t_ref, problem.drag_per_s, tilt_param, v_xy], v_blur,
+                             _knot_xy_param(problem, layout, features)])
 
     started = time.perf_counter()
     deadline.set(None if time_limit_s is None else started + time_limit_s)

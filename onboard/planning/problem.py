@@ -49,6 +49,11 @@ class PlanningProblem:
     ``v_max_horizontal`` PX4's horizontal speed norm bound (MPC_XY_VEL_MAX) on
     ``|(v_n, v_e)|``, besides the per-axis box (None: no norm bound). Their defaults give the
     drag-free point mass of the seed paper.
+
+    ``v_max_horizontal_legs`` (N,) optionally bounds ``|(v_n, v_e)|`` on each leg on its own:
+    entry ``i`` on the leg that ends at waypoint ``i`` (entry 0: the leg from the start
+    position), ``inf`` where a leg has no bound of its own, on top of ``v_max_horizontal``;
+    so lanes can cruise under a camera's limit while transits between them sprint.
     """
 
     waypoints: FloatArray
@@ -67,6 +72,7 @@ class PlanningProblem:
     drag_per_s: float = 0.0
     tilt_max_deg: float | None = None
     v_max_horizontal: float | None = None
+    v_max_horizontal_legs: FloatArray | None = None
 
     @property
     def waypoint_v_blur(self) -> FloatArray | None:
@@ -175,6 +181,7 @@ def make_problem(
     drag_per_s: float = 0.0,
     tilt_max_deg: float | None = None,
     v_max_horizontal: float | None = None,
+    v_max_horizontal_legs: object | None = None,
 ) -> PlanningProblem:
     """Validate raw inputs into a :class:`PlanningProblem`.
 
@@ -240,6 +247,7 @@ def make_problem(
         v_xy = _scalar(v_max_horizontal, "v_max_horizontal")
         if v_xy <= 0.0:
             raise ProblemError("v_max_horizontal", "must be > 0 m/s (or null for none)")
+    legs_xy = _leg_bounds(v_max_horizontal_legs, points.shape[0])
     if isinstance(switching_points, bool) or not isinstance(switching_points, (int, np.integer)):
         raise ProblemError("switching_points", "must be an integer")
     if not 1 <= int(switching_points) <= 32:
@@ -260,6 +268,11 @@ def make_problem(
         merged = np.full(len(keep), np.inf)
         np.minimum.at(merged, groups, v_blur_each)
         v_blur_each = merged
+    if legs_xy is not None:  # a merged viewpoint's zero-length legs: the tightest bound
+        groups = np.cumsum(np.isin(np.arange(points.shape[0]), keep)) - 1
+        merged = np.full(len(keep), np.inf)
+        np.minimum.at(merged, groups, legs_xy)
+        legs_xy = merged
     points = points[keep]
     if points.shape[0] < 2:
         raise ProblemError("waypoints_ned", "needs at least 2 distinct waypoints")
@@ -305,4 +318,21 @@ def make_problem(
         drag_per_s=drag,
         tilt_max_deg=tilt,
         v_max_horizontal=v_xy,
+        v_max_horizontal_legs=legs_xy,
     )
+
+
+def _leg_bounds(value: object | None, n: int) -> FloatArray | None:
+    """``v_max_horizontal_legs``: N numbers > 0, ``inf`` allowed (no bound of its own)."""
+    if value is None:
+        return None
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ProblemError("v_max_horizontal_legs", f"must be {n} numbers") from None
+    if array.shape != (n,):
+        raise ProblemError("v_max_horizontal_legs", f"must be {n} numbers, got shape {array.shape}")
+    bad = np.flatnonzero(~(array > 0.0))  # NaN and <= 0
+    if bad.size:
+        raise ProblemError(f"v_max_horizontal_legs[{int(bad[0])}]", "must be > 0 m/s (inf: none)")
+    return array

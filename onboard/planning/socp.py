@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from onboard.planning.dynamics import piece_factors, tilt_tangent
+from onboard.planning.leg_speed import knot_horizontal_bounds
 from onboard.planning.legs import LegLayout, make_layout, piece_time_estimates
 from onboard.planning.problem import FloatArray, PlanningProblem
 
@@ -198,14 +199,17 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
                                 np.full(m, -g[1])]),
                 np.zeros(3 * m), 3 * m)
         cones.extend(clarabel.SecondOrderConeT(3) for _ in range(m))
-    if problem.v_max_horizontal is not None and n_knots > 2:
-        # horizontal speed norm at the inner knots: (sigma v_xy, v'_n, v'_e) in SOC(3)
+    knot_xy = knot_horizontal_bounds(problem, layout)
+    if knot_xy is not None and n_knots > 2:
+        # horizontal speed norm at the inner knots with a bound (the leg's, or the whole
+        # flight's): (sigma v_xy, v'_n, v'_e) in SOC(3)
         inner_knots = np.arange(1, n_knots - 1)
+        inner_knots = inner_knots[np.isfinite(knot_xy[inner_knots])]
         n_k = inner_knots.size
         base = 3 * np.arange(n_k)
         soc.add(np.concatenate([base, base + 1, base + 2]),
                 np.concatenate([np.full(n_k, sig), vcol[inner_knots, 0], vcol[inner_knots, 1]]),
-                np.concatenate([np.full(n_k, problem.v_max_horizontal), np.ones(2 * n_k)]),
+                np.concatenate([knot_xy[inner_knots], np.ones(2 * n_k)]),
                 np.zeros(3 * n_k), 3 * n_k)
         cones.extend(clarabel.SecondOrderConeT(3) for _ in range(n_k))
     wp_knots = np.asarray(layout.speed_bounded_knots, dtype=np.int64)

@@ -7,8 +7,11 @@ drag the phases are the exact exponential ones of :mod:`onboard.planning.lines`.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from onboard.planning.leg_speed import leg_bound
 from onboard.planning.legs import axis_acceleration, cruise_speed_cap, make_layout
 from onboard.planning.lines import phase_distance, ramp_time, rest_to_rest
 from onboard.planning.problem import FloatArray, PlanningProblem
@@ -49,21 +52,24 @@ def stop_and_go(problem: PlanningProblem) -> PiecewiseThrustTrajectory:
         pieces.append((t, -a * unit - g))
         position = position + unit * phase_distance(k, speed0, -a, t)
     speed_end = float(np.linalg.norm(problem.v_end))
+    first = 1 if layout.starts_on_first_waypoint else 0
     for leg in range(layout.n_legs):
+        # each leg under its own horizontal bound (v_max_horizontal_legs)
+        leg_problem = replace(problem, v_max_horizontal=leg_bound(problem, first + leg))
         target = points[leg + 1]
         last = leg == layout.n_legs - 1
         before = len(pieces)
         if last and speed_end > 0.0:
             unit = problem.v_end / speed_end
-            a = axis_acceleration(problem, unit)
+            a = axis_acceleration(leg_problem, unit)
             if k > 0.0 and not speed_end < a / k:
                 raise ValueError("end_velocity_ned: faster than the thrust can hold against drag")
             t = ramp_time(k, 0.0, speed_end, a)
             pre = target - unit * phase_distance(k, 0.0, a, t)
-            pieces.extend(_rest_to_rest(problem, position, pre))
+            pieces.extend(_rest_to_rest(leg_problem, position, pre))
             pieces.append((t, a * unit - g))
         else:
-            pieces.extend(_rest_to_rest(problem, position, target))
+            pieces.extend(_rest_to_rest(leg_problem, position, target))
         if len(pieces) == before:  # already there: a zero-length piece marks the waypoint
             pieces.append((0.0, -g.copy()))
         position = target.copy()

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from onboard.planning.dynamics import rk4_transition, tilt_tangent
+from onboard.planning.leg_speed import leg_speed_failures, sampled_leg_speed_failures
 from onboard.planning.problem import PlanningProblem
 from onboard.planning.trajectory import PiecewiseThrustTrajectory, SampledTrajectory
 
@@ -232,6 +233,7 @@ def verify(
                          end_error=end_error, min_up=min_up, position_tol_m=position_tol_m,
                          tilt_deg=tilt, tilt_excess=_tilt_excess(problem, thrust))
     )
+    failures.extend(leg_speed_failures(problem, knot_v, index))
     horizontal, climb, descent = _speed_extremes(knot_v)
     return report(max_waypoint_error_m=wp_error, max_thrust_ratio=thrust_ratio,
                   max_axis_speed=axis_speed, max_horizontal_axis_speed=horizontal,
@@ -295,6 +297,7 @@ def verify_sampled(
                          min_up=min_up, position_tol_m=position_tol_m, tilt_deg=tilt,
                          tilt_excess=_tilt_excess(problem, needed_thrust))
     )
+    failures.extend(sampled_leg_speed_failures(problem, times, sample.velocity, wp_times))
     return VerificationReport(
         ok=not failures, failures=tuple(failures), max_waypoint_error_m=wp_error,
         max_thrust_ratio=thrust_ratio, max_axis_speed=axis_speed,
