@@ -307,10 +307,14 @@ def fly_mission(build: Path, grid: SurveyGrid, timeout_s: float) -> Observed:
 # -- (b) the daemon, as `onboard demo` runs it -------------------------------------------------
 
 
-
 def fly_daemon(
-    build: Path, request_path: Path, out: Path, timeout_s: float
+    build: Path,
+    request_path: Path,
+    out: Path,
+    timeout_s: float,
+    planner: Sequence[str] = (),
 ) -> tuple[Observed, Path | None]:
+    """``planner``: ``key = value`` lines (TOML) for the daemon's ``[planner]`` table."""
     from onboard.commands.demo import _stop
     from onboard.testing.ground import submit_and_follow
 
@@ -329,6 +333,7 @@ def fly_daemon(
                 f"directory = {json.dumps(str(out))}",
                 "[zenoh]",
                 f'listen = ["tcp/127.0.0.1:{zenoh_port}"]',
+                *(["[planner]", *planner] if planner else []),
                 "",
             ]
         )
@@ -467,6 +472,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", choices=("mission", "daemon"), help="fly one of the two only")
     parser.add_argument("--out", help="directory for the daemon's recording and logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="per run, seconds")
+    parser.add_argument(
+        "--planner",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a [planner] setting for the daemon (TOML value), e.g. passage_speed_target=0.95",
+    )
     args = parser.parse_args(argv)
     try:
         build = px4_build_from_env()
@@ -507,7 +519,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(lines[-1], flush=True)
     if args.only in (None, "daemon"):
-        seen, recording = fly_daemon(build, request_path, out, args.timeout)
+        planner = [
+            f"{key.strip()} = {value.strip()}"
+            for key, _, value in (option.partition("=") for option in args.planner)
+        ]
+        seen, recording = fly_daemon(build, request_path, out, args.timeout, planner)
         lines.append(
             line("onboard daemon", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur)
         )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -77,6 +78,37 @@ def test_sih_profile_matches_the_px4_sources() -> None:
     assert profile.v_max_down == param(mpc, "MPC_Z_VEL_MAX_DN")
 
 
+def test_px4s_gazebo_x500_plans_with_a_sane_thrust_margin() -> None:
+    """The X500 of PX4's Gazebo model: 2.06 kg, 4 x 8.55 N; the planner gets 0.8 of that,
+    which still hovers at the tilt it plans with."""
+    config = config_from_dict({"vehicle": {"profile": "px4-gz-x500"}})
+    profile = vehicle_profile(config)
+    assert profile.mass_kg == pytest.approx(2.0 + 4 * 0.016076923, abs=1e-4)
+    assert profile.max_specific_thrust_n_per_kg == pytest.approx(
+        4 * 8.54858e-06 * 1000.0**2 / profile.mass_kg, rel=1e-4
+    )
+    assert 1.5 < profile.max_specific_thrust_n_per_kg / 9.81 < 2.0  # thrust-to-weight
+    assert profile.drag_per_s == pytest.approx(0.120, abs=5e-4)
+    assert profile.tracking_lag_s is None  # not measured: left out
+    airframe = planner_airframe(config, profile)
+    assert airframe.u_max == pytest.approx(0.8 * profile.max_specific_thrust_n_per_kg)
+    assert airframe.tilt_max_deg == 35.0
+    assert airframe.u_max * math.cos(math.radians(airframe.tilt_max_deg)) > 9.81  # hovers tilted
+    params = profile.px4_params()
+    assert params["SIH_T_MAX"] == pytest.approx(8.549, abs=1e-3)  # per rotor, N
+
+
+@pytest.mark.skipif(not PX4.exists(), reason="no PX4 checkout to read the airframe from")
+def test_gz_x500_airframe_leaves_the_limits_at_px4s_defaults() -> None:
+    text = (PX4 / "ROMFS/px4fmu_common/init.d-posix/airframes/4001_gz_x500").read_text()
+    for name in ("MPC_TILTMAX_AIR", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN"):
+        assert name not in text
+    x500 = load_vehicle_library()["px4-gz-x500"]
+    sih = load_vehicle_library()["px4-sih-quadx"]  # PX4's defaults, checked above
+    assert (x500.tilt_max_deg, x500.v_max_horizontal) == (sih.tilt_max_deg, sih.v_max_horizontal)
+    assert (x500.v_max_up, x500.v_max_down) == (sih.v_max_up, sih.v_max_down)
+
+
 def test_every_profile_number_has_a_stated_source() -> None:
     lines = DEFAULT_VEHICLE_LIBRARY_PATH.read_text().splitlines()
     for i, line in enumerate(lines):
@@ -92,7 +124,9 @@ def test_unknown_profile_is_refused_with_the_known_ones(tmp_path: Path) -> None:
     user.write_text('[vehicle]\nprofile = "x9000"\n')
     with pytest.raises(ConfigError) as info:
         load_config(user)
-    assert "vehicle.profile: unknown profile 'x9000' (known: px4-sih-quadx)" in str(info.value)
+    assert "vehicle.profile: unknown profile 'x9000' (known: px4-gz-x500, px4-sih-quadx)" in str(
+        info.value
+    )
 
 
 @pytest.mark.parametrize(
