@@ -109,7 +109,7 @@ def _passage_index(offsets: FloatArray, closing: FloatArray, lo: int, hi: int) -
 def _interp_row(array: FloatArray, index: float) -> FloatArray:
     k = min(math.floor(index), len(array) - 2)
     frac = index - k
-    return array[k] * (1.0 - frac) + array[k + 1] * frac
+    return np.asarray(array[k] * (1.0 - frac) + array[k + 1] * frac, dtype=np.float64)
 
 
 def predict_passages(
@@ -249,7 +249,7 @@ def plan_flyable(
         )
         result = plan(variant, time_limit_s=limit)
         prediction = predict_passages(result.trajectory, problem.waypoints, params)
-        within = camera is None or bool(np.all(prediction.speed_m_s <= target))
+        within = target is None or bool(np.all(prediction.speed_m_s <= target))
         return FlyablePlan(
             result,
             prediction,
@@ -276,6 +276,7 @@ def plan_flyable(
         if step is None:
             break
         bounds, legs = step
+        assert current.v_blur_bounds is not None  # a camera: every attempt has bounds
         previous = (current.v_blur_bounds, current.prediction.speed_m_s)
         replans += 1
         variant = replace(problem, v_blur=bounds.copy(), v_max_horizontal_legs=legs)
@@ -372,7 +373,7 @@ def _lowered_bounds(
     lowered = bounds.copy()
     lowered[over] += step[over]
     lowered[under] += 0.5 * step[under]
-    return np.clip(lowered, camera * MIN_BOUND_FRACTION, camera)
+    return np.asarray(np.clip(lowered, camera * MIN_BOUND_FRACTION, camera), dtype=np.float64)
 
 
 def lane_legs(problem: PlanningProblem) -> np.ndarray:
