@@ -313,6 +313,7 @@ def fly_daemon(
     out: Path,
     timeout_s: float,
     planner: Sequence[str] = (),
+    realtime: bool = False,
 ) -> tuple[Observed, Path | None]:
     """``planner``: ``key = value`` lines (TOML) for the daemon's ``[planner]`` table."""
     from onboard.commands.demo import _stop
@@ -342,7 +343,7 @@ def fly_daemon(
     with Px4Sitl(build, params={"TRIG_MODE": 1}) as px4:
         gcs = GroundStation()
         env = {**os.environ, "PYTHONPATH": str(REPO)}
-        daemon = _spawn_daemon(config_path, out / "daemon.log", env)
+        daemon = _spawn_daemon(config_path, out / "daemon.log", env, realtime)
         try:
             gcs.start_camera_trigger_stream()
             final = submit_and_follow(
@@ -369,10 +370,15 @@ def fly_daemon(
     return gcs.seen, recording
 
 
-def _spawn_daemon(config: Path, log_path: Path, env: dict[str, str]) -> subprocess.Popen[bytes]:
+def _spawn_daemon(
+    config: Path, log_path: Path, env: dict[str, str], realtime: bool = False
+) -> subprocess.Popen[bytes]:
+    """``realtime``: the daemon alone under SCHED_RR priority 1 (``chrt -r 1``), so the
+    50 Hz stream is not starved on a loaded machine while PX4 keeps its own scheduling."""
     log = log_path.open("wb")
+    prefix = ["chrt", "-r", "1"] if realtime else []
     return subprocess.Popen(
-        [sys.executable, "-m", "onboard.cli", "daemon", "--config", str(config)],
+        [*prefix, sys.executable, "-m", "onboard.cli", "daemon", "--config", str(config)],
         stdout=log,
         stderr=subprocess.STDOUT,
         start_new_session=True,
@@ -479,6 +485,9 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="a [planner] setting for the daemon (TOML value), e.g. passage_speed_target=0.95",
     )
+    parser.add_argument(
+        "--rt", action="store_true", help="run the daemon under chrt -r 1 (root): clean timing"
+    )
     args = parser.parse_args(argv)
     try:
         build = px4_build_from_env()
@@ -523,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{key.strip()} = {value.strip()}"
             for key, _, value in (option.partition("=") for option in args.planner)
         ]
-        seen, recording = fly_daemon(build, request_path, out, args.timeout, planner)
+        seen, recording = fly_daemon(build, request_path, out, args.timeout, planner, args.rt)
         lines.append(
             line("onboard daemon", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur)
         )
