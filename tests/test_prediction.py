@@ -28,19 +28,24 @@ V_BLUR = 4.0
 LANE = [[10.0 * i, 0.0, -20.0] for i in range(1, 8)]  # 7 viewpoints 10 m apart, north
 
 
-def _lane_problem(v_blur: float | list[float] | None = V_BLUR) -> object:
+def _sih_problem(waypoints: object, v_blur: object, start: object | None = None) -> object:
+    """The waypoints under the planner's SIH airframe (16 N/kg, 35 deg, drag 1 /s)."""
     return make_problem(
-        LANE,
+        waypoints,
         u_max=16.0,
         v_max=10.0,
         v_blur=v_blur,
-        start_position=[0.0, 0.0, -20.0],
+        start_position=start,
         drag_per_s=1.0,
         tilt_max_deg=35.0,
         v_max_horizontal=12.0,
         v_max_up=3.0,
         v_max_down=1.5,
     )
+
+
+def _lane_problem(v_blur: float | list[float] | None = V_BLUR) -> object:
+    return _sih_problem(LANE, v_blur, start=[0.0, 0.0, -20.0])
 
 
 def test_setpoint_stream_is_the_streamers_50_hz_then_holds_the_end() -> None:
@@ -95,18 +100,7 @@ def test_a_plan_at_the_blur_speed_passes_faster_and_the_loop_brings_it_under() -
 def test_dense_viewpoints_are_slowed_one_by_one_without_a_speed_cap() -> None:
     """9 m apart at 5 m/s, as the demo survey: lowering single bounds suffices."""
     lane = [[9.0 * i, 0.0, -20.0] for i in range(1, 9)]
-    problem = make_problem(
-        lane,
-        u_max=16.0,
-        v_max=10.0,
-        v_blur=5.0,
-        start_position=[0.0, 0.0, -20.0],
-        drag_per_s=1.0,
-        tilt_max_deg=35.0,
-        v_max_horizontal=12.0,
-        v_max_up=3.0,
-        v_max_down=1.5,
-    )
+    problem = _sih_problem(lane, 5.0, start=[0.0, 0.0, -20.0])
     flyable = plan_flyable(problem, params=SIH.px4_params(), speed_cap=False)
     assert flyable.blur_ok and flyable.horizontal_cap is None and flyable.replans >= 1
     assert np.all(flyable.prediction.speed_m_s <= 5.0)
@@ -128,16 +122,8 @@ def test_by_default_lanes_are_capped_just_under_the_blur_speed() -> None:
 
 
 def test_lanes_are_the_legs_flown_straight_on_and_the_rest_transits() -> None:
-    turn = [
-        [0.0, 0.0, -20.0],
-        [10.0, 0.0, -20.0],
-        [20.0, 0.0, -20.0],
-        [20.0, 20.0, -20.0],
-        [10.0, 20.0, -20.0],
-        [0.0, 20.0, -20.0],
-        [0.0, 40.0, -20.0],
-        [10.0, 40.0, -20.0],
-    ]
+    corners = ((0, 0), (10, 0), (20, 0), (20, 20), (10, 20), (0, 20), (0, 40), (10, 40))
+    turn = [[float(n), float(e), -20.0] for n, e in corners]
     problem = make_problem(turn, u_max=16.0, v_max=10.0, start_position=[-30.0, 0.0, -10.0])
     # the leg from the start and the two turns are transits; so is a lane of only two
     # viewpoints (its one leg is straight on with nothing): the prediction still guards it
@@ -150,17 +136,7 @@ def test_a_lane_entered_too_fast_after_a_sprinted_transit_caps_that_transit() ->
     lanes = [[10.0 * i, 0.0, -20.0] for i in range(4)] + [
         [10.0 * i, 30.0, -20.0] for i in range(3, -1, -1)
     ]
-    problem = make_problem(
-        lanes,
-        u_max=16.0,
-        v_max=10.0,
-        v_blur=V_BLUR,
-        drag_per_s=1.0,
-        tilt_max_deg=35.0,
-        v_max_horizontal=12.0,
-        v_max_up=3.0,
-        v_max_down=1.5,
-    )
+    problem = _sih_problem(lanes, V_BLUR)
     first = plan_flyable(problem, params=SIH.px4_params(), target_fraction=0.9, max_replans=0)
     assert first.leg_bounds is not None and not np.isfinite(first.leg_bounds[4])
     assert first.prediction.speed_m_s[4] > 0.9 * V_BLUR  # the sprint carried into lane 2
