@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from onboard.planning.pipeline import Plan, plan
-from onboard.planning.problem import FloatArray, PlanningProblem
+from onboard.planning.problem import MERGE_TOLERANCE_M, FloatArray, PlanningProblem
 from onboard.planning.trajectory import SampledTrajectory
 from onboard.sim.predict import predict_flight
 from onboard.vehicle.trigger_geometry import MIN_CLOSING_SPEED_M_S
@@ -48,6 +48,10 @@ LANE_HEADING_DEG = 20.0
 #: How much the predicted passage at a lane's first viewpoint slows per m/s the transit
 #: into it is capped lower (a first guess, as :data:`INITIAL_PASSAGE_SLOPE`).
 TRANSIT_PASSAGE_SLOPE = 0.5
+#: The vertical speed a level lane may still use (|v_d|): small against the lane speed, as
+#: altitude is GSD, but not 0, which fixes every knot's v_d and leaves IPOPT a singular step
+#: at zero-length pieces (measured: Error_In_Step_Computation on the demo survey).
+LANE_VERTICAL_M_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -393,10 +397,19 @@ def lane_legs(problem: PlanningProblem) -> np.ndarray:
 
 def _lane_capped(problem: PlanningProblem, cap: float) -> PlanningProblem:
     """The lanes capped at ``cap``, the transits between them left to the airframe's limits."""
-    legs = np.where(lane_legs(problem), cap, np.inf)
+    lanes = lane_legs(problem)
+    legs = np.where(lanes, cap, np.inf)
     if problem.v_max_horizontal_legs is not None:
         legs = np.minimum(legs, problem.v_max_horizontal_legs)
-    return replace(problem, v_max_horizontal_legs=legs)
+    # a level lane is flown level: no climb shed between its pictures (the minimum-time plan
+    # otherwise trades the last of the climb to the first viewpoint for a dip in the lane)
+    start = problem.r0 if problem.start_position is not None else problem.waypoints[0]
+    path = np.vstack([start, problem.waypoints])
+    level = lanes & (np.abs(np.diff(path[:, 2])) <= MERGE_TOLERANCE_M)
+    vertical = np.where(level, LANE_VERTICAL_M_S, np.inf)
+    if problem.v_max_vertical_legs is not None:
+        vertical = np.minimum(vertical, problem.v_max_vertical_legs)
+    return replace(problem, v_max_horizontal_legs=legs, v_max_vertical_legs=vertical)
 
 
 def _capped(problem: PlanningProblem, cap: float) -> PlanningProblem:

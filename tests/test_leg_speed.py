@@ -134,3 +134,51 @@ def test_stop_and_go_flies_every_leg_under_its_own_bound() -> None:
     speeds = _leg_speeds(trajectory, len(WAYPOINTS))
     assert np.all(speeds[np.isfinite(LANES)] <= CAP * (1 + 1e-6))
     assert speeds[3] > CAP  # the turn's own bound is the airframe's
+
+
+# the same two lanes, reached by a climb of 15 m from the start: the leg into waypoint 0
+CLIMB_START = [-20.0, 0.0, -5.0]
+LEVEL = [math.inf, 0.2, 0.2, math.inf, 0.2, 0.2]  # |v_d| bound of the leg into each waypoint
+
+
+def _leg_vertical_speeds(trajectory: object, n: int) -> np.ndarray:
+    t = np.linspace(0.0, trajectory.duration, 4000)
+    v = trajectory.sample(t).velocity
+    leg = np.minimum(np.searchsorted(np.asarray(trajectory.waypoint_times), t, "left"), n - 1)
+    fastest = np.zeros(n)
+    np.maximum.at(fastest, leg, np.abs(v[:, 2]))
+    return fastest
+
+
+@pytest.mark.parametrize(
+    ("legs", "field"),
+    [
+        ([0.2] * 5, "v_max_vertical_legs"),
+        ([0.2, 0.2, -0.1, 0.2, 0.2, 0.2], "v_max_vertical_legs[2]"),
+        ([0.0, 0.2, 0.2, 0.2, 0.2, 0.2], "v_max_vertical_legs[0]"),  # 0, but the leg climbs
+    ],
+)
+def test_bad_vertical_leg_bounds_are_refused_with_the_field(legs: object, field: str) -> None:
+    with pytest.raises(ProblemError) as error:
+        _problem(None, v_max_vertical_legs=legs, start_position=CLIMB_START)
+    assert error.value.field == field
+
+
+def test_level_lanes_keep_their_altitude_after_a_climb() -> None:
+    """Without a vertical bound of their own the minimum-time plan sheds the last of the climb
+    to the first viewpoint in a dip along the lane; with one, the lanes stay level."""
+    free = plan(_problem(start_position=CLIMB_START))
+    assert free.verification.ok
+    lanes = np.isfinite(LEVEL)
+    assert _leg_vertical_speeds(free.trajectory, len(WAYPOINTS))[lanes].max() > 0.5
+    level = plan(_problem(start_position=CLIMB_START, v_max_vertical_legs=LEVEL))
+    assert level.verification.ok, level.verification.failures
+    assert level.method.startswith("nlp")
+    assert np.all(_leg_vertical_speeds(level.trajectory, len(WAYPOINTS))[lanes] <= 0.2 + 1e-6)
+    assert _leg_vertical_speeds(level.trajectory, len(WAYPOINTS))[0] > 1.0  # the climb
+    # the verifier holds the free plan to the level lanes' bound, knot and sample alike
+    strict = _problem(start_position=CLIMB_START, v_max_vertical_legs=LEVEL)
+    assert any("v_max_vertical_legs" in f for f in verify(strict, free.trajectory).failures)
+    assert any("v_max_vertical_legs" in f for f in verify_sampled(strict, free.trajectory).failures)
+    stop = stop_and_go(strict)  # level lanes are flown level rest to rest
+    assert verify(strict, stop).ok

@@ -9,7 +9,13 @@ import pytest
 from onboard.planning.pipeline import plan
 from onboard.planning.problem import make_problem
 from onboard.planning_job import PlanningJob, run_planning_job
-from onboard.prediction import lane_legs, plan_flyable, predict_passages, setpoint_stream
+from onboard.prediction import (
+    LANE_VERTICAL_M_S,
+    lane_legs,
+    plan_flyable,
+    predict_passages,
+    setpoint_stream,
+)
 from onboard.sim.predict import predict_flight
 from onboard.vehicles import VehicleProfile
 
@@ -115,6 +121,8 @@ def test_by_default_lanes_are_capped_just_under_the_blur_speed() -> None:
     legs = flyable.plan.problem.v_max_horizontal_legs
     assert legs is not None and np.all(legs[1:] == pytest.approx(0.9 * V_BLUR))
     assert flyable.plan.problem.v_max_horizontal == 12.0  # the airframe's, untouched
+    vertical = flyable.plan.problem.v_max_vertical_legs  # the lane is level: flown level
+    assert vertical is not None and np.all(vertical[1:] == LANE_VERTICAL_M_S)
     first = flyable.plan.trajectory.waypoint_times[0]
     samples = flyable.plan.trajectory.sample(np.linspace(first, flyable.plan.duration_s, 500))
     assert np.hypot(samples.velocity[:, 0], samples.velocity[:, 1]).max() <= 0.9 * V_BLUR + 1e-6

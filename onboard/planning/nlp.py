@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from onboard.planning.dynamics import clip_thrust, piece_factors, tilt_tangent
-from onboard.planning.leg_speed import knot_horizontal_bounds
+from onboard.planning.leg_speed import knot_horizontal_bounds, knot_vertical_bounds
 from onboard.planning.legs import LegLayout
 from onboard.planning.problem import FloatArray, PlanningProblem
 
@@ -330,6 +330,10 @@ def solve_nlp(
         ub_u[:, 2] = 0.0  # the cone's upper nappe: thrust points up
     lb_v = np.tile(v_lower, (m + 1, 1))
     ub_v = np.tile(v_upper, (m + 1, 1))
+    knot_z = knot_vertical_bounds(problem, layout)
+    if knot_z is not None:  # a leg's own |v_d| bound (0: level)
+        ub_v[:, 2] = np.minimum(ub_v[:, 2], knot_z * (1.0 - MARGIN))
+        lb_v[:, 2] = np.maximum(lb_v[:, 2], -knot_z * (1.0 - MARGIN))
     lb_v[0] = ub_v[0] = problem.v0
     lb_v[-1] = ub_v[-1] = problem.v_end
     lbx = np.concatenate([lb_dt, lb_u.ravel(), lb_v.ravel()])

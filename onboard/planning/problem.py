@@ -54,6 +54,8 @@ class PlanningProblem:
     entry ``i`` on the leg that ends at waypoint ``i`` (entry 0: the leg from the start
     position), ``inf`` where a leg has no bound of its own, on top of ``v_max_horizontal``;
     so lanes can cruise under a camera's limit while transits between them sprint.
+    ``v_max_vertical_legs`` (N,) likewise bounds ``|v_d|`` on each leg (0: level flight, so a
+    lane keeps its altitude and its pictures their GSD; ``inf``: none of its own).
     """
 
     waypoints: FloatArray
@@ -73,6 +75,7 @@ class PlanningProblem:
     tilt_max_deg: float | None = None
     v_max_horizontal: float | None = None
     v_max_horizontal_legs: FloatArray | None = None
+    v_max_vertical_legs: FloatArray | None = None
 
     @property
     def waypoint_v_blur(self) -> FloatArray | None:
@@ -182,6 +185,7 @@ def make_problem(
     tilt_max_deg: float | None = None,
     v_max_horizontal: float | None = None,
     v_max_horizontal_legs: object | None = None,
+    v_max_vertical_legs: object | None = None,
 ) -> PlanningProblem:
     """Validate raw inputs into a :class:`PlanningProblem`.
 
@@ -248,6 +252,7 @@ def make_problem(
         if v_xy <= 0.0:
             raise ProblemError("v_max_horizontal", "must be > 0 m/s (or null for none)")
     legs_xy = _leg_bounds(v_max_horizontal_legs, points.shape[0])
+    legs_z = _leg_bounds(v_max_vertical_legs, points.shape[0], "v_max_vertical_legs", zero=True)
     if isinstance(switching_points, bool) or not isinstance(switching_points, (int, np.integer)):
         raise ProblemError("switching_points", "must be an integer")
     if not 1 <= int(switching_points) <= 32:
@@ -268,11 +273,9 @@ def make_problem(
         merged = np.full(len(keep), np.inf)
         np.minimum.at(merged, groups, v_blur_each)
         v_blur_each = merged
-    if legs_xy is not None:  # a merged viewpoint's zero-length legs: the tightest bound
-        groups = np.cumsum(np.isin(np.arange(points.shape[0]), keep)) - 1
-        merged = np.full(len(keep), np.inf)
-        np.minimum.at(merged, groups, legs_xy)
-        legs_xy = merged
+    # a merged viewpoint's zero-length legs: the tightest bound
+    legs_xy = _merged_legs(legs_xy, points.shape[0], keep)
+    legs_z = _merged_legs(legs_z, points.shape[0], keep)
     points = points[keep]
     if points.shape[0] < 2:
         raise ProblemError("waypoints_ned", "needs at least 2 distinct waypoints")
@@ -281,6 +284,7 @@ def make_problem(
     v0 = np.zeros(3) if start_velocity is None else _vector(start_velocity, "start.velocity_ned")
     v_end = np.zeros(3) if end_velocity is None else _vector(end_velocity, "end_velocity_ned")
     _within_reach(r0, "start.position_ned")
+    _level_where_bound_zero(legs_z, np.vstack([r0, points]))
     for name, vel in (("start.velocity_ned", v0), ("end_velocity_ned", v_end)):
         if np.max(np.abs(vel[:2])) > v_max_f + 1e-9:
             raise ProblemError(name, f"a horizontal axis exceeds v_max = {v_max_f} m/s")
@@ -319,20 +323,47 @@ def make_problem(
         tilt_max_deg=tilt,
         v_max_horizontal=v_xy,
         v_max_horizontal_legs=legs_xy,
+        v_max_vertical_legs=legs_z,
     )
 
 
-def _leg_bounds(value: object | None, n: int) -> FloatArray | None:
-    """``v_max_horizontal_legs``: N numbers > 0, ``inf`` allowed (no bound of its own)."""
+def _leg_bounds(
+    value: object | None, n: int, name: str = "v_max_horizontal_legs", zero: bool = False
+) -> FloatArray | None:
+    """A bound per leg: N numbers > 0 (>= 0 with ``zero``), ``inf`` allowed (none of its own)."""
     if value is None:
         return None
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError):
-        raise ProblemError("v_max_horizontal_legs", f"must be {n} numbers") from None
+        raise ProblemError(name, f"must be {n} numbers") from None
     if array.shape != (n,):
-        raise ProblemError("v_max_horizontal_legs", f"must be {n} numbers, got shape {array.shape}")
-    bad = np.flatnonzero(~(array > 0.0))  # NaN and <= 0
+        raise ProblemError(name, f"must be {n} numbers, got shape {array.shape}")
+    bad = np.flatnonzero(~(array >= 0.0) if zero else ~(array > 0.0))  # NaN too
     if bad.size:
-        raise ProblemError(f"v_max_horizontal_legs[{int(bad[0])}]", "must be > 0 m/s (inf: none)")
+        least = ">= 0" if zero else "> 0"
+        raise ProblemError(f"{name}[{int(bad[0])}]", f"must be {least} m/s (inf: none)")
     return array
+
+
+def _merged_legs(legs: FloatArray | None, n: int, keep: list[int]) -> FloatArray | None:
+    if legs is None:
+        return None
+    groups = np.cumsum(np.isin(np.arange(n), keep)) - 1
+    merged = np.full(len(keep), np.inf)
+    np.minimum.at(merged, groups, legs)
+    return merged
+
+
+def _level_where_bound_zero(legs_z: FloatArray | None, path: FloatArray) -> None:
+    """A leg held at ``|v_d| <= 0`` must not climb or descend (path: start, then waypoints)."""
+    if legs_z is None:
+        return
+    climb = np.abs(np.diff(path[:, 2]))
+    bad = np.flatnonzero((legs_z == 0.0) & (climb > MERGE_TOLERANCE_M))
+    if bad.size:
+        i = int(bad[0])
+        raise ProblemError(
+            f"v_max_vertical_legs[{i}]",
+            f"0 holds the leg level, but it changes altitude by {climb[i]:.3g} m",
+        )

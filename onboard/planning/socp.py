@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from onboard.planning.dynamics import piece_factors, tilt_tangent
-from onboard.planning.leg_speed import knot_horizontal_bounds
+from onboard.planning.leg_speed import knot_horizontal_bounds, knot_vertical_bounds
 from onboard.planning.legs import LegLayout, make_layout, piece_time_estimates
 from onboard.planning.problem import FloatArray, PlanningProblem
 
@@ -165,6 +165,10 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
         r = np.arange(n_in)
         upper = np.tile(problem.velocity_upper, n_in // 3)
         lower = np.tile(-problem.velocity_lower, n_in // 3)
+        knot_z = knot_vertical_bounds(problem, layout)
+        if knot_z is not None:  # a leg's own |v_d| bound (0: level) at its inner knots
+            upper[2::3] = np.minimum(upper[2::3], knot_z[1:-1])
+            lower[2::3] = np.minimum(lower[2::3], knot_z[1:-1])
         nonneg.add(np.concatenate([r, r, r + n_in, r + n_in]),
                    np.concatenate([np.full(n_in, sig), inner, np.full(n_in, sig), inner]),
                    np.concatenate([upper, -np.ones(n_in), lower, np.ones(n_in)]),

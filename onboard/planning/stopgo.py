@@ -54,8 +54,12 @@ def stop_and_go(problem: PlanningProblem) -> PiecewiseThrustTrajectory:
     speed_end = float(np.linalg.norm(problem.v_end))
     first = 1 if layout.starts_on_first_waypoint else 0
     for leg in range(layout.n_legs):
-        # each leg under its own horizontal bound (v_max_horizontal_legs)
+        # each leg under its own bounds (v_max_horizontal_legs, v_max_vertical_legs)
         leg_problem = replace(problem, v_max_horizontal=leg_bound(problem, first + leg))
+        if problem.v_max_vertical_legs is not None:
+            vertical = float(problem.v_max_vertical_legs[first + leg])
+            leg_problem = replace(leg_problem, v_max_up=min(problem.v_up, vertical),
+                                  v_max_down=min(problem.v_down, vertical))
         target = points[leg + 1]
         last = leg == layout.n_legs - 1
         before = len(pieces)
