@@ -33,12 +33,14 @@ import casadi as ca
 import numpy as np
 
 from onboard.planning.dynamics import ThrustBall, piece_factors
+from onboard.planning.leg_speed import knot_horizontal_bounds, knot_vertical_bounds
 from onboard.planning.legs import LegLayout
 from onboard.planning.problem import FloatArray, PlanningProblem
 
 # Bounds the NLP sees are pulled in by this much (relative) so IPOPT's tolerance and the
 # re-shoot's corrections stay inside the verifier's limits.
 MARGIN = 1e-7
+UNBOUNDED_XY_M_S = 1.0e3  # an inner knot without a horizontal bound of its own
 
 _CACHE_SIZE = 8
 REGULARISATION = 0.0
@@ -130,6 +132,8 @@ class Features:
     drag: bool = False
     tilt: bool = False
     horizontal: bool = False
+    # a horizontal bound per inner knot in the parameter vector (v_max_horizontal_legs)
+    horizontal_legs: bool = False
 
 
 def piece_motion(k: float | ca.SX, dt: ca.SX, v_start: ca.SX | ca.DM, acc: ca.SX, *, drag: bool
@@ -168,9 +172,11 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
     u = ca.SX.sym("u", 3, m)
     v = ca.SX.sym("v", 3, m + 1)
     # p = [u_max, g (3), time scale, drag k, tan(tilt), v_max_horizontal, v_blur (n_wp)]
-    p = ca.SX.sym("p", 8 + n_wp)
+    # ... + [v_xy per inner knot (m - 1)] with horizontal_legs
+    n_xy_p = m - 1 if features.horizontal_legs else 0
+    p = ca.SX.sym("p", 8 + n_wp + n_xy_p)
     u_max, g, t_ref = p[0], p[1:4], p[4]
-    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8:]
+    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8:8 + n_wp]
     acc = u + ca.repmat(g, 1, m)
     (p1, p2), (w1, w2) = piece_motion(drag, dt.T, v[:, :-1], acc, drag=features.drag)
     defect = v[:, 1:] - w1 - w2
@@ -189,9 +195,10 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
         # |u_xy|^2 <= tan^2 u_z^2 with u_z <= 0 (a bound): the upper nappe of PX4's tilt cone
         constraints.append(((ca.sum1(u[:2, :] * u[:2, :]) - tan_tilt**2 * u[2, :] ** 2)
                             / (u_max * u_max)).T)
-    if features.horizontal:
+    if features.horizontal or features.horizontal_legs:
         inner = v[:2, 1:m]
-        constraints.append((ca.sum1(inner * inner) / (v_xy * v_xy) - 1.0).T)
+        limit = p[8 + n_wp:].T if features.horizontal_legs else v_xy
+        constraints.append((ca.sum1(inner * inner) / (limit * limit) - 1.0).T)
     x = ca.vertcat(dt, ca.vec(u), ca.vec(v))
     g_all = ca.vertcat(*constraints)
     # A tiny penalty on uneven piece lengths removes the flat directions (two pieces with equal
@@ -283,6 +290,7 @@ def solver_features(problem: PlanningProblem, layout: LegLayout) -> Features:
         drag=problem.drag_per_s > 0.0,
         tilt=problem.tilt_max_deg is not None,
         horizontal=problem.v_max_horizontal is not None and layout.n_pieces > 1,
+        horizontal_legs=problem.v_max_horizontal_legs is not None and layout.n_pieces > 1,
     )
 
 
@@ -318,10 +326,14 @@ def _bounds(problem: PlanningProblem, layout: LegLayout, thrust_set: ThrustBall,
         ub_u[:, 2] = 0.0  # the cone's upper nappe: thrust points up
     lb_v = np.tile(problem.velocity_lower * (1.0 - MARGIN), (m + 1, 1))
     ub_v = np.tile(problem.velocity_upper * (1.0 - MARGIN), (m + 1, 1))
+    knot_z = knot_vertical_bounds(problem, layout)
+    if knot_z is not None:  # a leg's own |v_d| bound (0: level)
+        ub_v[:, 2] = np.minimum(ub_v[:, 2], knot_z * (1.0 - MARGIN))
+        lb_v[:, 2] = np.maximum(lb_v[:, 2], -knot_z * (1.0 - MARGIN))
     lb_v[0] = ub_v[0] = problem.v0
     lb_v[-1] = ub_v[-1] = problem.v_end
     n_tilt = m if features.tilt else 0
-    n_xy = m - 1 if features.horizontal else 0
+    n_xy = m - 1 if features.horizontal or features.horizontal_legs else 0
     disp = layout.leg_displacements.ravel()
     lower_thrust = 0.0 if thrust_set.sphere else -inf
     return _Bounds(
@@ -344,7 +356,19 @@ def _parameters(problem: PlanningProblem, layout: LegLayout, thrust_set: ThrustB
     v_xy = (1.0 if problem.v_max_horizontal is None
             else problem.v_max_horizontal * (1.0 - MARGIN))
     return np.concatenate([[thrust_set.u_max * (1.0 - MARGIN)], problem.gravity,
-                           [t_ref, problem.drag_per_s, tilt_param, v_xy], v_blur])
+                           [t_ref, problem.drag_per_s, tilt_param, v_xy], v_blur,
+                           _knot_xy_param(problem, layout, features)])
+
+
+def _knot_xy_param(problem: PlanningProblem, layout: LegLayout, features: Features) -> FloatArray:
+    """The inner knots' horizontal bounds for the parameter vector (empty without per-leg
+    bounds); a knot without one gets a bound no multicopter reaches."""
+    if not features.horizontal_legs:
+        return np.zeros(0)
+    bounds = knot_horizontal_bounds(problem, layout)
+    inner = (np.full(layout.n_pieces - 1, np.inf) if bounds is None
+             else bounds[1:layout.n_pieces])
+    return np.where(np.isfinite(inner), inner * (1.0 - MARGIN), UNBOUNDED_XY_M_S)
 
 
 def solve_nlp(

@@ -52,6 +52,13 @@ class PlanningProblem:
     ``v_max_horizontal`` PX4's horizontal speed norm bound (MPC_XY_VEL_MAX) on
     ``|(v_n, v_e)|``, besides the per-axis box (None: no norm bound). Their defaults give the
     drag-free point mass of the seed paper.
+
+    ``v_max_horizontal_legs`` (N,) optionally bounds ``|(v_n, v_e)|`` on each leg on its own:
+    entry ``i`` on the leg that ends at waypoint ``i`` (entry 0: the leg from the start
+    position), ``inf`` where a leg has no bound of its own, on top of ``v_max_horizontal``;
+    so lanes can cruise under a camera's limit while transits between them sprint.
+    ``v_max_vertical_legs`` (N,) likewise bounds ``|v_d|`` on each leg (0: level flight, so a
+    lane keeps its altitude and its pictures their GSD; ``inf``: none of its own).
     """
 
     waypoints: FloatArray
@@ -70,6 +77,8 @@ class PlanningProblem:
     drag_per_s: float = 0.0
     tilt_max_deg: float | None = None
     v_max_horizontal: float | None = None
+    v_max_horizontal_legs: FloatArray | None = None
+    v_max_vertical_legs: FloatArray | None = None
 
     @property
     def waypoint_v_blur(self) -> FloatArray | None:
@@ -230,7 +239,7 @@ def _switching_points(switching_points: int) -> int:
 
 
 def _merge_duplicates(points: FloatArray, v_blur: float | FloatArray | None
-                      ) -> tuple[FloatArray, float | FloatArray | None, list[str]]:
+                      ) -> tuple[FloatArray, float | FloatArray | None, list[str], list[int]]:
     """Consecutive viewpoints closer than :data:`MERGE_TOLERANCE_M` become one, which keeps
     the tighter speed bound."""
     notes: list[str] = []
@@ -241,13 +250,10 @@ def _merge_duplicates(points: FloatArray, v_blur: float | FloatArray | None
         else:
             keep.append(i)
     if isinstance(v_blur, np.ndarray):
-        groups = np.cumsum(np.isin(np.arange(points.shape[0]), keep)) - 1
-        merged = np.full(len(keep), np.inf)
-        np.minimum.at(merged, groups, v_blur)
-        v_blur = merged
+        v_blur = _tightest(v_blur, points.shape[0], keep)
     if len(keep) < 2:
         raise ProblemError("waypoints_ned", "needs at least 2 distinct waypoints")
-    return points[keep], v_blur, notes
+    return points[keep], v_blur, notes, keep
 
 
 def _check_end_states(problem: PlanningProblem) -> None:
@@ -293,6 +299,8 @@ def make_problem(
     drag_per_s: float = 0.0,
     tilt_max_deg: float | None = None,
     v_max_horizontal: float | None = None,
+    v_max_horizontal_legs: object | None = None,
+    v_max_vertical_legs: object | None = None,
 ) -> PlanningProblem:
     """Validate raw inputs into a :class:`PlanningProblem`.
 
@@ -315,20 +323,71 @@ def make_problem(
     drag, tilt = _airframe(drag_per_s, tilt_max_deg, u_max_f, g)
     v_xy = _optional_positive(v_max_horizontal, "v_max_horizontal",
                               "must be > 0 m/s (or null for none)")
+    legs_xy = _leg_bounds(v_max_horizontal_legs, points.shape[0])
+    legs_z = _leg_bounds(v_max_vertical_legs, points.shape[0], "v_max_vertical_legs", zero=True)
     k = _switching_points(switching_points)
     min_up = _scalar(min_thrust_up, "min_thrust_up")
     if not 0.0 <= min_up < g:
         raise ProblemError("min_thrust_up", f"must be in [0, {g:.2f})")
-    points, blur, notes = _merge_duplicates(points, blur)
+    n_given = points.shape[0]
+    points, blur, notes, keep = _merge_duplicates(points, blur)
+    # a merged viewpoint's zero-length legs: the tightest bound
+    legs_xy = _tightest(legs_xy, n_given, keep)
+    legs_z = _tightest(legs_z, n_given, keep)
     r0 = points[0].copy() if start_position is None else _vector(start_position, "start.position_ned")
     v0 = np.zeros(3) if start_velocity is None else _vector(start_velocity, "start.velocity_ned")
     v_end = np.zeros(3) if end_velocity is None else _vector(end_velocity, "end_velocity_ned")
     _within_reach(r0, "start.position_ned")
+    _level_where_bound_zero(legs_z, np.vstack([r0, points]))
     problem = PlanningProblem(
         waypoints=points, u_max=u_max_f, v_max=v_max_f, v_blur=blur, switching_points=k,
         start_position=r0, start_velocity=v0, end_velocity=v_end, min_thrust_up=min_up,
         gravity=gravity_v, notes=tuple(notes), v_max_up=up_bound, v_max_down=down_bound,
         drag_per_s=drag, tilt_max_deg=tilt, v_max_horizontal=v_xy,
+        v_max_horizontal_legs=legs_xy, v_max_vertical_legs=legs_z,
     )
     _check_end_states(problem)
     return problem
+
+
+def _leg_bounds(
+    value: object | None, n: int, name: str = "v_max_horizontal_legs", zero: bool = False
+) -> FloatArray | None:
+    """A bound per leg: N numbers > 0 (>= 0 with ``zero``), ``inf`` allowed (none of its own)."""
+    if value is None:
+        return None
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ProblemError(name, f"must be {n} numbers") from None
+    if array.shape != (n,):
+        raise ProblemError(name, f"must be {n} numbers, got shape {array.shape}")
+    bad = np.flatnonzero(~(array >= 0.0) if zero else ~(array > 0.0))  # NaN too
+    if bad.size:
+        least = ">= 0" if zero else "> 0"
+        raise ProblemError(f"{name}[{int(bad[0])}]", f"must be {least} m/s (inf: none)")
+    return array
+
+
+def _tightest(bounds: FloatArray | None, n: int, keep: list[int]) -> FloatArray | None:
+    """Per-waypoint (or per-leg) bounds after a merge: each kept one takes its group's least."""
+    if bounds is None:
+        return None
+    groups = np.cumsum(np.isin(np.arange(n), keep)) - 1
+    merged = np.full(len(keep), np.inf)
+    np.minimum.at(merged, groups, bounds)
+    return merged
+
+
+def _level_where_bound_zero(legs_z: FloatArray | None, path: FloatArray) -> None:
+    """A leg held at ``|v_d| <= 0`` must not climb or descend (path: start, then waypoints)."""
+    if legs_z is None:
+        return
+    climb = np.abs(np.diff(path[:, 2]))
+    bad = np.flatnonzero((legs_z == 0.0) & (climb > MERGE_TOLERANCE_M))
+    if bad.size:
+        i = int(bad[0])
+        raise ProblemError(
+            f"v_max_vertical_legs[{i}]",
+            f"0 holds the leg level, but it changes altitude by {climb[i]:.3g} m",
+        )
