@@ -19,6 +19,7 @@ venv: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check onboard tests bench
+	$(BIN)/mypy
 	seed=$${SEED:-$$(date +%s)}; echo "pytest: random order, seed $$seed (make test SEED=$$seed repeats it)"; $(BIN)/python -m pytest -q -rs -n 4 --dist loadgroup --random-order-seed=$$seed -m 'not realtime' && $(BIN)/python -m pytest -q --random-order-seed=$$seed -m realtime
 
 # PX4 SITL tests, on the user's own PX4 build. PX4 listens on every interface, so they run
@@ -37,6 +38,7 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check onboard tests bench
+	$(BIN)/mypy
 	$(BIN)/ruff format --check onboard tests bench
 
 clean:

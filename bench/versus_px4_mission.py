@@ -49,9 +49,9 @@ from pymavlink import mavutil
 
 from onboard.cameras import load_camera_library
 from onboard.config import load_config
+from onboard.mission.request import decode_request, task_for_request
 from onboard.survey.coverage import SurveyGrid
 from onboard.survey.geo import ned_to_geodetic
-from onboard.tasking import decode_request, task_for_request
 from onboard.testing.ports import free_port
 from onboard.testing.px4_sitl import (
     Px4Sitl,

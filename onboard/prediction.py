@@ -241,19 +241,50 @@ def plan_flyable(
     m/s, as PX4 followed some dips and lagged others), and the per-viewpoint loop then
     only handles what the cap does not.
     """
-    started = time.perf_counter()
+    camera = problem.waypoint_v_blur
+    target = None if camera is None else camera * target_fraction
+    attempt = _Attempts(problem.waypoints, params, target, time.perf_counter(), time_limit_s)
+    cap: float | None = None
+    if speed_cap and camera is not None:
+        cap = float(np.min(camera) * target_fraction)
+        problem = _lane_capped(problem, cap)
+    best = attempt(problem, None if camera is None else np.array(camera, dtype=float), 0, cap)
+    if camera is None or target is None:
+        return best
+    best, replans = _tighten(attempt, problem, best, target, camera, cap, max_replans)
+    if cap is None and not np.all(best.prediction.speed_m_s <= camera):
+        # Sparse viewpoints: the plan sprints between them and PX4 passes each one at
+        # the sprint's pace however deep the dip at the viewpoint. Cap the horizontal
+        # speed everywhere at the target instead: slower transits, no blurred picture.
+        cap = float(np.min(target))
+        replans += 1
+        capped = attempt(_capped(problem, cap), camera.copy(), replans, cap)
+        best = capped if _better(capped, best) else best
+    return replace(best, replans=replans, blur_ok=bool(np.all(best.prediction.speed_m_s <= camera)))
 
-    def attempt(
-        variant: PlanningProblem, bounds: FloatArray | None, replans: int, cap: float | None
+
+@dataclass(frozen=True)
+class _Attempts:
+    """One attempt of the loop: plan a variant within what is left of the time limit,
+    predict its flight, and judge the passages against the target."""
+
+    waypoints: FloatArray
+    params: Mapping[str, float] | None
+    target: FloatArray | None
+    started: float
+    time_limit_s: float | None
+
+    def __call__(
+        self, variant: PlanningProblem, bounds: FloatArray | None, replans: int, cap: float | None
     ) -> FlyablePlan:
         limit = (
             None
-            if time_limit_s is None
-            else max(time_limit_s - (time.perf_counter() - started), 0.1)
+            if self.time_limit_s is None
+            else max(self.time_limit_s - (time.perf_counter() - self.started), 0.1)
         )
         result = plan(variant, time_limit_s=limit)
-        prediction = predict_passages(result.trajectory, problem.waypoints, params)
-        within = target is None or bool(np.all(prediction.speed_m_s <= target))
+        prediction = predict_passages(result.trajectory, self.waypoints, self.params)
+        within = self.target is None or bool(np.all(prediction.speed_m_s <= self.target))
         return FlyablePlan(
             result,
             prediction,
@@ -264,16 +295,20 @@ def plan_flyable(
             leg_bounds=variant.v_max_horizontal_legs,
         )
 
-    camera = problem.waypoint_v_blur
-    cap: float | None = None
-    if speed_cap and camera is not None:
-        cap = float(np.min(camera) * target_fraction)
-        problem = _lane_capped(problem, cap)
-    target = None if camera is None else camera * target_fraction
-    best = attempt(problem, None if camera is None else np.array(camera, dtype=float), 0, cap)
-    if camera is None or target is None:
-        return best
-    current, previous, replans = best, None, 0
+
+def _tighten(
+    attempt: _Attempts,
+    problem: PlanningProblem,
+    best: FlyablePlan,
+    target: FloatArray,
+    camera: FloatArray,
+    cap: float | None,
+    max_replans: int,
+) -> tuple[FlyablePlan, int]:
+    """Lower the bounds of the viewpoints (or of the transits into them) whose predicted
+    passage would blur, and re-plan; the best attempt and how many re-plans it took."""
+    current, replans = best, 0
+    previous: tuple[FloatArray, FloatArray] | None = None
     transits = ~lane_legs(problem)
     while replans < max_replans:
         step = _next_bounds(current, previous, target, camera, transits, cap)
@@ -286,15 +321,7 @@ def plan_flyable(
         variant = replace(problem, v_blur=bounds.copy(), v_max_horizontal_legs=legs)
         current = attempt(variant, bounds, replans, cap)
         best = current if _better(current, best) else best
-    if cap is None and not np.all(best.prediction.speed_m_s <= camera):
-        # Sparse viewpoints: the plan sprints between them and PX4 passes each one at
-        # the sprint's pace however deep the dip at the viewpoint. Cap the horizontal
-        # speed everywhere at the target instead: slower transits, no blurred picture.
-        cap = float(np.min(target))
-        replans += 1
-        capped = attempt(_capped(problem, cap), camera.copy(), replans, cap)
-        best = capped if _better(capped, best) else best
-    return replace(best, replans=replans, blur_ok=bool(np.all(best.prediction.speed_m_s <= camera)))
+    return best, replans
 
 
 def _finite_or_none(values: FloatArray | None, i: int) -> float | None:

@@ -186,13 +186,15 @@ def _waypoints(waypoints: object) -> FloatArray:
     return points
 
 
-def _optional_positive(value: float | None, name: str, message: str) -> float | None:
-    if value is None:
-        return None
+def _above(value: float, name: str, least: float, message: str) -> float:
     number = _scalar(value, name)
-    if number <= 0.0:
+    if number <= least:
         raise ProblemError(name, message)
     return number
+
+
+def _optional_positive(value: float | None, name: str, message: str) -> float | None:
+    return None if value is None else _above(value, name, 0.0, message)
 
 
 def _v_blur(v_blur: object, n: int) -> float | FloatArray | None:
@@ -310,15 +312,10 @@ def make_problem(
     points = _waypoints(waypoints)
     gravity_v = _vector(gravity, "gravity_ned")
     g = _norm(gravity_v)
-    u_max_f = _scalar(u_max, "u_max")
-    if u_max_f <= g:
-        raise ProblemError("u_max", f"must be > {g:.2f} (the vehicle could not hover)")
-    v_max_f = _scalar(v_max, "v_max")
-    if v_max_f <= 0.0:
-        raise ProblemError("v_max", "must be > 0")
-    vertical = "must be > 0 m/s (or null for v_max)"
-    up_bound = _optional_positive(v_max_up, "v_max_up", vertical)
-    down_bound = _optional_positive(v_max_down, "v_max_down", vertical)
+    u_max_f = _above(u_max, "u_max", g, f"must be > {g:.2f} (the vehicle could not hover)")
+    v_max_f = _above(v_max, "v_max", 0.0, "must be > 0")
+    up_bound, down_bound = (_optional_positive(bound, name, "must be > 0 m/s (or null for v_max)")
+                            for bound, name in ((v_max_up, "v_max_up"), (v_max_down, "v_max_down")))
     blur = _v_blur(v_blur, points.shape[0])
     drag, tilt = _airframe(drag_per_s, tilt_max_deg, u_max_f, g)
     v_xy = _optional_positive(v_max_horizontal, "v_max_horizontal",
@@ -326,14 +323,10 @@ def make_problem(
     legs_xy = _leg_bounds(v_max_horizontal_legs, points.shape[0])
     legs_z = _leg_bounds(v_max_vertical_legs, points.shape[0], "v_max_vertical_legs", zero=True)
     k = _switching_points(switching_points)
-    min_up = _scalar(min_thrust_up, "min_thrust_up")
-    if not 0.0 <= min_up < g:
-        raise ProblemError("min_thrust_up", f"must be in [0, {g:.2f})")
-    n_given = points.shape[0]
+    min_up = _min_thrust_up(min_thrust_up, g)
+    n_given = points.shape[0]  # a merged viewpoint's zero-length legs: the tightest bound
     points, blur, notes, keep = _merge_duplicates(points, blur)
-    # a merged viewpoint's zero-length legs: the tightest bound
-    legs_xy = _tightest(legs_xy, n_given, keep)
-    legs_z = _tightest(legs_z, n_given, keep)
+    legs_xy, legs_z = (_tightest(legs, n_given, keep) for legs in (legs_xy, legs_z))
     r0 = points[0].copy() if start_position is None else _vector(start_position, "start.position_ned")
     v0 = np.zeros(3) if start_velocity is None else _vector(start_velocity, "start.velocity_ned")
     v_end = np.zeros(3) if end_velocity is None else _vector(end_velocity, "end_velocity_ned")
@@ -348,6 +341,13 @@ def make_problem(
     )
     _check_end_states(problem)
     return problem
+
+
+def _min_thrust_up(value: float, g: float) -> float:
+    min_up = _scalar(value, "min_thrust_up")
+    if not 0.0 <= min_up < g:
+        raise ProblemError("min_thrust_up", f"must be in [0, {g:.2f})")
+    return min_up
 
 
 def _leg_bounds(
