@@ -136,14 +136,16 @@ def _given(value: FloatArray | None) -> FloatArray:
     return value
 
 
-def _vector(value: object, field_name: str, length: int = 3) -> FloatArray:
+def _vector(value: object, field_name: str, length: int = 3, *, finite: bool = True
+            ) -> FloatArray:
+    kind = "finite numbers" if finite else "numbers"
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError):
-        raise ProblemError(field_name, f"must be {length} finite numbers") from None
+        raise ProblemError(field_name, f"must be {length} {kind}") from None
     if array.shape != (length,):
         raise ProblemError(field_name, f"must be {length} numbers, got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if finite and not np.all(np.isfinite(array)):
         raise ProblemError(field_name, "must be finite (no NaN or inf)")
     return array
 
@@ -356,12 +358,7 @@ def _leg_bounds(
     """A bound per leg: N numbers > 0 (>= 0 with ``zero``), ``inf`` allowed (none of its own)."""
     if value is None:
         return None
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        raise ProblemError(name, f"must be {n} numbers") from None
-    if array.shape != (n,):
-        raise ProblemError(name, f"must be {n} numbers, got shape {array.shape}")
+    array = _vector(value, name, n, finite=False)
     bad = np.flatnonzero(~(array >= 0.0) if zero else ~(array > 0.0))  # NaN too
     if bad.size:
         least = ">= 0" if zero else "> 0"
