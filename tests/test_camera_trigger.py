@@ -21,6 +21,7 @@ from onboard.vehicle.camera import (
     MavlinkCameraBackend,
     NoCameraBackend,
     TriggerEvent,
+    TriggerRules,
     make_backend,
     planned_viewpoints,
 )
@@ -197,9 +198,7 @@ async def test_pictures_are_taken_where_the_vehicle_crosses_each_viewpoint() -> 
     camera = CameraTrigger(
         vehicle,
         MavlinkAutopilotBackend(vehicle),
-        latency_s=0.05,
-        link_latency_s=0.01,
-        tracking_lag_s=0.25,
+        rules=TriggerRules(latency_s=0.05, link_latency_s=0.01, tracking_lag_s=0.25),
         clock=clock,
         on_trigger=recorded.append,
     )
@@ -240,7 +239,9 @@ async def test_pictures_are_taken_where_the_vehicle_crosses_each_viewpoint() -> 
 async def test_a_stop_is_taken_at_the_closest_approach() -> None:
     clock = ManualClock()
     vehicle = MovingVehicle(clock, lag_s=0.3)
-    camera = CameraTrigger(vehicle, NoCameraBackend(), clock=clock, link_latency_s=0.01)
+    camera = CameraTrigger(
+        vehicle, NoCameraBackend(), clock=clock, rules=TriggerRules(link_latency_s=0.01)
+    )
     plan = StopAndGo()
     times = [1.0, 3.0, 5.0]  # cruising, stopped at x = 5, cruising
     reason, events, _ = await _fly(clock, vehicle, camera, plan, times)
@@ -259,7 +260,10 @@ async def test_falls_back_to_planned_time_plus_the_measured_lag_when_positions_g
     clock = ManualClock()
     vehicle = MovingVehicle(clock, lag_s=0.4)
     camera = CameraTrigger(
-        vehicle, NoCameraBackend(), clock=clock, latency_s=0.05, tracking_lag_s=0.25
+        vehicle,
+        NoCameraBackend(),
+        clock=clock,
+        rules=TriggerRules(latency_s=0.05, tracking_lag_s=0.25),
     )
     line = Line(duration=6.0, speed=3.0)
     streamer = SetpointStreamer(vehicle, clock=clock)
@@ -289,7 +293,9 @@ async def test_a_vehicle_that_does_not_come_is_pictured_at_planned_time() -> Non
     """Telemetry fresh, but the vehicle hovers where it is: no crossing can be predicted."""
     clock = ManualClock()
     vehicle = FakeVehicle(clock, track_setpoints=False)
-    camera = CameraTrigger(vehicle, NoCameraBackend(), clock=clock, tracking_lag_s=0.25)
+    camera = CameraTrigger(
+        vehicle, NoCameraBackend(), clock=clock, rules=TriggerRules(tracking_lag_s=0.25)
+    )
     _, events, _ = await _fly(clock, vehicle, camera, Line(), [1.0, 2.0])
     assert [e.fired_by for e in events] == ["planned_time", "planned_time"]
     for event in events:
@@ -311,7 +317,9 @@ async def test_after_a_freeze_passed_viewpoints_are_missed_never_fired_late_or_o
         return s.position, s.velocity
 
     vehicle = MovingVehicle(clock, motion=flying)
-    camera = CameraTrigger(vehicle, NoCameraBackend(), clock=clock, tracking_lag_s=0.3)
+    camera = CameraTrigger(
+        vehicle, NoCameraBackend(), clock=clock, rules=TriggerRules(tracking_lag_s=0.3)
+    )
     clock.call_at(origin + 1.6, lambda: clock.advance(2.0))  # nothing runs until 3.6
     events = await camera.run(
         ScriptedClock.started_at(origin), planned_viewpoints(line, [1.0, 2.0, 3.0, 4.0, 5.0])
@@ -342,7 +350,9 @@ async def test_a_viewpoint_due_when_the_survey_stops_after_a_freeze_is_recorded_
         return s.position, s.velocity
 
     vehicle = MovingVehicle(clock, motion=flying)
-    camera = CameraTrigger(vehicle, NoCameraBackend(), clock=clock, tracking_lag_s=0.3)
+    camera = CameraTrigger(
+        vehicle, NoCameraBackend(), clock=clock, rules=TriggerRules(tracking_lag_s=0.3)
+    )
     source = ScriptedClock.started_at(origin)
 
     def stop() -> None:
@@ -424,9 +434,9 @@ async def test_no_triggers_after_the_streamer_stops_abnormally() -> None:
 def test_settings_out_of_range_are_refused() -> None:
     vehicle = FakeVehicle(ManualClock())
     with pytest.raises(ValueError, match="latency_s"):
-        CameraTrigger(vehicle, NoCameraBackend(), latency_s=-0.1)
+        CameraTrigger(vehicle, NoCameraBackend(), rules=TriggerRules(latency_s=-0.1))
     with pytest.raises(ValueError, match="miss_tolerance_m"):
-        CameraTrigger(vehicle, NoCameraBackend(), miss_tolerance_m=0.0)
+        CameraTrigger(vehicle, NoCameraBackend(), rules=TriggerRules(miss_tolerance_m=0.0))
     with pytest.raises(ValueError, match=r"camera\.backend"):
         make_backend("gpio", vehicle)
 

@@ -25,6 +25,7 @@ from onboard.vehicle.camera import (
     CameraPreflightError,
     CameraTrigger,
     MavlinkAutopilotBackend,
+    TriggerRules,
     planned_viewpoints,
 )
 from onboard.vehicle.link import MavsdkVehicle
@@ -137,7 +138,9 @@ async def test_flies_a_planned_lawnmower_with_one_trigger_per_viewpoint() -> Non
 
         # The simulated camera exposes when the command arrives: no latency after it.
         camera = CameraTrigger(
-            vehicle, MavlinkAutopilotBackend(vehicle), latency_s=0.0, tracking_lag_s=TRACKING_LAG_S
+            vehicle,
+            MavlinkAutopilotBackend(vehicle),
+            rules=TriggerRules(latency_s=0.0, tracking_lag_s=TRACKING_LAG_S),
         )
         await camera.preflight()  # TRIG_MODE = 1 read through MAVSDK's param plugin
         records: list[SetpointRecord] = []

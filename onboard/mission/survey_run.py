@@ -10,6 +10,7 @@ end action.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 from collections.abc import Sequence
@@ -25,6 +26,7 @@ from onboard.vehicle.camera import (
     PlannedViewpoint,
     TriggerEvent,
     TriggerFeedback,
+    TriggerRules,
     make_backend,
 )
 from onboard.vehicle.protocol import VehicleError
@@ -32,6 +34,7 @@ from onboard.vehicle.streamer import SetpointRecord as StreamedSetpoint
 from onboard.vehicle.streamer import SetpointStreamer, StopReason, StopRules, StreamResult
 
 if TYPE_CHECKING:
+    from onboard.config import Camera as CameraSection
     from onboard.mission.daemon import Daemon
 
 log = logging.getLogger("onboard.daemon")
@@ -39,6 +42,13 @@ log = logging.getLogger("onboard.daemon")
 WATCH_PERIOD_S = 0.1
 #: how long the streamer waits for PX4 to acknowledge its HOLD, in command timeouts
 HOLD_TIMEOUT_COMMANDS = 6
+
+
+def trigger_rules(section: CameraSection) -> TriggerRules:
+    """The trigger's rules are the ``[camera]`` settings of the same names: read them by
+    name, so that a rule added to both is carried over without a list to keep in step."""
+    fields = dataclasses.fields(TriggerRules)
+    return TriggerRules(**{field.name: getattr(section, field.name) for field in fields})
 
 
 class SurveyRun:
@@ -57,11 +67,7 @@ class SurveyRun:
         self.trigger = CameraTrigger(
             daemon.vehicle,
             make_backend(camera.backend, daemon.vehicle, camera.component_id),
-            latency_s=camera.latency_s,
-            tracking_lag_s=camera.tracking_lag_s,
-            link_latency_s=camera.link_latency_s,
-            crossing_window_s=camera.crossing_window_s,
-            miss_tolerance_m=camera.miss_tolerance_m,
+            rules=trigger_rules(camera),
             clock=daemon.clock,
             on_trigger=self._on_trigger,
             on_feedback=self._on_camera_feedback,

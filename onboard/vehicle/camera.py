@@ -630,27 +630,15 @@ class CameraTrigger:
         vehicle: Vehicle,
         backend: TriggerBackend,
         *,
-        latency_s: float = 0.05,
-        tracking_lag_s: float = 0.25,
-        link_latency_s: float = 0.01,
-        crossing_window_s: float = 1.5,
-        miss_tolerance_m: float = 0.5,
+        rules: TriggerRules | None = None,
         clock: Clock | None = None,
         on_trigger: Callable[[TriggerEvent], None] | None = None,
         on_feedback: Callable[[TriggerFeedback], None] | None = None,
         utc: Callable[[], float] = time.time,
     ) -> None:
-        self.rules = TriggerRules(
-            latency_s=latency_s,
-            link_latency_s=link_latency_s,
-            tracking_lag_s=tracking_lag_s,
-            crossing_window_s=crossing_window_s,
-            miss_tolerance_m=miss_tolerance_m,
-        )
+        self.rules = rules if rules is not None else TriggerRules()
         self._vehicle = vehicle
         self.backend = backend
-        self.latency_s = latency_s
-        self.tracking_lag_s = tracking_lag_s
         self._clock: Clock = clock if clock is not None else MonotonicClock()
         self._on_trigger = on_trigger
         self._on_feedback = on_feedback
@@ -667,7 +655,7 @@ class CameraTrigger:
         """Setpoint-to-vehicle lag measured on this flight: the median of the last few
         crossings' (actual - planned) times; ``tracking_lag_s`` before the first."""
         if not self.lag_samples:
-            return self.tracking_lag_s
+            return self.rules.tracking_lag_s
         return min(2.0, max(0.0, statistics.median(self.lag_samples[-LAG_SAMPLES:])))
 
     @property
@@ -754,7 +742,7 @@ class CameraTrigger:
             if decision.action == "fire":
                 assert decision.method is not None
                 if decision.method == "crossing":
-                    self.lag_samples.append(now + self.latency_s - origin - vp.t_viewpoint)
+                    self.lag_samples.append(now + self.rules.latency_s - origin - vp.t_viewpoint)
                 firing.append(
                     asyncio.create_task(self._fire(due, decision.method, decision.reason))
                 )
@@ -885,7 +873,7 @@ class CameraTrigger:
         sending = asyncio.ensure_future(command())
         # The picture is taken latency_s after the command: that is the instant whose
         # position and speed matter (coverage and blur), so measure it then.
-        exposure = fired + self.latency_s
+        exposure = fired + self.rules.latency_s
         await self._clock.sleep_until(exposure)
         measured_at = self._vehicle.telemetry
         try:
