@@ -19,6 +19,16 @@ _KEYED = re.compile(r"Object (?:contains unknown|missing required) field `(?P<ke
 ProblemKind = Literal["unknown_field", "missing_field", "out_of_range", "other"]
 
 
+class FieldError(ValueError):
+    """An input refused by name: ``field`` says which one, so the caller can point the user
+    at it. The rooms' own error types derive from it, each keeping its own name."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
+
+
 @dataclass(frozen=True)
 class FieldProblem:
     """``at`` is where msgspec stopped (``""``: the document as a whole); ``field`` adds

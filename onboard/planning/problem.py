@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.constants import GRAVITY_NED
+from onboard.decoding import FieldError
 
 # The one gravity of the code base (m/s^2, standard value rounded as PX4 SIH uses it), and as a
 # NED vector (down is +). Rooms that must not import planning/ take it from the mission side.
@@ -23,13 +24,8 @@ MAX_DRAG_PER_S = 10.0  # 1/s: a multicopter with more would not reach 1 m/s per 
 FloatArray = NDArray[np.float64]
 
 
-class ProblemError(ValueError):
+class ProblemError(FieldError):
     """The problem cannot be planned; ``field`` names the offending input."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-        self.message = message
 
 
 @dataclass(frozen=True)

@@ -6,14 +6,11 @@ Every refusal names the request field it is about (``overlap_front``, ``area_ned
 
 from __future__ import annotations
 
+from onboard.decoding import FieldError
 
-class SurveyError(ValueError):
+
+class SurveyError(FieldError):
     """A survey input is unusable; ``field`` is its name as in the ``SurveyRequest``."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-        self.message = message
 
 
 class GeofenceError(SurveyError):
