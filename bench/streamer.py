@@ -48,7 +48,7 @@ import contextlib
 from onboard.mission.planner import PlanningJob, WorkerError, run_in_worker, run_planning_job
 from onboard.vehicle.link import MavsdkVehicle, route_mavsdk_logs
 from onboard.vehicle.protocol import FlightMode
-from onboard.vehicle.streamer import SetpointRecord, SetpointStreamer, StreamResult
+from onboard.vehicle.streamer import SetpointStreamer, StreamedSetpoint, StreamResult
 
 PERIOD_S = 0.02
 P99_TOLERANCE_S = 0.002
@@ -208,7 +208,7 @@ class RunFigures:
 async def stream_once(
     vehicle: MavsdkVehicle, sim: SimProcess | None, duration: float, label: str, load: bool
 ) -> RunFigures:
-    records: list[SetpointRecord] = []
+    records: list[StreamedSetpoint] = []
     streamer = SetpointStreamer(vehicle, on_setpoint=records.append)
     start_index = sim.setpoints_since(10**9)[0] if sim is not None else 0
     stop_load = asyncio.Event()
@@ -380,7 +380,7 @@ async def live_view_row(
     process: the ground station's laptop) or, for the baseline, none. One row: period and
     lateness (send time after its deadline) p99/max, gaps, received."""
     from onboard.comms.messages import AttitudeRecord, PositionVelocityNedRecord
-    from onboard.comms.messages import SetpointRecord as SetpointMessage
+    from onboard.comms.messages import StreamedSetpoint as SetpointMessage
     from onboard.record import foxglove
     from onboard.record.channels import CHANNELS
     from onboard.record.live import LiveView
@@ -402,9 +402,9 @@ async def live_view_row(
                 raise RuntimeError("the Foxglove client did not subscribe")
             while not live.write("/log", foxglove.log(time.time_ns(), "info", "bench")):
                 await asyncio.sleep(0.05)  # the subscription reached the server
-        records: list[SetpointRecord] = []
+        records: list[StreamedSetpoint] = []
 
-        def on_setpoint(record: SetpointRecord) -> None:
+        def on_setpoint(record: StreamedSetpoint) -> None:
             records.append(record)
             live.write("/setpoint", SetpointMessage(
                 t=record.t_traj, position_ned=record.position, velocity_ned=record.velocity,

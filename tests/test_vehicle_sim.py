@@ -35,7 +35,7 @@ from onboard.vehicle.protocol import (
     FlightMode,
     TelemetrySnapshot,
 )
-from onboard.vehicle.streamer import SetpointRecord, SetpointStreamer, StopReason
+from onboard.vehicle.streamer import SetpointStreamer, StopReason, StreamedSetpoint
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
@@ -143,7 +143,7 @@ async def test_flies_a_planned_lawnmower_with_one_trigger_per_viewpoint() -> Non
             rules=TriggerRules(latency_s=0.0, tracking_lag_s=TRACKING_LAG_S),
         )
         await camera.preflight()  # TRIG_MODE = 1 read through MAVSDK's param plugin
-        records: list[SetpointRecord] = []
+        records: list[StreamedSetpoint] = []
         streamer = SetpointStreamer(vehicle, on_setpoint=records.append)
         errors: list[float] = []
 

@@ -30,7 +30,7 @@ from onboard.record.channels import CHANNELS
 from onboard.tasking import SurveyTask
 from onboard.vehicle.camera import TriggerEvent
 from onboard.vehicle.protocol import Vector3
-from onboard.vehicle.streamer import SetpointRecord as StreamedSetpoint
+from onboard.vehicle.streamer import StreamedSetpoint
 
 _TOPIC_OF: dict[type[msgspec.Struct], str] = {
     spec.message_type: spec.topic for spec in CHANNELS.values()

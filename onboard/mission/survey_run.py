@@ -30,8 +30,13 @@ from onboard.vehicle.camera import (
     make_backend,
 )
 from onboard.vehicle.protocol import VehicleError
-from onboard.vehicle.streamer import SetpointRecord as StreamedSetpoint
-from onboard.vehicle.streamer import SetpointStreamer, StopReason, StopRules, StreamResult
+from onboard.vehicle.streamer import (
+    SetpointStreamer,
+    StopReason,
+    StopRules,
+    StreamedSetpoint,
+    StreamResult,
+)
 
 if TYPE_CHECKING:
     from onboard.config import Camera as CameraSection

@@ -241,7 +241,7 @@ def check_stop(
 
 
 @dataclass(frozen=True)
-class SetpointRecord:
+class StreamedSetpoint:
     """One setpoint as sent: for the recorder (MCAP) and the tracking analysis."""
 
     seq: int
@@ -275,7 +275,7 @@ class StreamResult:
     hold: HoldOutcome
 
 
-SetpointRecorder = Callable[[SetpointRecord], None]
+SetpointRecorder = Callable[[StreamedSetpoint], None]
 StopListener = Callable[[StopReason, str], None]
 
 
@@ -592,7 +592,7 @@ class SetpointStreamer:
         sent_at = self._clock.monotonic()
         self._send_times.append(sent_at)
         self._lateness.append(sent_at - deadline)
-        record = SetpointRecord(
+        record = StreamedSetpoint(
             seq=self._seq,
             phase=phase,
             t_traj=t_traj,
