@@ -127,7 +127,7 @@ def _survey_case(
     return Case(name, problem, _lanes_from_index(np.asarray(grid.lane_index)), note, large)
 
 
-# PX4 SIH's airframe (config/vehicles.toml px4-sih-quadx): drag SIH_KDV / SIH_MASS = 1 /s,
+# PX4 SIH's airframe (onboard/resources/vehicles.toml px4-sih-quadx): drag SIH_KDV / SIH_MASS = 1 /s,
 # MPC_TILTMAX_AIR 45 deg, MPC_XY_VEL_MAX 12 m/s, MPC_Z_VEL_MAX_UP/DN 3/1.5 m/s, and the
 # planner's u_max = planner.thrust_fraction 0.8 x 4 SIH_T_MAX / SIH_MASS = 16 N/kg.
 SIH = {"drag_per_s": 1.0, "tilt_max_deg": 45.0, "v_max_horizontal": 12.0}

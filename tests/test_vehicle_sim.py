@@ -40,7 +40,7 @@ from onboard.vehicle.streamer import SetpointStreamer, StopReason, StreamedSetpo
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
 V_BLUR = 3.0
-#: PX4 SIH's airframe in PX4's names (config/vehicles.toml px4-sih-quadx)
+#: PX4 SIH's airframe in PX4's names (onboard/resources/vehicles.toml px4-sih-quadx)
 SIH_PARAMS = {"SIH_MASS": 1.0, "SIH_T_MAX": 5.0, "SIH_KDV": 1.0, "MPC_TILTMAX_AIR": 45.0}
 TRACKING_LAG_S = 0.25
 #: A quicker boot for the fault scenarios (position estimates after 1 s instead of PX4's 4 s).

@@ -11,7 +11,7 @@ from onboard.config import ConfigError, load_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", help="TOML file merged over config/onboard.toml")
+    parser.add_argument("--config", help="TOML file merged over onboard/resources/onboard.toml")
     parser.add_argument(
         "--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"]
     )

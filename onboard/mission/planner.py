@@ -44,7 +44,7 @@ class PlanningJob:
     switching_points: int
     min_thrust_up: float
     time_limit_s: float
-    # the airframe (config/vehicles.toml through onboard.vehicles.planner_airframe); the
+    # the airframe (onboard/resources/vehicles.toml through onboard.vehicles.planner_airframe); the
     # defaults give the drag-free point mass
     drag_per_s: float = 0.0
     tilt_max_deg: float | None = None
