@@ -212,6 +212,12 @@ def test_a_stop_fires_at_the_closest_approach() -> None:
     # Hovering 0.2 m off the viewpoint: nearest now.
     hovering = Sample((10.2, 0.0, -20.0), (0.0, 0.0, 0.0), 101.0)
     assert decide(vp, hovering, 101.0, window, RULES).method == "closest_approach"
+    # Carried 0.6 m past it, 0.35 m off the line, still moving away (PX4 braking late at
+    # the last stop; 0.78 m at the exposure, 0.05 s on): it will be no nearer, so now,
+    # not at the planned time further off.
+    overshooting = Sample((10.6, 0.35, -20.0), (2.0, 0.0, 0.0), 101.0)
+    passed = decide(vp, overshooting, 101.0, window, RULES)
+    assert passed.method == "closest_approach" and "passed 0.78 m" in passed.reason
     # Passing 3 m off it before its time (a turn): not the stop; wait for the fallback.
     passing = Sample((10.0, 3.0, -20.0), (2.0, 0.0, 0.0), 101.0)
     assert decide(vp, passing, 101.0, window, RULES) == Decision("wait", until=window.fallback_at)

@@ -62,6 +62,9 @@ MAV_COMP_ID_AUTOPILOT1 = 1
 
 STOP_SPEED_M_S = 0.5
 """A viewpoint planned slower than this is a stop: fired at the closest approach."""
+#: A stop passed within this many ``miss_tolerance_m`` while moving away is fired at once
+#: (the closest approach is behind it); further off, the vehicle may still come back to it.
+PASSED_STOP_FACTOR = 2.0
 MAX_LATE_S = 0.1
 """A time-based fire (the fallback) more than this after its instant is a miss, not a
 picture: at survey speed that is already ``miss_tolerance_m`` off."""
@@ -351,10 +354,15 @@ def _decide_stop(
     # Nearest now (hovering, slowing to a halt, or moving away).
     if away <= tolerance:
         return _fire("closest_approach", f"{away:.2f} m from the viewpoint")
+    speed = math.sqrt(sum(v * v for v in sample.velocity_ned))
+    if speed >= geo.MIN_CLOSING_SPEED_M_S and away <= PASSED_STOP_FACTOR * tolerance:
+        # Just past it and moving away: a vehicle overshooting the stop (PX4 braking late
+        # at the survey's last viewpoint) is no nearer later, and the planned-time fallback
+        # would fire further off, while it is still carried past.
+        return _fire("closest_approach", f"passed {away:.2f} m from the viewpoint")
     overdue = _closed_or_early(now, window, rules, "approach", f"{away:.2f} m away")
     if overdue is not None:
         return overdue
-    speed = math.sqrt(sum(v * v for v in sample.velocity_ned))
     return _fallback(
         now, window, f"no closest approach predicted: {away:.2f} m away at {speed:.2f} m/s"
     )
