@@ -15,10 +15,10 @@ from onboard.vehicle.protocol import FlightMode, SetpointError, TelemetrySnapsho
 from onboard.vehicle.streamer import (
     DeadlineGrid,
     OffboardWatch,
-    SetpointRecord,
     SetpointStreamer,
     StopReason,
     StopRules,
+    StreamedSetpoint,
     StreamerError,
     check_stop,
     period_stats,
@@ -109,10 +109,10 @@ def test_stop_rules() -> None:
 
 def _setup(
     **kwargs: object,
-) -> tuple[ManualClock, FakeVehicle, SetpointStreamer, list[SetpointRecord]]:
+) -> tuple[ManualClock, FakeVehicle, SetpointStreamer, list[StreamedSetpoint]]:
     clock = ManualClock()
     vehicle = FakeVehicle(clock)
-    records: list[SetpointRecord] = []
+    records: list[StreamedSetpoint] = []
     streamer = SetpointStreamer(vehicle, clock=clock, on_setpoint=records.append, **kwargs)  # type: ignore[arg-type]
     return clock, vehicle, streamer, records
 
