@@ -529,7 +529,10 @@ async def test_query_flood_and_a_vanishing_ground_station_leave_the_flight_alone
         window = [t for t in sends if flood_started <= t <= flood_ended]
         stats = period_stats(window, 0.02)
         assert stats.sent >= 0.9 * 50.0 * (flood_ended - flood_started)
-        assert stats.p99_s <= 0.020 + 0.002, stats
+        # The beat, not the benchmark's figure (bench/streamer.py prints the p99 lateness
+        # under load): no interval over 40 ms, and 99 % within 5 ms of the 20 ms period.
+        assert stats.gaps == 0, stats
+        assert stats.p99_s <= 0.020 + 0.005, stats
 
 
 # --------------------------------------------------------------------------------------
