@@ -46,13 +46,15 @@ from onboard.planning.verify import verify
 from onboard.survey.camera import Camera
 from onboard.survey.coverage import area_polygon, survey_grid
 
-RATIO_TARGET = 1.005
+# The targets of the issue "The planner: the last percent and the last second"; a row
+# that misses one prints MISSED.
+RATIO_TARGET = 1.002
 # Up to this many viewpoints the limit is the best of independent starts (the planner's plan,
 # stop-and-go, bang-singular-bang: reference.best_limit); beyond, refined from ours only.
 INDEPENDENT_STARTS_MAX_N = 100
 BSB_TARGET = 0.95
-SMALL_N, SMALL_COMPUTE_S = 50, 0.3
-LARGE_N, LARGE_COMPUTE_S = 800, 5.0
+SMALL_N, SMALL_COMPUTE_S = 50, 0.1
+LARGE_N, LARGE_COMPUTE_S = 800, 1.1
 
 # The paper's camera: 87 x 71 deg field of view (a 4:3 image; the vertical extent of a 4:3
 # sensor with an 87 deg width is 70.9 deg, which the camera model takes as its height).
