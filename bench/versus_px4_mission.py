@@ -317,27 +317,15 @@ def fly_daemon(
 ) -> tuple[Observed, Path | None]:
     """``planner``: ``key = value`` lines (TOML) for the daemon's ``[planner]`` table."""
     from onboard.commands.demo import _stop
-    from onboard.testing.ground import submit_and_follow
+    from onboard.testing.ground import submit_and_follow, write_daemon_config
 
     zenoh_port = free_port()
-    config_path = out / "onboard.toml"
-    config_path.write_text(
-        "\n".join(
-            [
-                'vehicle_id = "versus"',
-                "[vehicle]",
-                'connection_url = "udpin://127.0.0.1:14540"',  # PX4's MAVSDK port
-                "health_timeout_s = 90.0",
-                "[camera]",
-                'backend = "mavlink-autopilot"',
-                "[record]",
-                f"directory = {json.dumps(str(out))}",
-                "[zenoh]",
-                f'listen = ["tcp/127.0.0.1:{zenoh_port}"]',
-                *(["[planner]", *planner] if planner else []),
-                "",
-            ]
-        )
+    config_path = write_daemon_config(
+        out,
+        vehicle_id="versus",
+        connection_url="udpin://127.0.0.1:14540",  # PX4's MAVSDK port
+        zenoh_port=zenoh_port,
+        planner=planner,
     )
     recording: Path | None = None
     with Px4Sitl(build, params={"TRIG_MODE": 1}) as px4:

@@ -2,17 +2,49 @@
 
 The PX4 harnesses (the mission-mode comparison, the twin demo flight) fly the daemon as a
 user would: over Zenoh, with the request's ``start`` set, following ``status`` until the
-mission is over. One routine for both, so they measure the same thing.
+mission is over, with the same config. One routine for both, so they measure the same
+thing.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from onboard.comms.messages import Status
+
+
+def write_daemon_config(
+    out: Path,
+    *,
+    vehicle_id: str,
+    connection_url: str,
+    zenoh_port: int,
+    planner: Sequence[str] = (),
+) -> Path:
+    """``onboard daemon``'s config as a user writes it for PX4 (the autopilot fires the
+    camera: ``TRIG_MODE`` 1, backend mavlink-autopilot), recording into ``out``;
+    ``planner`` lines (``key = value``) go under ``[planner]``. Its path."""
+    path = out / "onboard.toml"
+    lines = [
+        f"vehicle_id = {json.dumps(vehicle_id)}",
+        "[vehicle]",
+        f"connection_url = {json.dumps(connection_url)}",
+        "health_timeout_s = 90.0",
+        "[camera]",
+        'backend = "mavlink-autopilot"',
+        "[record]",
+        f"directory = {json.dumps(str(out))}",
+        "[zenoh]",
+        f'listen = ["tcp/127.0.0.1:{zenoh_port}"]',
+        *(["[planner]", *planner] if planner else []),
+        "",
+    ]
+    path.write_text("\n".join(lines))
+    return path
 
 
 def submit_and_follow(

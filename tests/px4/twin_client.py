@@ -181,39 +181,17 @@ DEMO_FIGURES = (
 )
 
 
-def _daemon_config(out: Path, mavlink_url: str, zenoh_port: int) -> Path:
-    """``onboard daemon``'s config as a user writes it for PX4: the autopilot fires the
-    camera (``TRIG_MODE`` 1 on the autopilot, backend mavlink-autopilot)."""
-    path = out / "onboard.toml"
-    path.write_text(
-        "\n".join(
-            [
-                'vehicle_id = "twin"',
-                "[vehicle]",
-                f'connection_url = "{mavlink_url}"',
-                "health_timeout_s = 90.0",
-                "[camera]",
-                'backend = "mavlink-autopilot"',
-                "[record]",
-                f"directory = {json.dumps(str(out))}",
-                "[zenoh]",
-                f'listen = ["tcp/127.0.0.1:{zenoh_port}"]',
-                "",
-            ]
-        )
-    )
-    return path
-
-
 def fly_demo(mavlink_url: str, out: Path, timeout_s: float = 400.0) -> Path:
     """Run ``onboard daemon`` on ``mavlink_url``, submit the demo survey over Zenoh as a
     ground station would, wait for the mission to end; the recording's path."""
     from onboard.commands.demo import _spawn, _stop
-    from onboard.testing.ground import submit_and_follow
+    from onboard.testing.ground import submit_and_follow, write_daemon_config
     from onboard.testing.ports import free_port
 
     zenoh_port = free_port()
-    config = _daemon_config(out, mavlink_url, zenoh_port)
+    config = write_daemon_config(
+        out, vehicle_id="twin", connection_url=mavlink_url, zenoh_port=zenoh_port
+    )
     daemon = _spawn(
         "onboard daemon",
         [sys.executable, "-m", "onboard.cli", "daemon", "--config", str(config)],
