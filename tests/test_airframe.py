@@ -254,29 +254,12 @@ def test_the_verifier_catches_a_plan_for_the_wrong_airframe(sih_plan) -> None:
         traj.waypoint_piece_index,
         traj.gravity,
     )
-    no_drag_problem = make_problem(
-        problem.waypoints,
-        u_max=16.0,
-        v_max=12.0,
-        v_blur=3.0,
-        v_max_up=3.0,
-        v_max_down=1.5,
-        tilt_max_deg=45.0,
-    )
+    no_drag_problem = _sih_grid(v_blur=3.0, v_max_up=3.0, v_max_down=1.5, drag_per_s=0.0)
     failures = verify(no_drag_problem, drag_free).failures
     assert any("waypoint missed" in f for f in failures)
     assert any("integrates drag" in f for f in verify(problem, drag_free).failures)
     # a tighter cone than the plan flew is caught
-    tight = make_problem(
-        problem.waypoints,
-        u_max=16.0,
-        v_max=12.0,
-        v_blur=3.0,
-        v_max_up=3.0,
-        v_max_down=1.5,
-        drag_per_s=1.0,
-        tilt_max_deg=30.0,
-    )
+    tight = _sih_grid(v_blur=3.0, v_max_up=3.0, v_max_down=1.5, tilt_max_deg=30.0)
     assert any("tilt" in f for f in verify(tight, traj).failures)
 
 

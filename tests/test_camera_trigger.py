@@ -303,11 +303,9 @@ async def test_a_vehicle_that_does_not_come_is_pictured_at_planned_time() -> Non
         assert "before the plane" in event.reason
 
 
-async def test_after_a_freeze_passed_viewpoints_are_missed_never_fired_late_or_out_of_order() -> (
-    None
-):
-    """The daemon frozen 2 s (SIGSTOP) while the vehicle flies on at 2 m/s: the viewpoints it
-    passed meanwhile are recorded as missed with the reason; the rest fire in order."""
+def _line_at_2_m_s() -> tuple[ManualClock, float, Line, CameraTrigger]:
+    """The vehicle flying an 8 s line at 2 m/s, 0.3 s behind its plan (which starts at
+    ``origin``), and a trigger told that lag: the stage of the freeze tests."""
     clock = ManualClock()
     origin = clock.monotonic() + 0.5
     line = Line(duration=8.0, speed=2.0)
@@ -320,6 +318,15 @@ async def test_after_a_freeze_passed_viewpoints_are_missed_never_fired_late_or_o
     camera = CameraTrigger(
         vehicle, NoCameraBackend(), clock=clock, rules=TriggerRules(tracking_lag_s=0.3)
     )
+    return clock, origin, line, camera
+
+
+async def test_after_a_freeze_passed_viewpoints_are_missed_never_fired_late_or_out_of_order() -> (
+    None
+):
+    """The daemon frozen 2 s (SIGSTOP) while the vehicle flies on at 2 m/s: the viewpoints it
+    passed meanwhile are recorded as missed with the reason; the rest fire in order."""
+    clock, origin, line, camera = _line_at_2_m_s()
     clock.call_at(origin + 1.6, lambda: clock.advance(2.0))  # nothing runs until 3.6
     events = await camera.run(
         ScriptedClock.started_at(origin), planned_viewpoints(line, [1.0, 2.0, 3.0, 4.0, 5.0])
@@ -341,18 +348,7 @@ async def test_a_viewpoint_due_when_the_survey_stops_after_a_freeze_is_recorded_
     """As on the simulator: the daemon frozen 2 s, and on the resume the survey is stopped
     (the stall, or the tracking error it caused) before the trigger could look again: the
     viewpoint that was due is recorded missed with both reasons; the next get no record."""
-    clock = ManualClock()
-    origin = clock.monotonic() + 0.5
-    line = Line(duration=8.0, speed=2.0)
-
-    def flying(t: float) -> tuple[Vector3, Vector3]:
-        s = line.sample(t - origin - 0.3)
-        return s.position, s.velocity
-
-    vehicle = MovingVehicle(clock, motion=flying)
-    camera = CameraTrigger(
-        vehicle, NoCameraBackend(), clock=clock, rules=TriggerRules(tracking_lag_s=0.3)
-    )
+    clock, origin, line, camera = _line_at_2_m_s()
     source = ScriptedClock.started_at(origin)
 
     def stop() -> None:

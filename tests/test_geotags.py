@@ -335,18 +335,24 @@ def test_bad_image_name_patterns_are_refused(pattern: str, complaint: str) -> No
     assert pattern in str(caught.value)
 
 
-def test_analyze_writes_geotags_beside_the_report(
-    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    args = argparse.Namespace(
+def _analyze_args(
+    recording: Path, tmp_path: Path, image_names: str, first_index: int
+) -> argparse.Namespace:
+    """``onboard analyze RECORDING --out TMP/report --no-plots`` with these image names."""
+    return argparse.Namespace(
         recordings=[recording],
         out=tmp_path / "report",
         json=False,
         no_plots=True,
-        image_names="DJI_{index:04d}.JPG",
-        first_index=457,
+        image_names=image_names,
+        first_index=first_index,
     )
-    assert analyze_command.run(args) == 0
+
+
+def test_analyze_writes_geotags_beside_the_report(
+    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert analyze_command.run(_analyze_args(recording, tmp_path, "DJI_{index:04d}.JPG", 457)) == 0
     out = capsys.readouterr().out
     assert "geotags:" in out and "(3/3 pictures located)" in out
     for name in ("report.md", "geotags.csv", "geo.txt", "geotags.geojson"):
@@ -360,15 +366,7 @@ def test_analyze_writes_geotags_beside_the_report(
 def test_analyze_refuses_a_bad_pattern_in_one_line(
     recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    args = argparse.Namespace(
-        recordings=[recording],
-        out=tmp_path / "report",
-        json=False,
-        no_plots=True,
-        image_names="DJI.JPG",
-        first_index=1,
-    )
-    assert analyze_command.run(args) == 2
+    assert analyze_command.run(_analyze_args(recording, tmp_path, "DJI.JPG", 1)) == 2
     captured = capsys.readouterr()
     assert captured.out == "" and len(captured.err.strip().splitlines()) == 1
     assert "--image-names" in captured.err
