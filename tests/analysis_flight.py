@@ -26,7 +26,7 @@ from onboard.comms.messages import Event
 from onboard.config import Config, load_config
 from onboard.mission.daemon import Daemon
 from onboard.mission.states import MissionState
-from onboard.record.writer import McapRecorder, mission_metadata
+from onboard.service.serve import mcap_recorder_factory
 from onboard.sim import SimParams, SimulatedAutopilot
 from onboard.testing.bus import CollectingBus
 from onboard.testing.ports import free_port as _free_udp_port
@@ -130,17 +130,7 @@ async def fly_survey(directory: Path, *, gust: bool = True, timeout_s: float = 9
     loop = asyncio.get_running_loop()
     daemon: Daemon | None = None
 
-    def recorder(mission_id: str, metadata: Any) -> McapRecorder:
-        records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id)
-        records.update(metadata)
-        return McapRecorder(
-            directory,
-            mission_id,
-            records,
-            flush_interval_s=config.record.flush_interval_s,
-            chunk_size=config.record.chunk_size,
-            loop=loop,
-        )
+    recorder = mcap_recorder_factory(config, loop)
 
     connect = asyncio.ensure_future(vehicle.connect())
     sim.start()

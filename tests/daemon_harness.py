@@ -15,12 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from onboard.cameras import load_camera_library
 from onboard.comms.server import ZenohBus
 from onboard.config import Config, config_from_dict
 from onboard.mission.daemon import Daemon
 from onboard.mission.supervise import supervise
-from onboard.service.serve import mcap_recorder_factory
+from onboard.service.serve import build_daemon
 from onboard.sim import SimulatedAutopilot
 from onboard.testing.ports import free_port
 from onboard.vehicle.link import MavsdkVehicle
@@ -112,24 +111,11 @@ async def running_daemon(
         takeoff_timeout_s=config.vehicle.takeoff_timeout_s,
     )
     loop = asyncio.get_running_loop()
-    holder: list[Daemon] = []
-
-    recorder = mcap_recorder_factory(
-        config, loop, on_error=lambda error: holder[0]._recording_failed(error)
-    )
-
     bus = ZenohBus.from_config(config)
     services: asyncio.Future[None] | None = None
     try:
         await vehicle.connect()
-        daemon = Daemon(
-            config,
-            vehicle=vehicle,
-            bus=bus,
-            recorder_factory=recorder,
-            cameras=load_camera_library(),
-        )
-        holder.append(daemon)
+        daemon = build_daemon(config, vehicle, bus, None, loop)
         bus.start(loop, daemon.on_survey, daemon.on_command)
         services = asyncio.ensure_future(supervise(daemon.pump_telemetry()))
         yield Flight(config, f"tcp/127.0.0.1:{zenoh_port}", sim, vehicle, bus, daemon)

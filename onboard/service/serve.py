@@ -144,7 +144,7 @@ def mcap_recorder_factory(
     return recorder
 
 
-def _daemon(
+def build_daemon(
     config: Config,
     vehicle: MavsdkVehicle,
     bus: ZenohBus,
@@ -190,7 +190,7 @@ async def serve(config: Config) -> int:
         bus = ZenohBus.from_config(config)
         live = _live_view(config)
         try:
-            await _serve(config, _daemon(config, vehicle, bus, live, loop), notifier, stop)
+            await _serve(config, build_daemon(config, vehicle, bus, live, loop), notifier, stop)
         finally:
             bus.close()
             if live is not None:
