@@ -18,7 +18,7 @@ from typing import Any
 
 import msgspec
 
-from onboard.sim import rotation
+from onboard import rotation
 
 FRAME = "map"
 

@@ -24,7 +24,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from onboard.constants import GRAVITY as G
-from onboard.sim.rotation import Quat, Vec3, quat_integrate, rotate
+from onboard.rotation import Quat, Vec3, quat_integrate, rotate
 
 # SIH_* parameters and PX4 v1.16 defaults (sih_params.c), SI units.
 SIH_DEFAULTS: dict[str, float] = {

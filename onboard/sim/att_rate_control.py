@@ -16,8 +16,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from onboard.rotation import Quat, Vec3, conj, dcm_z, from_two_vectors, mul
 from onboard.sim.px4_control import CONTROL_DEFAULTS, _lp_alpha
-from onboard.sim.rotation import Quat, Vec3, conj, dcm_z, from_two_vectors, mul
 
 _R = 1.0 / math.sqrt(2.0)
 # Motor order of airframe 10040 (CA_ROTOR0..3 at (1,1), (-1,-1), (1,-1), (-1,1), KM +-0.05).

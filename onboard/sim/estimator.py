@@ -72,7 +72,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from onboard.constants import GRAVITY as G
-from onboard.sim.rotation import Quat, rotate
+from onboard.rotation import Quat, rotate
 
 Vec3 = tuple[float, float, float]
 

@@ -16,11 +16,11 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from onboard.rotation import Quat, to_euler
 from onboard.sim.airframe import Airframe, RigidBody, step_airframe
 from onboard.sim.att_rate_control import RateControl, allocate, attitude_control
 from onboard.sim.estimator import GnssInsEstimator
 from onboard.sim.px4_control import PositionControl, attitude_setpoint
-from onboard.sim.rotation import Quat, to_euler
 
 Vec3 = tuple[float, float, float]
 

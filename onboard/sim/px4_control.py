@@ -30,7 +30,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from onboard.constants import GRAVITY as G
-from onboard.sim.rotation import Quat, Vec3, from_dcm_columns
+from onboard.rotation import Quat, Vec3, from_dcm_columns
 
 OptVec3 = tuple[float | None, float | None, float | None]
 

@@ -14,11 +14,11 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from onboard.rotation import conj, rotate
 from onboard.sim import mav
 from onboard.sim import modes as px4modes
 from onboard.sim.context import SimContext
 from onboard.sim.events import EVENT_CRC_EXTRA, EVENT_MSG_ID, Event, event_payload
-from onboard.sim.rotation import conj, rotate
 
 # PX4's AUTOPILOT_VERSION capabilities (v1.16 SITL), PARAM_ENCODE_BYTEWISE included.
 PX4_CAPABILITIES = 0xE8FF

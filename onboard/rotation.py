@@ -1,5 +1,8 @@
 """Quaternion arithmetic on plain float tuples (w, x, y, z), Hamilton convention, body to
-NED, as PX4's matrix library uses it (pure)."""
+NED, as PX4's matrix library uses it (pure).
+
+A module of no room: the simulator flies with it and the recording's Foxglove poses are
+built with it, so reading a recording does not load the simulator."""
 
 from __future__ import annotations
 
