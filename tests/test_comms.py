@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 
@@ -229,6 +230,52 @@ async def test_telemetry_is_throttled_and_events_pass(endpoint: str, daemon: Dae
         await wait_for(lambda: len(measured()) >= 3, 10.0, "three telemetry samples")
         assert measured() == [0.0, 48.0, 96.0]
         assert [e.data for e in events if e.message != "probe"] == [{"i": 3}]
+    finally:
+        client.close()
+        bus.close()
+
+
+async def test_no_event_lost_to_a_slow_station(endpoint: str, daemon: Daemon) -> None:
+    """A station that stops reading for a while (a radio fade) loses no event.
+
+    The burst (~10 MB) is more than loopback TCP and Zenoh's queues hold while the station's
+    callback is stalled, so Zenoh's DROP would discard part of it; events are put with
+    BLOCK from their own thread, so every one arrives, in order, and the mission loop was
+    never held up publishing them.
+    """
+    bus = make_bus(endpoint)
+    bus.start(asyncio.get_running_loop(), daemon.on_survey, daemon.on_command)
+    client = GroundClient([endpoint], vehicle_id=VEHICLE, timeout_s=3.0)
+    try:
+        probes: list[Event] = []
+        received: list[int] = []
+        stalled = threading.Event()
+
+        def on_event(event: Event) -> None:
+            if event.message == "probe":
+                probes.append(event)
+                return
+            if not stalled.is_set():
+                stalled.set()
+                time.sleep(1.5)  # the station stops reading: the link's buffers fill
+            assert event.data is not None
+            received.append(int(event.data["i"] or 0))
+
+        client.subscribe_events(on_event)
+
+        def probed() -> bool:
+            bus.publish_event(Event(time=0.0, kind="info", message="probe"))
+            return bool(probes)
+
+        await wait_for(probed, 10.0, "the event subscription", poll_s=0.05)
+        count, padding = 600, "x" * 16_000
+        started = time.monotonic()
+        for i in range(count):
+            bus.publish_event(Event(time=float(i), kind="info", message=padding, data={"i": i}))
+        publishing_s = time.monotonic() - started
+        await wait_for(lambda: len(received) >= count, 20.0, f"all {count} events")
+        assert received == list(range(count))
+        assert publishing_s < 1.0, f"publishing blocked the loop for {publishing_s:.2f} s"
     finally:
         client.close()
         bus.close()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import queue
 import threading
 import time
 from collections.abc import Awaitable, Callable
@@ -155,11 +156,57 @@ def _refusal(
     return msgspec.json.encode(CommandReply.refused(command, code, message, field))
 
 
+class _EventSender:
+    """Events leave on their own thread, with congestion control BLOCK.
+
+    Status and telemetry are states: the next one replaces a lost one, so they are put with
+    DROP. An event happens once (a picture fired, a failure, an abort), and with DROP Zenoh
+    discards it whenever its transmit queue has no free batch within ``wait_before_drop``
+    (1 ms by default): measured on a loaded two-core machine, a trigger event published
+    after a burst of telemetry never reached the station. BLOCK waits for the queue instead,
+    so it must not run on the mission loop: the loop only appends to a bounded queue here,
+    and a link so slow that the queue fills loses the newest events, counted and logged,
+    never the loop's time. ``close`` sends what is queued first (for at most ``flush_s``).
+    """
+
+    _STOP = b""
+
+    def __init__(self, publisher: zenoh.Publisher, *, capacity: int = 1024) -> None:
+        self._publisher = publisher
+        self._queue: queue.Queue[bytes] = queue.Queue(maxsize=capacity)
+        self.dropped = 0
+        self._thread = threading.Thread(target=self._run, name="zenoh-events", daemon=True)
+        self._thread.start()
+
+    def send(self, payload: bytes) -> None:
+        try:
+            self._queue.put_nowait(payload)
+        except queue.Full:
+            self.dropped += 1
+            if self.dropped == 1 or self.dropped % 100 == 0:
+                log.warning("event queue full: %d event(s) not published", self.dropped)
+
+    def close(self, flush_s: float = 1.0) -> None:
+        with contextlib.suppress(queue.Full):
+            self._queue.put(self._STOP, timeout=flush_s)
+        self._thread.join(timeout=flush_s)
+        with contextlib.suppress(Exception):
+            self._publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
+
+    def _run(self) -> None:
+        while (payload := self._queue.get()) != self._STOP:
+            try:
+                self._publisher.put(payload)
+            except Exception:  # a dead link must not end the sender: later events may pass
+                log.warning("publish on %s failed", self._publisher.key_expr, exc_info=True)
+
+
 class _Publishers:
     """Status, telemetry and events on one session, and the 1 Hz status heartbeat.
 
-    A put never blocks (congestion control DROP) and never raises: a dead link must not
-    take the mission with it.
+    No call blocks the caller and none raises: a dead link must not take the mission with
+    it. Status and telemetry are put with congestion control DROP; events through
+    ``_EventSender``.
     """
 
     def __init__(
@@ -180,8 +227,13 @@ class _Publishers:
         self._telemetry = session.declare_publisher(
             keys.telemetry, encoding=json, congestion_control=drop, express=True
         )
-        self._events = session.declare_publisher(
-            keys.events, encoding=json, congestion_control=drop
+        self._events = _EventSender(
+            session.declare_publisher(
+                keys.events,
+                encoding=json,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                priority=zenoh.Priority.DATA_HIGH,
+            )
         )
         self._status_period_s = status_period_s
         self._telemetry_period_s = 1.0 / telemetry_rate_hz if telemetry_rate_hz > 0 else 0.0
@@ -210,13 +262,15 @@ class _Publishers:
         self._put(self._telemetry, telemetry)
 
     def event(self, event: Event) -> None:
-        self._put(self._events, event)
+        if not self._closed:
+            self._events.send(msgspec.json.encode(event))
 
     def close(self) -> None:
         self._closed = True
         if self._heartbeat is not None:
             self._heartbeat.cancel()
-        for publisher in (self._status, self._telemetry, self._events):
+        self._events.close()
+        for publisher in (self._status, self._telemetry):
             with contextlib.suppress(Exception):
                 publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
 
