@@ -69,9 +69,18 @@ async def daemon() -> Daemon:
     return Daemon()
 
 
-def make_bus(endpoint: str, **options: object) -> ZenohBus:
-    config = make_config(mode="peer", listen=[endpoint])
+def make_bus(
+    endpoint: str, *, zenoh_extra: dict[str, object] | None = None, **options: object
+) -> ZenohBus:
+    config = make_config(mode="peer", listen=[endpoint], extra=zenoh_extra)
     return ZenohBus(VEHICLE, config, **options)  # type: ignore[arg-type]
+
+
+#: Telemetry is put with congestion control DROP, and Zenoh drops a put that finds no free
+#: batch within ``wait_before_drop`` (1 ms by default): on a loaded machine its transmit
+#: thread can be that late. A test that counts every sample the throttle lets through gives
+#: the thread half a second, so what it measures is the throttle, not the machine's load.
+PATIENT_DROP = {"transport/link/tx/queue/congestion_control/drop/wait_before_drop": 500_000}
 
 
 @pytest.fixture
@@ -197,7 +206,7 @@ async def test_status_published_and_repeated(client: GroundClient, bus: ZenohBus
 
 async def test_telemetry_is_throttled_and_events_pass(endpoint: str, daemon: Daemon) -> None:
     now = [0.0]  # the bus's injected clock: the throttle sees exactly the times below
-    bus = make_bus(endpoint, telemetry_rate_hz=5.0, clock=lambda: now[0])
+    bus = make_bus(endpoint, telemetry_rate_hz=5.0, clock=lambda: now[0], zenoh_extra=PATIENT_DROP)
     bus.start(asyncio.get_running_loop(), daemon.on_survey, daemon.on_command)
     client = GroundClient([endpoint], vehicle_id=VEHICLE, timeout_s=3.0)
     try:

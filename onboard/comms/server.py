@@ -156,57 +156,56 @@ def _refusal(
     return msgspec.json.encode(CommandReply.refused(command, code, message, field))
 
 
-class _EventSender:
-    """Events leave on their own thread, with congestion control BLOCK.
+class _ReliableSender:
+    """Status and events leave in order on their own thread, with congestion control BLOCK.
 
-    Status and telemetry are states: the next one replaces a lost one, so they are put with
-    DROP. An event happens once (a picture fired, a failure, an abort), and with DROP Zenoh
-    discards it whenever its transmit queue has no free batch within ``wait_before_drop``
-    (1 ms by default): measured on a loaded two-core machine, a trigger event published
-    after a burst of telemetry never reached the station. BLOCK waits for the queue instead,
-    so it must not run on the mission loop: the loop only appends to a bounded queue here,
-    and a link so slow that the queue fills loses the newest events, counted and logged,
-    never the loop's time. ``close`` sends what is queued first (for at most ``flush_s``).
+    With DROP, Zenoh discards a put that finds no free batch in its transmit queue within
+    ``wait_before_drop`` (1 ms by default). Measured on a loaded two-core machine: a trigger
+    event published after a burst of telemetry never reached the station. An event happens
+    once (a picture, a failure, an abort) and a state change such as ABORTING may last less
+    than a heartbeat, so both are put with BLOCK, which waits for the queue instead. BLOCK
+    must not run on the mission loop: the loop only appends to a bounded queue here, and a
+    link so slow that the queue fills loses the newest messages, counted and logged, never
+    the loop's time. One thread keeps status and events in the order they happened.
+    ``close`` sends what is queued first (for at most ``flush_s``).
     """
 
-    _STOP = b""
-
-    def __init__(self, publisher: zenoh.Publisher, *, capacity: int = 1024) -> None:
-        self._publisher = publisher
-        self._queue: queue.Queue[bytes] = queue.Queue(maxsize=capacity)
+    def __init__(self, *, capacity: int = 1024) -> None:
+        self._queue: queue.Queue[tuple[zenoh.Publisher, bytes] | None] = queue.Queue(
+            maxsize=capacity
+        )
         self.dropped = 0
-        self._thread = threading.Thread(target=self._run, name="zenoh-events", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="zenoh-reliable", daemon=True)
         self._thread.start()
 
-    def send(self, payload: bytes) -> None:
+    def send(self, publisher: zenoh.Publisher, payload: bytes) -> None:
         try:
-            self._queue.put_nowait(payload)
+            self._queue.put_nowait((publisher, payload))
         except queue.Full:
             self.dropped += 1
             if self.dropped == 1 or self.dropped % 100 == 0:
-                log.warning("event queue full: %d event(s) not published", self.dropped)
+                log.warning("publish queue full: %d message(s) not published", self.dropped)
 
     def close(self, flush_s: float = 1.0) -> None:
         with contextlib.suppress(queue.Full):
-            self._queue.put(self._STOP, timeout=flush_s)
+            self._queue.put(None, timeout=flush_s)
         self._thread.join(timeout=flush_s)
-        with contextlib.suppress(Exception):
-            self._publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
 
     def _run(self) -> None:
-        while (payload := self._queue.get()) != self._STOP:
+        while (item := self._queue.get()) is not None:
+            publisher, payload = item
             try:
-                self._publisher.put(payload)
-            except Exception:  # a dead link must not end the sender: later events may pass
-                log.warning("publish on %s failed", self._publisher.key_expr, exc_info=True)
+                publisher.put(payload)
+            except Exception:  # a dead link must not end the sender: later messages may pass
+                log.warning("publish on %s failed", publisher.key_expr, exc_info=True)
 
 
 class _Publishers:
     """Status, telemetry and events on one session, and the 1 Hz status heartbeat.
 
     No call blocks the caller and none raises: a dead link must not take the mission with
-    it. Status and telemetry are put with congestion control DROP; events through
-    ``_EventSender``.
+    it. Telemetry is a stream of states, the next replacing a lost one: it is put with
+    congestion control DROP from the loop. Status and events go through ``_ReliableSender``.
     """
 
     def __init__(
@@ -219,22 +218,21 @@ class _Publishers:
         clock: Callable[[], float],
         wall_clock: Callable[[], float],
     ) -> None:
-        drop = zenoh.CongestionControl.DROP  # never block the caller on a slow link
         json = zenoh.Encoding.APPLICATION_JSON
+        block, high = zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH
         self._status = session.declare_publisher(
-            keys.status, encoding=json, congestion_control=drop, priority=zenoh.Priority.DATA_HIGH
+            keys.status, encoding=json, congestion_control=block, priority=high
+        )
+        self._events = session.declare_publisher(
+            keys.events, encoding=json, congestion_control=block, priority=high
         )
         self._telemetry = session.declare_publisher(
-            keys.telemetry, encoding=json, congestion_control=drop, express=True
+            keys.telemetry,
+            encoding=json,
+            congestion_control=zenoh.CongestionControl.DROP,
+            express=True,
         )
-        self._events = _EventSender(
-            session.declare_publisher(
-                keys.events,
-                encoding=json,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-                priority=zenoh.Priority.DATA_HIGH,
-            )
-        )
+        self._reliable = _ReliableSender()
         self._status_period_s = status_period_s
         self._telemetry_period_s = 1.0 / telemetry_rate_hz if telemetry_rate_hz > 0 else 0.0
         self._clock = clock
@@ -252,42 +250,40 @@ class _Publishers:
 
     def status(self, status: Status) -> None:
         self._last_status = status
-        self._put(self._status, status)
+        self._send(self._status, status)
 
     def telemetry(self, telemetry: Telemetry) -> None:
         now = self._clock()
-        if now - self._last_telemetry_at < self._telemetry_period_s * 0.95:
+        if self._closed or now - self._last_telemetry_at < self._telemetry_period_s * 0.95:
             return
         self._last_telemetry_at = now
-        self._put(self._telemetry, telemetry)
+        try:
+            self._telemetry.put(msgspec.json.encode(telemetry))
+        except Exception:  # a dead link must not take the mission with it
+            log.warning("publish on %s failed", self._telemetry.key_expr, exc_info=True)
 
     def event(self, event: Event) -> None:
-        if not self._closed:
-            self._events.send(msgspec.json.encode(event))
+        self._send(self._events, event)
 
     def close(self) -> None:
         self._closed = True
         if self._heartbeat is not None:
             self._heartbeat.cancel()
-        self._events.close()
-        for publisher in (self._status, self._telemetry):
+        self._reliable.close()
+        for publisher in (self._status, self._events, self._telemetry):
             with contextlib.suppress(Exception):
                 publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: unannotated
 
-    def _put(self, publisher: zenoh.Publisher, message: msgspec.Struct) -> None:
-        if self._closed:
-            return
-        try:
-            publisher.put(msgspec.json.encode(message))
-        except Exception:  # a dead link must not take the mission with it
-            log.warning("publish on %s failed", publisher.key_expr, exc_info=True)
+    def _send(self, publisher: zenoh.Publisher, message: msgspec.Struct) -> None:
+        if not self._closed:
+            self._reliable.send(publisher, msgspec.json.encode(message))
 
     def _beat(self) -> None:
         """Republish the last status (time refreshed) so a quiet mission still shows 1 Hz."""
         if self._closed or self._loop is None:
             return
         if self._last_status is not None:
-            self._put(
+            self._send(
                 self._status, msgspec.structs.replace(self._last_status, time=self._wall_clock())
             )
         self._heartbeat = self._loop.call_later(self._status_period_s, self._beat)
