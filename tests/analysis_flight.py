@@ -77,6 +77,10 @@ def _config(directory: Path, port: int) -> Config:
                 f"takeoff_altitude_m = {TAKEOFF_ALTITUDE_M}",
                 "connect_timeout_s = 10.0",
                 "health_timeout_s = 20.0",
+                # This flight feeds the analysis tests, and a loaded test machine can starve
+                # the simulator past the default 0.4 s telemetry watchdog; the watchdog
+                # itself is tested in test_faults.
+                "telemetry_timeout_s = 1.0",
                 "[planner]",
                 "time_limit_s = 30.0",
                 # A 5 m survey: the minimum-time plan may dip a little between viewpoints.
