@@ -15,28 +15,23 @@ from typing import Literal, get_args
 import msgspec
 
 from onboard.constants import GRAVITY_NED
+from onboard.survey.camera import CameraFields
 
 
 class _Message(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, omit_defaults=False):
     pass
 
 
-class CameraSpec(_Message, kw_only=True):
+# The fields are the survey room's (``CameraFields``, frozen like its ``Camera``), so the wire
+# and the model state them once; the inbound rule of ``_Message`` is repeated as an option
+# because a frozen struct cannot also derive from the unfrozen ``_Message``. (The docstring
+# is the schema's description: it is part of the recording's contract.)
+class CameraSpec(CameraFields, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """A camera given in full in a request, by sensor geometry or by field of view.
 
     Either ``sensor_width_mm``, ``sensor_height_mm`` and ``focal_length_mm``, or
     ``hfov_deg`` and ``vfov_deg``; always the image size in pixels.
     """
-
-    name: str = "custom"
-    image_width_px: int
-    image_height_px: int
-    sensor_width_mm: float | None = None
-    sensor_height_mm: float | None = None
-    focal_length_mm: float | None = None
-    hfov_deg: float | None = None
-    vfov_deg: float | None = None
-    shutter_s: float | None = None
 
 
 class RequestLimits(_Message, kw_only=True):

@@ -13,7 +13,8 @@ Conventions (as QGroundControl's Survey): "width" is the image x axis (``image_w
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+import msgspec
 
 from onboard.survey.errors import SurveyError
 
@@ -48,16 +49,13 @@ def check_blur(max_blur_px: float, field: str = "max_blur_px") -> None:
     _positive(max_blur_px, field, "px", 100.0)
 
 
-@dataclass(frozen=True)
-class Camera:
-    """A nadir camera: give the sensor fields or the field-of-view ones (:meth:`from_fov`).
-
-    ``shutter_s`` is the default exposure time used for ``v_blur`` when a request gives none
-    (``None``: unknown, so no blur bound can be derived). For a thermal microbolometer it is
-    the detector's thermal time constant, which smears the image just like an exposure.
+class CameraFields(msgspec.Struct, frozen=True, kw_only=True):
+    """What describes a camera, stated once: the survey's :class:`Camera` checks and uses
+    these fields, and a request carries them as ``comms.messages.CameraSpec``, so the wire
+    and the model cannot drift apart. Nothing is checked here (each user checks its own way).
     """
 
-    name: str
+    name: str = "custom"
     image_width_px: int
     image_height_px: int
     sensor_width_mm: float | None = None
@@ -66,6 +64,17 @@ class Camera:
     hfov_deg: float | None = None
     vfov_deg: float | None = None
     shutter_s: float | None = None
+
+
+class Camera(CameraFields, frozen=True, kw_only=True):
+    """A nadir camera: give the sensor fields or the field-of-view ones (:meth:`from_fov`).
+
+    ``shutter_s`` is the default exposure time used for ``v_blur`` when a request gives none
+    (``None``: unknown, so no blur bound can be derived). For a thermal microbolometer it is
+    the detector's thermal time constant, which smears the image just like an exposure.
+    """
+
+    name: str
     model: str = ""
 
     def __post_init__(self) -> None:
