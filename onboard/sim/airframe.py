@@ -21,30 +21,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 from onboard.constants import GRAVITY as G
 from onboard.rotation import Quat, Vec3, quat_integrate, rotate
 
-# SIH_* parameters and PX4 v1.16 defaults (sih_params.c), SI units.
-SIH_DEFAULTS: dict[str, float] = {
-    "SIH_MASS": 1.0,
-    "SIH_IXX": 0.025,
-    "SIH_IYY": 0.025,
-    "SIH_IZZ": 0.030,
-    "SIH_T_MAX": 5.0,
-    "SIH_Q_MAX": 0.1,
-    "SIH_L_ROLL": 0.2,
-    "SIH_L_PITCH": 0.2,
-    "SIH_KDV": 1.0,
-    "SIH_KDW": 0.025,
-    "SIH_T_TAU": 0.05,
-}
-
 
 @dataclass(frozen=True)
 class Airframe:
-    """SIH's airframe constants (names after the SIH_* parameters)."""
+    """SIH's airframe constants: each field is the SIH_* parameter of its name in capitals
+    (``t_max``: ``SIH_T_MAX``), its default PX4 v1.16's (sih_params.c), SI units."""
 
     mass: float = 1.0
     ixx: float = 0.025
@@ -75,29 +61,23 @@ class Airframe:
     @classmethod
     def from_params(cls, params: Mapping[str, float]) -> Airframe:
         """From a PX4 parameter table (missing SIH_* take SIH's defaults)."""
-
-        def p(name: str) -> float:
-            return float(params.get(name, SIH_DEFAULTS[name]))
-
-        return cls(
-            mass=p("SIH_MASS"),
-            ixx=p("SIH_IXX"),
-            iyy=p("SIH_IYY"),
-            izz=p("SIH_IZZ"),
-            t_max=p("SIH_T_MAX"),
-            q_max=p("SIH_Q_MAX"),
-            l_roll=p("SIH_L_ROLL"),
-            l_pitch=p("SIH_L_PITCH"),
-            kdv=p("SIH_KDV"),
-            kdw=p("SIH_KDW"),
-            t_tau=p("SIH_T_TAU"),
-        )
+        defaults = asdict(cls())
+        return cls(**{k: float(params.get(sih_param(k), v)) for k, v in defaults.items()})
 
     @property
     def hover_thrust(self) -> float:
         """Normalised collective thrust that hovers: what PX4's hover-thrust estimator
         converges to (``mass g / (4 T_MAX)``, 0.49 for SIH's defaults)."""
         return self.mass * G / (4.0 * self.t_max)
+
+
+def sih_param(field_name: str) -> str:
+    """The PX4 parameter an :class:`Airframe` field stands for."""
+    return f"SIH_{field_name.upper()}"
+
+
+# SIH_* parameters and PX4 v1.16 defaults (sih_params.c), SI units: the Airframe's.
+SIH_DEFAULTS: dict[str, float] = {sih_param(k): v for k, v in asdict(Airframe()).items()}
 
 
 @dataclass
