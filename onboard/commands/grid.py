@@ -173,39 +173,41 @@ def _patch(ring: Iterable[Sequence[float]], **style: Any) -> PolygonPatch:
     return PolygonPatch([(p[1], p[0]) for p in ring], closed=True, **style)
 
 
+def _add_patches(
+    ax: Axes, rings: Iterable[Iterable[Sequence[float]]], label: str, **style: Any
+) -> None:
+    """One patch per ring, only the first labelled: one legend entry for all of them."""
+    for k, ring in enumerate(rings):
+        ax.add_patch(_patch(ring, label=label if k == 0 else None, **style))
+
+
 def _draw_area(ax: Axes, grid: SurveyGrid) -> None:
     green = "#2c7a1f"
-    shell = grid.area.exterior.coords
-    ax.add_patch(
-        _patch(shell, facecolor="#cde8c6", edgecolor=green, linewidth=2.0, label="survey area")
+    area = grid.area
+    _add_patches(
+        ax,
+        [area.exterior.coords],
+        "survey area",
+        facecolor="#cde8c6",
+        edgecolor=green,
+        linewidth=2.0,
     )
-    for k, hole in enumerate(grid.area.interiors):
-        label = "hole" if k == 0 else None
-        ax.add_patch(
-            _patch(
-                hole.coords,
-                facecolor="white",
-                edgecolor=green,
-                linewidth=1.5,
-                hatch="//",
-                label=label,
-                zorder=2,
-            )
-        )
+    holes = (hole.coords for hole in area.interiors)
+    _add_patches(
+        ax, holes, "hole", facecolor="white", edgecolor=green, linewidth=1.5, hatch="//", zorder=2
+    )
     alpha = 0.6 if grid.n_viewpoints <= 60 else 0.25  # many footprints: keep the area visible
-    for k, footprint in enumerate(grid.footprint_polygons()):
-        label = "image footprint" if k == 0 else None
-        ax.add_patch(
-            _patch(
-                footprint.exterior.coords,
-                fill=False,
-                edgecolor="#3b6fb6",
-                alpha=alpha,
-                linewidth=0.6,
-                label=label,
-                zorder=3,
-            )
-        )
+    footprints = (footprint.exterior.coords for footprint in grid.footprint_polygons())
+    _add_patches(
+        ax,
+        footprints,
+        "image footprint",
+        fill=False,
+        edgecolor="#3b6fb6",
+        alpha=alpha,
+        linewidth=0.6,
+        zorder=3,
+    )
 
 
 def _mark(ax: Axes, east: float, north: float, marker: str, color: str, label: str) -> None:
