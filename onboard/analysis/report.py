@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -183,22 +183,28 @@ def _survey_lines(analysis: FlightAnalysis) -> list[str]:
     ]
 
 
+def _seconds_table(first_column: str, rows: Iterable[tuple[str, float | None]]) -> list[str]:
+    """A table of durations: a name, then seconds to the hundredth."""
+    header = f"| {first_column} | seconds |" if first_column else "| | seconds |"
+    return [
+        header,
+        "|---|---|",
+        *[f"| {name} | {fmt(seconds, 2)} |" for name, seconds in rows],
+    ]
+
+
 def _times_lines(times: SurveyTimes | None) -> list[str]:
     if times is None:
         return []
-    return [
-        "## Survey time",
-        "",
-        "| | seconds |",
-        "|---|---|",
-        f"| planned (trajectory) | {fmt(times.planned_s, 2)} |",
-        f"| flown (start to arrival at the end point) | {fmt(times.flown_s, 2)} |",
-        f"| closest approach to the end point (m) | {fmt(times.end_point_miss_m, 2)} |",
-        f"| setpoints streamed | {fmt(times.streamed_s, 2)} |",
-        f"| SURVEY state (with offboard pre-roll) | {fmt(times.survey_state_s, 2)} |",
-        f"| whole mission (first to last transition) | {fmt(times.mission_s, 2)} |",
-        "",
-    ]
+    rows = {
+        "planned (trajectory)": times.planned_s,
+        "flown (start to arrival at the end point)": times.flown_s,
+        "closest approach to the end point (m)": times.end_point_miss_m,
+        "setpoints streamed": times.streamed_s,
+        "SURVEY state (with offboard pre-roll)": times.survey_state_s,
+        "whole mission (first to last transition)": times.mission_s,
+    }
+    return ["## Survey time", "", *_seconds_table("", rows.items()), ""]
 
 
 def _tracking_lines(tracking: Tracking | None) -> list[str]:
@@ -287,9 +293,7 @@ def _state_lines(analysis: FlightAnalysis) -> list[str]:
         "|---|---|---|---|",
         *[f"| {fmt(t, 2)} | {a} | {b} | {reason} |" for t, a, b, reason in analysis.states],
         "",
-        "| state | seconds |",
-        "|---|---|",
-        *[f"| {k} | {fmt(v, 2)} |" for k, v in analysis.time_in_state_s.items()],
+        *_seconds_table("state", analysis.time_in_state_s.items()),
         "",
     ]
 
