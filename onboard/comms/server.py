@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import queue
 import threading
@@ -341,10 +342,14 @@ class ZenohBus:
         self._max_request_bytes = max_request_bytes
         self._handler_timeout_s = handler_timeout_s
         self._max_in_flight = max_in_flight
-        self._status_period_s = status_period_s
-        self._telemetry_rate_hz = telemetry_rate_hz
-        self._clock = clock
-        self._wall_clock = wall_clock
+        # The publishers' settings, bound now; they are declared when the session opens.
+        self._publishers_on = functools.partial(
+            _Publishers,
+            status_period_s=status_period_s,
+            telemetry_rate_hz=telemetry_rate_hz,
+            clock=clock,
+            wall_clock=wall_clock,
+        )
         self._limiter = QueryLimiter(max_query_rate_hz, query_burst, clock)
         self._lock = threading.Lock()
         self._pending: set[_PendingQuery] = set()
@@ -398,14 +403,7 @@ class ZenohBus:
             assert self._config is not None
             self._session = zenoh.open(self._config)
         session = self._session
-        self._publishers = _Publishers(
-            session,
-            self.keys,
-            status_period_s=self._status_period_s,
-            telemetry_rate_hz=self._telemetry_rate_hz,
-            clock=self._clock,
-            wall_clock=self._wall_clock,
-        )
+        self._publishers = self._publishers_on(session, self.keys)
         self._entities = [
             session.declare_queryable(
                 self.keys.survey, lambda q: self._on_query("survey", q), complete=True
