@@ -23,9 +23,9 @@ class _Message(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, omit_de
 
 
 # The fields are the survey room's (``CameraFields``, frozen like its ``Camera``), so the wire
-# and the model state them once; the inbound rule of ``_Message`` is repeated as an option
-# because a frozen struct cannot also derive from the unfrozen ``_Message``. (The docstring
-# is the schema's description: it is part of the recording's contract.)
+# and the model state them once. The inbound rule of ``_Message`` is given as an option:
+# mypy refuses a frozen struct that also derives from the unfrozen ``_Message``. (The
+# docstring is the schema's description: it is part of the recording's contract.)
 class CameraSpec(CameraFields, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """A camera given in full in a request, by sensor geometry or by field of view.
 
