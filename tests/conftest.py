@@ -31,6 +31,12 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 REALTIME_TESTS = (
     "tests/test_faults.py::test_query_flood_and_a_vanishing_ground_station_leave_the_flight_alone",
     "tests/test_analysis.py::",  # one live flight (module fixture), its stream health measured
+    # silence noticed within 0.1 s of the 0.4 s telemetry timeout (measured 0.62 s with four
+    # workers on a machine already loaded)
+    "tests/test_faults.py::test_link_loss_stops_the_stream_for_good_and_holds_when_the_link",
+    # a whole survey streamed and triggered; a 1 s stall of its loop (seen with four
+    # workers on a loaded machine) is, rightly, a stopped stream
+    "tests/test_vehicle_sim.py::test_flies_a_planned_lawnmower_with_one_trigger_per_viewpoint",
 )
 
 

@@ -281,12 +281,15 @@ async def test_planner_crash_or_overrun_rejects_with_the_reason_and_the_daemon_l
 ) -> None:
     import multiprocessing
 
-    async with running_daemon(tmp_path, planner={"time_limit_s": 1.0}) as flight:
+    # The limit counts the worker's start (a spawned interpreter importing the planner):
+    # on a loaded machine that alone has taken more than 1 s, and a crash then read as an
+    # overrun. 5 s leaves the crash cases their own reasons and still ends the hang.
+    async with running_daemon(tmp_path, planner={"time_limit_s": 5.0}) as flight:
         daemon = flight.daemon
         cases: list[tuple[Callable[..., Any], str]] = [
             (_crashing_planner, "planner worker died (exit code 3)"),
             (_killed_planner, f"planner worker died (exit code -{int(signal.SIGKILL)})"),
-            (_hanging_planner, "planner exceeded its time limit of 1 s"),
+            (_hanging_planner, "planner exceeded its time limit of 5 s"),
         ]
         for planner, reason in cases:
             daemon.planner = planner
@@ -299,7 +302,7 @@ async def test_planner_crash_or_overrun_rejects_with_the_reason_and_the_daemon_l
             assert len(rejected) == 1 and reason in rejected[0].reason, daemon.transitions
             assert daemon.state.value == "IDLE" and daemon.last_error is not None
             assert reason in daemon.last_error
-            assert time.monotonic() - started < 10.0  # the limit holds, the child is gone
+            assert time.monotonic() - started < 15.0  # the limit holds, the child is gone
             assert multiprocessing.active_children() == []
         # Alive and well: the next request plans with the real planner.
         daemon.planner = _real_planner
