@@ -29,22 +29,30 @@ after a manoeuvre it can stand still 0.5 m short while believing it moves at 0.2
 vehicle_local_position_groundtruth, hover and survey speeds): estimate error 0.19-0.27 m
 RMS horizontally, velocity error 0.14-0.19 m/s RMS, no lag (best alignment at 0 ms).
 
-Modelled here per NED axis as EKF2's position / velocity / tilt sub-filter: a Kalman
-filter predicted with the noisy specific force and gyro, fused with the noisy GPS at
+Modelled here as EKF2's position / velocity / tilt / heading sub-filter: the horizontal
+axes as one coupled filter with the heading error (``heading_filter``), the vertical on
+its own, predicted with the noisy specific force and gyro, fused with the noisy GPS at
 8 Hz with EKF2's variances; the attitude loop then leaves the true thrust off the
-commanded one by the tilt error (``Multicopter._control``). Bias, yaw and magnetometer
-states are left out.
+commanded one by the tilt error and turned by minus the heading error
+(``Multicopter._control``). Bias and magnetometer states are left out.
 
-What that leaves out, measured on PX4 v1.16 SITL (ulogs of the twin manoeuvres and the
-demo survey, ``vehicle_attitude`` / ``vehicle_local_position`` against SIH's groundtruth):
+The heading, measured on PX4 v1.16 SITL (ulogs of the twin manoeuvres and the demo
+survey, ``vehicle_attitude`` against ``vehicle_attitude_groundtruth``,
+``estimator_states.covariances[2]``): EKF2 aligns its heading in flight from the
+magnetometer (``resetMagHeading``, variance ``EKF2_HEAD_NOISE``^2) and its 3-axis
+magnetometer fusion brings its sigma to 10-11 deg, no lower, as the magnetometer bias
+states take up the rest; the true error then is 1-2 deg. Hovering at a fixed heading
+nothing observes it; every acceleration does, through the GNSS velocity innovations, and
+moves it by whatever velocity error tilt and accelerometer noise left: over the twin
+flight 4.3-7.7 deg RMS, up to 8.6-15.6 deg, 1.3-1.8 deg/s RMS, EKF2's sigma ending at
+0.7 deg. The model, from EKF2's equations with those starting figures (seeds 1234, 1-6,
+the twin flight chained): 3.1-7.3 deg RMS, up to 10.1-15.5 deg, 0.9-1.5 deg/s, sigma
+0.6 deg. Each such error integrates the next accelerations partly across the track (0.5 m/s
+of false cross velocity after a 3 m/s ramp at 10 deg) until GNSS velocity catches it:
+PX4's cross-track wander on the lines and the corner.
 
-- the heading: EKF2's yaw (3-axis magnetometer fusion in flight) is off by 6 deg RMS,
-  up to 14 deg, and moves by up to 4 deg/s while hovering; every acceleration is then
-  integrated partly across the track (0.5 m/s of false cross velocity after a 3 m/s
-  ramp at 10 deg) until GNSS velocity catches it. That is PX4's cross-track wander on
-  the lines and the corner (cross-track RMS 0.29-0.56 m on PX4, 0.21-0.26 m here; the
-  along-track errors agree). SIH's own gyro noise makes well under a degree, so the
-  cause is inside EKF2's coupled attitude / magnetometer / bias states;
+What that still leaves out, measured the same way:
+
 - the roll error averages 1.8 deg (RMS 2.2, pitch 0.6) with a false accelerometer bias
   of 0.3-0.4 m/s^2 on body y (at ``EKF2_ABL_LIM``): the tilt limit binds on the
   estimated attitude, so rolling one way PX4 gets 3-4 deg less true tilt than 45 deg
@@ -73,6 +81,19 @@ from dataclasses import dataclass, field
 
 from onboard.constants import GRAVITY as G
 from onboard.rotation import Quat, rotate
+from onboard.sim.heading_filter import (
+    PE,
+    PN,
+    POSITION,
+    PSI,
+    TE,
+    TN,
+    VE,
+    VELOCITY,
+    VN,
+    Array,
+    HorizontalFilter,
+)
 
 Vec3 = tuple[float, float, float]
 
@@ -94,6 +115,12 @@ GPS_SACC_M_S = 0.4
 SIH_ACCEL_NOISE_ARMED: Vec3 = (0.5, 1.7, 1.4)  # body x, y, z, m/s^2 per sample
 SIH_GYRO_NOISE_ARMED: Vec3 = (0.14, 0.07, 0.03)  # body x, y, z, rad/s per sample
 SIH_SEED = 1234  # sih.cpp seeds its generator with srand(1234)
+# EKF2's heading right after its in-flight magnetometer alignment, measured on PX4 v1.16
+# SITL (15 ulogs, vehicle_attitude against vehicle_attitude_groundtruth and
+# estimator_states.covariances[2], 2-5 s after cs_mag_aligned_in_flight): the true error
+# 1.3-2.0 deg RMS, the filter's own sigma 9.3-11.7 deg, held while hovering.
+YAW_ERROR_ALIGNED_RAD = math.radians(1.5)
+YAW_SIGMA_ALIGNED_RAD = math.radians(10.5)
 
 
 def _mat(n: int, diag: tuple[float, ...]) -> list[list[float]]:
@@ -149,29 +176,35 @@ class GnssInsEstimator:
 
     params: Mapping[str, float] = field(default_factory=dict)
     seed: int = SIH_SEED
-    _axes: list[_Axis] = field(default_factory=list)
+    _h: HorizontalFilter | None = None
+    _z: _Axis = field(default_factory=lambda: _Axis(horizontal=False))
     _rng: random.Random = field(init=False)
     _since_gps: float = 0.0
-    _cov0: list[list[list[float]]] = field(default_factory=list)
+    _aligned: bool = False
+    _alignments: int = 0  # the alignment draws its own generator: SIH's noise stream stays
+    _cov0: tuple[Array, list[list[float]]] = field(init=False)
 
     def __post_init__(self) -> None:
         self._rng = random.Random(self.seed)
         self._cov0 = self._converged_covariance()
 
-    def _converged_covariance(self) -> list[list[list[float]]]:
+    def _converged_covariance(self) -> tuple[Array, list[list[float]]]:
         """The filter's covariance after settling on the ground (PX4 arms only once EKF2
         has converged): the prediction/fusion recursion run without data for 60 s."""
         dt = 0.01
-        axes = [_Axis(horizontal=i < 2) for i in range(3)]
+        h, z = HorizontalFilter.at_rest(0.25), _Axis(horizontal=False)
         q_vv, q_tt = self._process_noise(dt)
         r_pos, r_vel = self._gps_variances()
         for k in range(round(60.0 / dt)):
-            for i, axis in enumerate(axes):
-                axis.predict(0.0, dt, q_vv, q_tt)
-                if k % round(GPS_INTERVAL_S / dt) == 0:
-                    axis.fuse(0, axis.p, r_pos[i])
-                    axis.fuse(1, axis.v, r_vel)
-        return [axis.cov for axis in axes]
+            h.predict((0.0, 0.0), dt, q_vv, q_tt, q_tt)
+            z.predict(0.0, dt, q_vv, q_tt)
+            if k % round(GPS_INTERVAL_S / dt) == 0:
+                for i in (0, 1):
+                    h.fuse(POSITION[i], 0.0, r_pos[i])
+                    h.fuse(VELOCITY[i], 0.0, r_vel)
+                z.fuse(0, z.p, r_pos[2])
+                z.fuse(1, z.v, r_vel)
+        return h.cov, z.cov
 
     def _process_noise(self, dt: float) -> tuple[float, float]:
         """EKF2's process noise per ``dt``: ``EKF2_ACC_NOISE`` and ``EKF2_GYR_NOISE``
@@ -192,60 +225,93 @@ class GnssInsEstimator:
         return float(self.params.get(name, ESTIMATOR_DEFAULTS[name]))
 
     def reset(self, position: Vec3, velocity: Vec3) -> None:
-        """Start converged on the truth (PX4 arms only once EKF2 has settled)."""
-        self._axes = [
-            _Axis(p=position[i], v=velocity[i], cov=[list(r) for r in self._cov0[i]])
-            for i in range(3)
-        ]
-        for i in range(3):
-            self._axes[i].horizontal = i < 2
+        """Start converged on the truth (PX4 arms only once EKF2 has settled); the
+        heading is aligned again at the first step in the air."""
+        h = HorizontalFilter(self._cov0[0].copy())
+        h.x[[PN, PE, VN, VE]] = (position[0], position[1], velocity[0], velocity[1])
+        self._h = h
+        self._z = _Axis(p=position[2], v=velocity[2], cov=[list(r) for r in self._cov0[1]])
+        self._z.horizontal = False
         self._since_gps = 0.0
+        self._aligned = False
 
     @property
     def ready(self) -> bool:
-        return bool(self._axes)
+        return self._h is not None
 
     @property
     def position(self) -> Vec3:
-        return (self._axes[0].p, self._axes[1].p, self._axes[2].p)
+        x = self._horizontal().x
+        return (float(x[PN]), float(x[PE]), self._z.p)
 
     @property
     def velocity(self) -> Vec3:
-        return (self._axes[0].v, self._axes[1].v, self._axes[2].v)
+        x = self._horizontal().x
+        return (float(x[VN]), float(x[VE]), self._z.v)
 
     @property
     def tilt_error(self) -> tuple[float, float]:
         """How far the estimated thrust direction is off the true one, as the north and
         east horizontal components (rad): the attitude loop, closing on the estimate,
         leaves the true thrust that far the other way."""
-        return (self._axes[0].tilt, self._axes[1].tilt)
+        x = self._horizontal().x
+        return (float(x[TN]), float(x[TE]))
+
+    @property
+    def yaw_error(self) -> float:
+        """Estimated minus true heading (rad): the attitude loop, closing on the estimate,
+        turns the true thrust that far the other way about the vertical."""
+        return self._horizontal().psi
+
+    @property
+    def yaw_sigma(self) -> float:
+        """The filter's own heading standard deviation (rad), EKF2's ``covariances[2]``."""
+        return math.sqrt(max(0.0, float(self._horizontal().cov[PSI, PSI])))
+
+    def align_heading(self, error_rad: float, sigma_rad: float) -> None:
+        """Set the heading error and the filter's heading sigma (EKF2's yaw reset); the
+        first step in the air does this with the in-flight alignment's figures."""
+        self._horizontal().set_heading(error_rad, sigma_rad**2)
+        self._aligned = True
+
+    def _horizontal(self) -> HorizontalFilter:
+        if self._h is None:
+            raise RuntimeError("GnssInsEstimator: reset() before reading the estimate")
+        return self._h
 
     def step(self, position: Vec3, velocity: Vec3, accel: Vec3, q: Quat, dt: float) -> None:
         """Predict with SIH's noisy accelerometer and gyro, fuse a GPS sample every 125 ms."""
-        if not self._axes:
+        if self._h is None:
             self.reset(position, velocity)
+        h = self._horizontal()
         gauss = self._rng.gauss
+        if not self._aligned:
+            # EKF2's in-flight magnetometer alignment, then 3-axis fusion: a small true
+            # error, a large variance that only accelerations bring down.
+            error = random.Random(self.seed + self._alignments).gauss(0.0, YAW_ERROR_ALIGNED_RAD)
+            self._alignments += 1
+            self.align_heading(error, YAW_SIGMA_ALIGNED_RAD)
         acc_noise = rotate(q, tuple(gauss(0.0, s) for s in SIH_ACCEL_NOISE_ARMED))  # type: ignore[arg-type]
         # Gyro noise integrates into attitude error: a pitch error (body y) tilts the
-        # thrust along body x, a roll error (body x) along body y.
-        wx, wy = (gauss(0.0, s) * dt for s in SIH_GYRO_NOISE_ARMED[:2])
+        # thrust along body x, a roll error (body x) along body y; body z turns the heading.
+        wx, wy, wz = (gauss(0.0, s) * dt for s in SIH_GYRO_NOISE_ARMED)
         bx = rotate(q, (1.0, 0.0, 0.0))
         yaw = math.atan2(bx[1], bx[0])
         cy, sy = math.cos(yaw), math.sin(yaw)
         along_x, along_y = -wy, wx  # tilt toward body x from a nose-down pitch error
-        tilt_n, tilt_e = cy * along_x - sy * along_y, sy * along_x + cy * along_y
+        h.x[TN] += cy * along_x - sy * along_y
+        h.x[TE] += sy * along_x + cy * along_y
+        h.x[PSI] += wz
         q_vv, q_tt = self._process_noise(dt)
-        for i, axis in enumerate(self._axes):
-            if i == 0:
-                axis.tilt += tilt_n
-            elif i == 1:
-                axis.tilt += tilt_e
-            axis.predict(accel[i] + acc_noise[i], dt, q_vv, q_tt)
+        h.predict((accel[0] + acc_noise[0], accel[1] + acc_noise[1]), dt, q_vv, q_tt, q_tt)
+        self._z.predict(accel[2] + acc_noise[2], dt, q_vv, q_tt)
         self._since_gps += dt
         if self._since_gps + 1e-9 < GPS_INTERVAL_S:
             return
         self._since_gps -= GPS_INTERVAL_S
         r_pos, r_vel = self._gps_variances()
-        for i, axis in enumerate(self._axes):
-            axis.fuse(0, position[i] + gauss(0.0, GPS_POS_NOISE_M[i]), r_pos[i])
-            axis.fuse(1, velocity[i] + gauss(0.0, GPS_VEL_NOISE_M_S[i]), r_vel)
+        for i in (0, 1):
+            h.fuse(POSITION[i], position[i] + gauss(0.0, GPS_POS_NOISE_M[i]), r_pos[i])
+            h.fuse(VELOCITY[i], velocity[i] + gauss(0.0, GPS_VEL_NOISE_M_S[i]), r_vel)
+        self._z.fuse(0, position[2] + gauss(0.0, GPS_POS_NOISE_M[2]), r_pos[2])
+        self._z.fuse(1, velocity[2] + gauss(0.0, GPS_VEL_NOISE_M_S[2]), r_vel)
