@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from onboard.sim.heading_filter import PSI, VE, VN, HorizontalFilter
+from onboard.sim.heading_filter import BX, BY, PSI, TN, VE, VN, HorizontalFilter
 from onboard.sim.manoeuvres import twin_manoeuvres
 from onboard.sim.offline import hovering
 from onboard.sim.physics import Setpoint
@@ -33,7 +33,7 @@ def _filter(psi_deg: float, sigma_deg: float) -> HorizontalFilter:
 
 def _fly(h: HorizontalFilter, acc: tuple[float, float], seconds: float, fuse: bool) -> None:
     for k in range(round(seconds / DT)):
-        h.predict(acc, DT, Q_VV, Q_TT, Q_TT)
+        h.predict(acc, DT, (Q_VV, Q_TT, Q_TT, 0.0))
         if fuse and k % round(0.125 / DT) == 0:
             for i in (0, 1):
                 h.fuse(i, float(h.x[i]), R_POS)
@@ -92,3 +92,20 @@ def test_the_heading_error_moves_with_the_manoeuvre_like_ekf2s() -> None:
 
 def test_the_heading_error_is_seeded() -> None:
     assert _line_heading(5) == _line_heading(5)
+
+
+def test_a_false_acceleration_is_taken_up_by_tilt_and_a_bias_within_ekf2s_limit() -> None:
+    """GNSS sees the vehicle accelerate at 1 m/s^2 north that the IMU does not report:
+    EKF2 explains it by tilt and accelerometer bias, the bias held at EKF2_ABL_LIM."""
+    h = HorizontalFilter.at_rest(0.1, bias_limit=0.4)
+    h.set_accel_bias_variance(0.2**2)
+    true_v = 0.0
+    for k in range(round(10.0 / DT)):
+        h.predict((0.0, 0.0), DT, (Q_VV, Q_TT, Q_TT, (0.003 * DT) ** 2))
+        true_v += 1.0 * DT
+        if k % round(0.125 / DT) == 0:
+            h.fuse(VN, true_v, R_VEL)
+            assert abs(h.x[BX]) <= 0.4 and abs(h.x[BY]) <= 0.4
+    assert h.x[BX] < -0.1  # a_est = f - b: a negative bias reads as acceleration north
+    assert h.x[TN] > 0.01  # and a tilt toward north
+    assert abs(h.x[VN] - true_v) < 0.5

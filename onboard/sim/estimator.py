@@ -34,7 +34,9 @@ axes as one coupled filter with the heading error (``heading_filter``), the vert
 its own, predicted with the noisy specific force and gyro, fused with the noisy GPS at
 8 Hz with EKF2's variances; the attitude loop then leaves the true thrust off the
 commanded one by the tilt error and turned by minus the heading error
-(``Multicopter._control``). Bias and magnetometer states are left out.
+(``Multicopter._control``). The horizontal accelerometer bias (body x, y) is a state
+as in EKF2 (``EKF2_ABIAS_INIT``, ``EKF2_ACC_B_NOISE``, held within ``EKF2_ABL_LIM``);
+gyro bias and magnetometer states are left out.
 
 The heading, measured on PX4 v1.16 SITL (ulogs of the twin manoeuvres and the demo
 survey, ``vehicle_attitude`` against ``vehicle_attitude_groundtruth``,
@@ -46,7 +48,7 @@ nothing observes it; every acceleration does, through the GNSS velocity innovati
 moves it by whatever velocity error tilt and accelerometer noise left: over the twin
 flight 4.3-7.7 deg RMS, up to 8.6-15.6 deg, 1.3-1.8 deg/s RMS, EKF2's sigma ending at
 0.7 deg. The model, from EKF2's equations with those starting figures (seeds 1234, 1-6,
-the twin flight chained): 3.1-7.3 deg RMS, up to 10.1-15.5 deg, 0.9-1.5 deg/s, sigma
+the twin flight chained): 2.2-6.9 deg RMS, up to 5.8-15.7 deg, 0.9-1.8 deg/s, sigma
 0.6 deg. Each such error integrates the next accelerations partly across the track (0.5 m/s
 of false cross velocity after a 3 m/s ramp at 10 deg) until GNSS velocity catches it:
 PX4's cross-track wander on the lines and the corner.
@@ -56,9 +58,11 @@ What that still leaves out, measured the same way:
 - the roll error averages 1.8 deg (RMS 2.2, pitch 0.6) with a false accelerometer bias
   of 0.3-0.4 m/s^2 on body y (at ``EKF2_ABL_LIM``): the tilt limit binds on the
   estimated attitude, so rolling one way PX4 gets 3-4 deg less true tilt than 45 deg
-  (the corner's second leg: PX4 trails 0.7-1.1 m more than this model). Accelerometer
-  bias states added to this per-axis filter (``EKF2_ACC_B_NOISE``, ``EKF2_ABIAS_INIT``)
-  did not reproduce it: the tilt-bias direction the GNSS cannot see is not excited here;
+  (the corner's second leg: PX4 trails 0.7-1.1 m more than this model). The bias
+  states of the coupled filter end the chained twin flight at 0.05-0.24 m/s^2 (seeds
+  1234, 1-6) with the tilt error under 1.2 deg: EKF2 ties its tilt to the bias through
+  the full specific force at 45 deg of pitch (its attitude error states), which this
+  filter's gravity-only tilt term does not;
 - in a sustained climb at 3 m/s EKF2's vertical velocity reads 0.065 m/s faster than
   both the truth and its own height's derivative (GNSS velocity innovation -0.07 m/s
   throughout): with the velocity setpoint at ``MPC_Z_VEL_MAX_UP`` the position error
@@ -103,6 +107,9 @@ ESTIMATOR_DEFAULTS: dict[str, float] = {
     "EKF2_ACC_NOISE": 0.35,
     "EKF2_GYR_NOISE": 0.015,
     "EKF2_PREDICT_US": 10000.0,
+    "EKF2_ACC_B_NOISE": 0.003,
+    "EKF2_ABIAS_INIT": 0.2,
+    "EKF2_ABL_LIM": 0.4,
 }
 
 # sensor_gps_sim and SIH constants (not parameters in PX4 v1.16).
@@ -196,7 +203,7 @@ class GnssInsEstimator:
         q_vv, q_tt = self._process_noise(dt)
         r_pos, r_vel = self._gps_variances()
         for k in range(round(60.0 / dt)):
-            h.predict((0.0, 0.0), dt, q_vv, q_tt, q_tt)
+            h.predict((0.0, 0.0), dt, (q_vv, q_tt, q_tt, 0.0))
             z.predict(0.0, dt, q_vv, q_tt)
             if k % round(GPS_INTERVAL_S / dt) == 0:
                 for i in (0, 1):
@@ -227,7 +234,8 @@ class GnssInsEstimator:
     def reset(self, position: Vec3, velocity: Vec3) -> None:
         """Start converged on the truth (PX4 arms only once EKF2 has settled); the
         heading is aligned again at the first step in the air."""
-        h = HorizontalFilter(self._cov0[0].copy())
+        h = HorizontalFilter(self._cov0[0].copy(), self._p("EKF2_ABL_LIM"))
+        h.set_accel_bias_variance(self._p("EKF2_ABIAS_INIT") ** 2)
         h.x[[PN, PE, VN, VE]] = (position[0], position[1], velocity[0], velocity[1])
         self._h = h
         self._z = _Axis(p=position[2], v=velocity[2], cov=[list(r) for r in self._cov0[1]])
@@ -303,7 +311,9 @@ class GnssInsEstimator:
         h.x[TE] += sy * along_x + cy * along_y
         h.x[PSI] += wz
         q_vv, q_tt = self._process_noise(dt)
-        h.predict((accel[0] + acc_noise[0], accel[1] + acc_noise[1]), dt, q_vv, q_tt, q_tt)
+        q_bias = (self._p("EKF2_ACC_B_NOISE") * dt) ** 2
+        measured = (accel[0] + acc_noise[0], accel[1] + acc_noise[1])
+        h.predict(measured, dt, (q_vv, q_tt, q_tt, q_bias), yaw)
         self._z.predict(accel[2] + acc_noise[2], dt, q_vv, q_tt)
         self._since_gps += dt
         if self._since_gps + 1e-9 < GPS_INTERVAL_S:
