@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from onboard.sim.estimator import GnssInsEstimator
 from onboard.sim.heading_filter import BX, BY, PSI, TN, VE, VN, HorizontalFilter
 from onboard.sim.manoeuvres import twin_manoeuvres
 from onboard.sim.offline import hovering
@@ -90,8 +91,19 @@ def test_the_heading_error_moves_with_the_manoeuvre_like_ekf2s() -> None:
     assert 1.5 < rms < 12.0, rms  # PX4: 2.8-7.7 deg RMS over a flight
 
 
+def _estimator_heading(seed: int) -> list[float]:
+    est = GnssInsEstimator(seed=seed)
+    out = []
+    for k in range(500):
+        accel = (3.0 if k < 250 else 0.0, 0.0, 0.0)
+        est.step((0.0, 0.0, -10.0), (0.0, 0.0, 0.0), accel, (1.0, 0.0, 0.0, 0.0), DT)
+        out.append(est.yaw_error)
+    return out
+
+
 def test_the_heading_error_is_seeded() -> None:
-    assert _line_heading(5) == _line_heading(5)
+    assert _estimator_heading(5) == _estimator_heading(5)
+    assert _estimator_heading(5) != _estimator_heading(6)
 
 
 def test_a_false_acceleration_is_taken_up_by_tilt_and_a_bias_within_ekf2s_limit() -> None:

@@ -247,6 +247,17 @@ def within_band(sim: float, px4: float, rel: float = 0.25, floor_m: float = 0.2)
 #   against 0.21-0.26 m): EKF2's heading error (onboard.sim.estimator's notes). On the
 #   dash the true speed at the tilt limit follows EKF2's pitch error: 9.2-9.8 m/s in
 #   run10, 9.0-9.5 m/s in run11 at the same estimated 45 deg.
+# 16 Dec, later (twin branch, SCHED_RR, 0.985-0.989x): run14 smooth 0.933/1.449/1.487/
+#   21.2, abrupt 1.011/1.617/1.681/21.0, dash 4.430/8.574/8.928/24.4, corner 1.654/3.443/
+#   3.784/19.9; run15 smooth 0.894/1.383/1.437/20.0, abrupt 0.903/1.560/1.634/21.0, dash
+#   3.741/6.952/7.176/23.6, corner 1.819/3.811/4.140/18.9; run16 smooth 0.893/1.343/
+#   1.375/20.2, abrupt 0.907/1.552/1.596/21.0, dash 3.470/6.295/6.607/23.7, corner 1.831/
+#   3.817/4.133/19.1; run17 (in the twin test) smooth 0.909/1.442/1.483/21.1, abrupt
+#   1.004/1.601/1.669/21.0, dash 4.294/8.193/8.513/24.3, corner 1.648/3.446/3.819/19.8.
+#   The simulator with EKF2's heading error (onboard.sim.heading_filter) in that test
+#   (seed 1234): smooth 0.872/1.373/1.441/20.2, abrupt 0.819/1.521/1.631/16.7, dash
+#   3.692/6.539/6.673/25.0, corner 1.549/3.273/3.591/23.3: the smooth line's cross-track
+#   wander now comes out (RMS 0.67 -> 0.87 m).
 # Run 6's ulog: the client's figures equal PX4's own (trajectory_setpoint against
 # vehicle_local_position in PX4's clock: smooth 0.883/1.342/1.362, dash 5.194/9.965/
 # 10.213), the client's telemetry stamps trail PX4's samples by 3-4 ms: the link and
