@@ -1,4 +1,4 @@
-"""EKF2's heading error in the simulator's estimate (onboard.sim.heading_filter).
+"""EKF2's heading error in the simulator's estimate (onboard.sim.ins_filter).
 
 Measured on PX4 v1.16 SITL (ulogs of five twin and demo flights, vehicle_attitude
 against vehicle_attitude_groundtruth): right after the in-flight magnetometer alignment
@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from onboard.sim.estimator import GnssInsEstimator
-from onboard.sim.heading_filter import BX, BY, PSI, TN, VE, VN, HorizontalFilter
+from onboard.sim.ins_filter import BX, BY, POSITION, RD, RE, VE, VELOCITY, VN, InsFilter
 from onboard.sim.manoeuvres import twin_manoeuvres
 from onboard.sim.offline import hovering
 from onboard.sim.physics import Setpoint
@@ -26,36 +26,36 @@ R_POS, R_VEL = 0.81, 0.16  # EKF2's GNSS variances on SIH's reported accuracies
 Q_VV, Q_TT = (0.35 * 0.01) ** 2 * 0.4, (0.015 * 0.01) ** 2 * 0.4
 
 
-def _filter(psi_deg: float, sigma_deg: float) -> HorizontalFilter:
-    h = HorizontalFilter.at_rest(0.1)
+def _filter(psi_deg: float, sigma_deg: float) -> InsFilter:
+    h = InsFilter.at_rest(0.1)
     h.set_heading(math.radians(psi_deg), math.radians(sigma_deg) ** 2)
     return h
 
 
-def _fly(h: HorizontalFilter, acc: tuple[float, float], seconds: float, fuse: bool) -> None:
+def _fly(h: InsFilter, acc: tuple[float, float, float], seconds: float, fuse: bool) -> None:
     for k in range(round(seconds / DT)):
         h.predict(acc, DT, (Q_VV, Q_TT, Q_TT, 0.0))
         if fuse and k % round(0.125 / DT) == 0:
-            for i in (0, 1):
-                h.fuse(i, float(h.x[i]), R_POS)
-                h.fuse(VN + i, float(h.x[VN + i]), R_VEL)
+            for i in range(3):
+                h.fuse(POSITION[i], float(h.x[POSITION[i]]), R_POS)
+                h.fuse(VELOCITY[i], float(h.x[VELOCITY[i]]), R_VEL)
 
 
 def test_a_heading_error_turns_an_acceleration_across_the_track() -> None:
     h = _filter(10.0, 10.0)
-    _fly(h, (3.0, 0.0), 1.0, fuse=False)
+    _fly(h, (3.0, 0.0, 0.0), 1.0, fuse=False)
     assert abs(h.x[VN] - 3.0) < 1e-6
     assert 0.5 < h.x[VE] < 0.55  # 3 m/s * sin(10 deg)
 
 
 def test_hovering_leaves_the_heading_unobserved_accelerating_observes_it() -> None:
     h = _filter(0.0, 10.5)
-    _fly(h, (0.0, 0.0), 10.0, fuse=True)
-    hover_sigma = math.degrees(math.sqrt(h.cov[PSI, PSI]))
+    _fly(h, (0.0, 0.0, 0.0), 10.0, fuse=True)
+    hover_sigma = math.degrees(math.sqrt(h.cov[RD, RD]))
     assert 10.4 < hover_sigma < 10.7, hover_sigma  # only the gyro process noise adds
-    _fly(h, (3.0, 0.0), 1.0, fuse=True)
-    _fly(h, (0.0, 0.0), 2.0, fuse=True)
-    ramp_sigma = math.degrees(math.sqrt(h.cov[PSI, PSI]))
+    _fly(h, (3.0, 0.0, 0.0), 1.0, fuse=True)
+    _fly(h, (0.0, 0.0, 0.0), 2.0, fuse=True)
+    ramp_sigma = math.degrees(math.sqrt(h.cov[RD, RD]))
     assert ramp_sigma < 0.6 * hover_sigma, ramp_sigma
 
 
@@ -109,15 +109,15 @@ def test_the_heading_error_is_seeded() -> None:
 def test_a_false_acceleration_is_taken_up_by_tilt_and_a_bias_within_ekf2s_limit() -> None:
     """GNSS sees the vehicle accelerate at 1 m/s^2 north that the IMU does not report:
     EKF2 explains it by tilt and accelerometer bias, the bias held at EKF2_ABL_LIM."""
-    h = HorizontalFilter.at_rest(0.1, bias_limit=0.4)
+    h = InsFilter.at_rest(0.1, bias_limit=0.4)
     h.set_accel_bias_variance(0.2**2)
     true_v = 0.0
     for k in range(round(10.0 / DT)):
-        h.predict((0.0, 0.0), DT, (Q_VV, Q_TT, Q_TT, (0.003 * DT) ** 2))
+        h.predict((0.0, 0.0, 0.0), DT, (Q_VV, Q_TT, Q_TT, (0.003 * DT) ** 2))
         true_v += 1.0 * DT
         if k % round(0.125 / DT) == 0:
             h.fuse(VN, true_v, R_VEL)
             assert abs(h.x[BX]) <= 0.4 and abs(h.x[BY]) <= 0.4
     assert h.x[BX] < -0.1  # a_est = f - b: a negative bias reads as acceleration north
-    assert h.x[TN] > 0.01  # and a tilt toward north
+    assert h.x[RE] < -0.001  # and a tilt toward north (theta_E x f_D)
     assert abs(h.x[VN] - true_v) < 0.5

@@ -29,14 +29,14 @@ after a manoeuvre it can stand still 0.5 m short while believing it moves at 0.2
 vehicle_local_position_groundtruth, hover and survey speeds): estimate error 0.19-0.27 m
 RMS horizontally, velocity error 0.14-0.19 m/s RMS, no lag (best alignment at 0 ms).
 
-Modelled here as EKF2's position / velocity / tilt / heading sub-filter: the horizontal
-axes as one coupled filter with the heading error (``heading_filter``), the vertical on
-its own, predicted with the noisy specific force and gyro, fused with the noisy GPS at
-8 Hz with EKF2's variances; the attitude loop then leaves the true thrust off the
-commanded one by the tilt error and turned by minus the heading error
-(``Multicopter._control``). The horizontal accelerometer bias (body x, y) is a state
-as in EKF2 (``EKF2_ABIAS_INIT``, ``EKF2_ACC_B_NOISE``, held within ``EKF2_ABL_LIM``);
-gyro bias and magnetometer states are left out.
+Modelled here as EKF2's position / velocity / attitude-error / accelerometer-bias
+filter in one (``ins_filter``): predicted with the noisy specific force turned by the
+attitude error (``theta x f``) and the gyro noise integrated into that error, fused
+with the noisy GPS at 8 Hz with EKF2's variances; the attitude loop then leaves the
+true thrust turned by minus the attitude error (``Multicopter._control``). The
+horizontal accelerometer bias (body x, y) is a state as in EKF2 (``EKF2_ABIAS_INIT``,
+``EKF2_ACC_B_NOISE``, held within ``EKF2_ABL_LIM``); the vertical bias, the gyro bias
+and the magnetometer states are left out.
 
 The heading, measured on PX4 v1.16 SITL (ulogs of the twin manoeuvres and the demo
 survey, ``vehicle_attitude`` against ``vehicle_attitude_groundtruth``,
@@ -48,7 +48,7 @@ nothing observes it; every acceleration does, through the GNSS velocity innovati
 moves it by whatever velocity error tilt and accelerometer noise left: over the twin
 flight 4.3-7.7 deg RMS, up to 8.6-15.6 deg, 1.3-1.8 deg/s RMS, EKF2's sigma ending at
 0.7 deg. The model, from EKF2's equations with those starting figures (seeds 1234, 1-6,
-the twin flight chained): 2.2-6.9 deg RMS, up to 5.8-15.7 deg, 0.9-1.8 deg/s, sigma
+the twin flight chained): 2.3-6.6 deg RMS, up to 5.6-15.4 deg, 1.0-1.8 deg/s, sigma
 0.6 deg. Each such error integrates the next accelerations partly across the track (0.5 m/s
 of false cross velocity after a 3 m/s ramp at 10 deg) until GNSS velocity catches it:
 PX4's cross-track wander on the lines and the corner.
@@ -59,10 +59,10 @@ What that still leaves out, measured the same way:
   of 0.3-0.4 m/s^2 on body y (at ``EKF2_ABL_LIM``): the tilt limit binds on the
   estimated attitude, so rolling one way PX4 gets 3-4 deg less true tilt than 45 deg
   (the corner's second leg: PX4 trails 0.7-1.1 m more than this model). The bias
-  states of the coupled filter end the chained twin flight at 0.05-0.24 m/s^2 (seeds
-  1234, 1-6) with the tilt error under 1.2 deg: EKF2 ties its tilt to the bias through
-  the full specific force at 45 deg of pitch (its attitude error states), which this
-  filter's gravity-only tilt term does not;
+  states end the chained twin flight at 0.02-0.23 m/s^2 (seeds 1234, 1-6) with the
+  tilt error at most 1.3 deg: SIH's gyro noise (0.14 rad/s on body x, twice body y's)
+  walks the true roll, the GNSS sees only tilt and bias together, and EKF2 splits the
+  drift into more bias than this filter does;
 - in a sustained climb at 3 m/s EKF2's vertical velocity reads 0.065 m/s faster than
   both the truth and its own height's derivative (GNSS velocity innovation -0.07 m/s
   throughout): with the velocity setpoint at ``MPC_Z_VEL_MAX_UP`` the position error
@@ -83,20 +83,22 @@ import random
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from onboard.constants import GRAVITY as G
 from onboard.rotation import Quat, rotate
-from onboard.sim.heading_filter import (
+from onboard.sim.ins_filter import (
+    ATTITUDE,
+    BX,
+    BY,
+    PD,
     PE,
     PN,
     POSITION,
-    PSI,
-    TE,
-    TN,
+    RD,
+    VD,
     VE,
     VELOCITY,
     VN,
     Array,
-    HorizontalFilter,
+    InsFilter,
 )
 
 Vec3 = tuple[float, float, float]
@@ -130,88 +132,37 @@ YAW_ERROR_ALIGNED_RAD = math.radians(1.5)
 YAW_SIGMA_ALIGNED_RAD = math.radians(10.5)
 
 
-def _mat(n: int, diag: tuple[float, ...]) -> list[list[float]]:
-    return [[diag[i] if i == j else 0.0 for j in range(n)] for i in range(n)]
-
-
-@dataclass
-class _Axis:
-    """EKF2's states along one NED axis and their covariance: position, velocity and, on
-    the horizontal axes, the tilt error (rad) that turns gravity into a false horizontal
-    acceleration ``G * tilt``.
-
-    ``tilt`` here is the estimate's error against the true attitude (the simulator knows
-    both); the filter's own model sees it only through the GPS innovations, as EKF2 does.
-    """
-
-    p: float = 0.0
-    v: float = 0.0
-    tilt: float = 0.0
-    cov: list[list[float]] = field(default_factory=lambda: _mat(3, (0.25, 0.25, 1e-4)))
-    horizontal: bool = True
-
-    def predict(self, acc: float, dt: float, q_vv: float, q_tt: float) -> None:
-        g_tilt = G * self.tilt if self.horizontal else 0.0
-        a = acc + g_tilt
-        self.p += self.v * dt + 0.5 * a * dt * dt
-        self.v += a * dt
-        # P <- F P F' + Q with F = [[1, dt, 0], [0, 1, G dt], [0, 0, 1]]
-        f = [[1.0, dt, 0.0], [0.0, 1.0, G * dt if self.horizontal else 0.0], [0.0, 0.0, 1.0]]
-        c = self.cov
-        fc = [[sum(f[i][k] * c[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
-        self.cov = [[sum(fc[i][k] * f[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
-        self.cov[1][1] += q_vv
-        self.cov[2][2] += q_tt if self.horizontal else 0.0
-
-    def fuse(self, index: int, z: float, r: float) -> None:
-        """Scalar Kalman update of state ``index`` (0 position, 1 velocity)."""
-        c = self.cov
-        s = c[index][index] + r
-        k = [c[i][index] / s for i in range(3)]
-        innov = z - (self.p, self.v)[index]
-        self.p += k[0] * innov
-        self.v += k[1] * innov
-        if self.horizontal:
-            self.tilt += k[2] * innov
-        row = list(c[index])
-        self.cov = [[c[i][j] - k[i] * row[j] for j in range(3)] for i in range(3)]
-
-
 @dataclass
 class GnssInsEstimator:
     """EKF2's local position estimate on SIH's sensors; ``step`` once per physics step."""
 
     params: Mapping[str, float] = field(default_factory=dict)
     seed: int = SIH_SEED
-    _h: HorizontalFilter | None = None
-    _z: _Axis = field(default_factory=lambda: _Axis(horizontal=False))
+    _f: InsFilter | None = None
     _rng: random.Random = field(init=False)
     _since_gps: float = 0.0
     _aligned: bool = False
     _alignments: int = 0  # the alignment draws its own generator: SIH's noise stream stays
-    _cov0: tuple[Array, list[list[float]]] = field(init=False)
+    _cov0: Array = field(init=False)
 
     def __post_init__(self) -> None:
         self._rng = random.Random(self.seed)
         self._cov0 = self._converged_covariance()
 
-    def _converged_covariance(self) -> tuple[Array, list[list[float]]]:
+    def _converged_covariance(self) -> Array:
         """The filter's covariance after settling on the ground (PX4 arms only once EKF2
         has converged): the prediction/fusion recursion run without data for 60 s."""
         dt = 0.01
-        h, z = HorizontalFilter.at_rest(0.25), _Axis(horizontal=False)
+        ins = InsFilter.at_rest(0.25)
         q_vv, q_tt = self._process_noise(dt)
         r_pos, r_vel = self._gps_variances()
         for k in range(round(60.0 / dt)):
-            h.predict((0.0, 0.0), dt, (q_vv, q_tt, q_tt, 0.0))
-            z.predict(0.0, dt, q_vv, q_tt)
+            ins.predict((0.0, 0.0, 0.0), dt, (q_vv, q_tt, q_tt, 0.0))
             if k % round(GPS_INTERVAL_S / dt) == 0:
-                for i in (0, 1):
-                    h.fuse(POSITION[i], 0.0, r_pos[i])
-                    h.fuse(VELOCITY[i], 0.0, r_vel)
-                z.fuse(0, z.p, r_pos[2])
-                z.fuse(1, z.v, r_vel)
-        return h.cov, z.cov
+                for i in range(3):
+                    ins.fuse(POSITION[i], float(ins.x[POSITION[i]]), r_pos[i])
+                    ins.fuse(VELOCITY[i], float(ins.x[VELOCITY[i]]), r_vel)
+        return ins.cov
 
     def _process_noise(self, dt: float) -> tuple[float, float]:
         """EKF2's process noise per ``dt``: ``EKF2_ACC_NOISE`` and ``EKF2_GYR_NOISE``
@@ -234,64 +185,69 @@ class GnssInsEstimator:
     def reset(self, position: Vec3, velocity: Vec3) -> None:
         """Start converged on the truth (PX4 arms only once EKF2 has settled); the
         heading is aligned again at the first step in the air."""
-        h = HorizontalFilter(self._cov0[0].copy(), self._p("EKF2_ABL_LIM"))
-        h.set_accel_bias_variance(self._p("EKF2_ABIAS_INIT") ** 2)
-        h.x[[PN, PE, VN, VE]] = (position[0], position[1], velocity[0], velocity[1])
-        self._h = h
-        self._z = _Axis(p=position[2], v=velocity[2], cov=[list(r) for r in self._cov0[1]])
-        self._z.horizontal = False
+        ins = InsFilter(self._cov0.copy(), self._p("EKF2_ABL_LIM"))
+        ins.x[list(POSITION + VELOCITY)] = (*position, *velocity)
+        ins.set_accel_bias_variance(self._p("EKF2_ABIAS_INIT") ** 2)
+        self._f = ins
         self._since_gps = 0.0
         self._aligned = False
 
     @property
     def ready(self) -> bool:
-        return self._h is not None
+        return self._f is not None
 
     @property
     def position(self) -> Vec3:
-        x = self._horizontal().x
-        return (float(x[PN]), float(x[PE]), self._z.p)
+        x = self._ins().x
+        return (float(x[PN]), float(x[PE]), float(x[PD]))
 
     @property
     def velocity(self) -> Vec3:
-        x = self._horizontal().x
-        return (float(x[VN]), float(x[VE]), self._z.v)
+        x = self._ins().x
+        return (float(x[VN]), float(x[VE]), float(x[VD]))
 
     @property
-    def tilt_error(self) -> tuple[float, float]:
-        """How far the estimated thrust direction is off the true one, as the north and
-        east horizontal components (rad): the attitude loop, closing on the estimate,
-        leaves the true thrust that far the other way."""
-        x = self._horizontal().x
-        return (float(x[TN]), float(x[TE]))
+    def attitude_error(self) -> Vec3:
+        """Estimated minus true attitude, a rotation vector in NED (rad)."""
+        return self._ins().attitude_error
 
     @property
     def yaw_error(self) -> float:
-        """Estimated minus true heading (rad): the attitude loop, closing on the estimate,
-        turns the true thrust that far the other way about the vertical."""
-        return self._horizontal().psi
+        """Estimated minus true heading (rad)."""
+        return self._ins().attitude_error[2]
 
     @property
     def yaw_sigma(self) -> float:
         """The filter's own heading standard deviation (rad), EKF2's ``covariances[2]``."""
-        return math.sqrt(max(0.0, float(self._horizontal().cov[PSI, PSI])))
+        return math.sqrt(max(0.0, float(self._ins().cov[RD, RD])))
+
+    @property
+    def accel_bias(self) -> tuple[float, float]:
+        """EKF2's horizontal accelerometer bias estimate, body x and y (m/s^2)."""
+        x = self._ins().x
+        return (float(x[BX]), float(x[BY]))
+
+    def true_thrust(self, commanded: Vec3) -> Vec3:
+        """The thrust vector (NED) that the attitude loop, closing on the estimated
+        attitude, really sets for ``commanded``."""
+        return self._ins().true_thrust(commanded)
 
     def align_heading(self, error_rad: float, sigma_rad: float) -> None:
         """Set the heading error and the filter's heading sigma (EKF2's yaw reset); the
         first step in the air does this with the in-flight alignment's figures."""
-        self._horizontal().set_heading(error_rad, sigma_rad**2)
+        self._ins().set_heading(error_rad, sigma_rad**2)
         self._aligned = True
 
-    def _horizontal(self) -> HorizontalFilter:
-        if self._h is None:
+    def _ins(self) -> InsFilter:
+        if self._f is None:
             raise RuntimeError("GnssInsEstimator: reset() before reading the estimate")
-        return self._h
+        return self._f
 
     def step(self, position: Vec3, velocity: Vec3, accel: Vec3, q: Quat, dt: float) -> None:
         """Predict with SIH's noisy accelerometer and gyro, fuse a GPS sample every 125 ms."""
-        if self._h is None:
+        if self._f is None:
             self.reset(position, velocity)
-        h = self._horizontal()
+        ins = self._ins()
         gauss = self._rng.gauss
         if not self._aligned:
             # EKF2's in-flight magnetometer alignment, then 3-axis fusion: a small true
@@ -300,28 +256,21 @@ class GnssInsEstimator:
             self._alignments += 1
             self.align_heading(error, YAW_SIGMA_ALIGNED_RAD)
         acc_noise = rotate(q, tuple(gauss(0.0, s) for s in SIH_ACCEL_NOISE_ARMED))  # type: ignore[arg-type]
-        # Gyro noise integrates into attitude error: a pitch error (body y) tilts the
-        # thrust along body x, a roll error (body x) along body y; body z turns the heading.
-        wx, wy, wz = (gauss(0.0, s) * dt for s in SIH_GYRO_NOISE_ARMED)
+        # Gyro noise integrates into the attitude error (body rates turned into NED).
+        w = rotate(q, tuple(gauss(0.0, s) * dt for s in SIH_GYRO_NOISE_ARMED))  # type: ignore[arg-type]
+        for i in range(3):
+            ins.x[ATTITUDE[i]] += w[i]
         bx = rotate(q, (1.0, 0.0, 0.0))
         yaw = math.atan2(bx[1], bx[0])
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        along_x, along_y = -wy, wx  # tilt toward body x from a nose-down pitch error
-        h.x[TN] += cy * along_x - sy * along_y
-        h.x[TE] += sy * along_x + cy * along_y
-        h.x[PSI] += wz
         q_vv, q_tt = self._process_noise(dt)
         q_bias = (self._p("EKF2_ACC_B_NOISE") * dt) ** 2
-        measured = (accel[0] + acc_noise[0], accel[1] + acc_noise[1])
-        h.predict(measured, dt, (q_vv, q_tt, q_tt, q_bias), yaw)
-        self._z.predict(accel[2] + acc_noise[2], dt, q_vv, q_tt)
+        measured = (accel[0] + acc_noise[0], accel[1] + acc_noise[1], accel[2] + acc_noise[2])
+        ins.predict(measured, dt, (q_vv, q_tt, q_tt, q_bias), yaw)
         self._since_gps += dt
         if self._since_gps + 1e-9 < GPS_INTERVAL_S:
             return
         self._since_gps -= GPS_INTERVAL_S
         r_pos, r_vel = self._gps_variances()
-        for i in (0, 1):
-            h.fuse(POSITION[i], position[i] + gauss(0.0, GPS_POS_NOISE_M[i]), r_pos[i])
-            h.fuse(VELOCITY[i], velocity[i] + gauss(0.0, GPS_VEL_NOISE_M_S[i]), r_vel)
-        self._z.fuse(0, position[2] + gauss(0.0, GPS_POS_NOISE_M[2]), r_pos[2])
-        self._z.fuse(1, velocity[2] + gauss(0.0, GPS_VEL_NOISE_M_S[2]), r_vel)
+        for i in range(3):
+            ins.fuse(POSITION[i], position[i] + gauss(0.0, GPS_POS_NOISE_M[i]), r_pos[i])
+            ins.fuse(VELOCITY[i], velocity[i] + gauss(0.0, GPS_VEL_NOISE_M_S[i]), r_vel)

@@ -254,7 +254,7 @@ def within_band(sim: float, px4: float, rel: float = 0.25, floor_m: float = 0.2)
 #   1.375/20.2, abrupt 0.907/1.552/1.596/21.0, dash 3.470/6.295/6.607/23.7, corner 1.831/
 #   3.817/4.133/19.1; run17 (in the twin test) smooth 0.909/1.442/1.483/21.1, abrupt
 #   1.004/1.601/1.669/21.0, dash 4.294/8.193/8.513/24.3, corner 1.648/3.446/3.819/19.8.
-#   The simulator with EKF2's heading error (onboard.sim.heading_filter) in that test
+#   The simulator with EKF2's heading error (onboard.sim.ins_filter) in that test
 #   (seed 1234): smooth 0.872/1.373/1.441/20.2, abrupt 0.819/1.521/1.631/16.7, dash
 #   3.692/6.539/6.673/25.0, corner 1.549/3.273/3.591/23.3: the smooth line's cross-track
 #   wander now comes out (RMS 0.67 -> 0.87 m).

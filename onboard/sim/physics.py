@@ -165,13 +165,9 @@ class Multicopter:
         )
         est = self._estimate_in_use()
         if est is not None:
-            # The attitude loop closes on the estimated attitude: the true thrust is off
-            # the commanded one by the estimate's tilt error, and turned about the
-            # vertical by minus its heading error.
-            tn, te = est.tilt_error
-            n, e = thr[0] - tn * abs(thr[2]), thr[1] - te * abs(thr[2])
-            c, s = math.cos(est.yaw_error), math.sin(est.yaw_error)
-            thr = (c * n + s * e, c * e - s * n, thr[2])
+            # The attitude loop closes on the estimated attitude: the true thrust is the
+            # commanded one turned by minus the estimate's attitude error.
+            thr = est.true_thrust(thr)
         qd, collective = attitude_setpoint(thr, yaw_sp)
         rate_sp = attitude_control(b.q, qd, self.params)
         torque = self.rate_control.update(b.rates, rate_sp, b.angular_accel, dt, b.on_ground)

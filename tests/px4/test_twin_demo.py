@@ -13,7 +13,7 @@ max / mean, flown time: PX4 0.742 / 1.325 / 1.698 m, 0.765 / 0.308 m, 72.51 s (a
 run 0.582 / 0.959 / 1.393 m, 0.653 / 0.268 m, 72.33 s); the simulator (seed 1234)
 0.554 / 1.138 / 1.796 m, 1.127 / 0.256 m, 72.39 s (its largest picture error at
 viewpoint 19, a lane's last: the estimate had wandered 0.9 m across the lane just
-before the turn). With EKF2's heading error modelled (onboard.sim.heading_filter; same
+before the turn). With EKF2's heading error modelled (onboard.sim.ins_filter; same
 day, later): PX4 0.624 / 0.934 / 1.238 m, 0.620 / 0.242 m, 71.55 s; the simulator
 0.497 / 0.814 / 1.075 m, 0.711 / 0.343 m, 72.43 s.
 """
