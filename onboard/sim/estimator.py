@@ -55,6 +55,16 @@ PX4's cross-track wander on the lines and the corner.
 
 What that still leaves out, measured the same way:
 
+- after the take-off, in the hover before the first manoeuvre, EKF2's heading error
+  grows from 1-2 deg to 7-12 deg within 6 s (15 ulogs: 8.1 deg RMS when the first
+  manoeuvre starts, positive in 12, EKF2's sigma falling from 9.7 to 5.5 deg): the
+  estimate is corrected away from the true heading by about 1.4 deg/s while SIH's gyro
+  and magnetometer are unbiased, and the vehicle, holding the estimated heading, turns
+  the other way. Not identified (EKF2's gyro z bias moves by only 0.1-0.4 deg/s); here
+  the first manoeuvre starts at the aligned 1.5 deg, so the first line's cross-track
+  wander varies more from seed to seed than PX4's (smooth line RMS 0.59-0.95 m over
+  seeds, PX4 0.83-0.93 m over runs);
+
 - the roll error averages 1.8 deg (RMS 2.2, pitch 0.6) with a false accelerometer bias
   of 0.3-0.4 m/s^2 on body y (at ``EKF2_ABL_LIM``): the tilt limit binds on the
   estimated attitude, so rolling one way PX4 gets 3-4 deg less true tilt than 45 deg
