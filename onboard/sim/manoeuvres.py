@@ -257,7 +257,18 @@ def within_band(sim: float, px4: float, rel: float = 0.25, floor_m: float = 0.2)
 #   The simulator with EKF2's heading error (onboard.sim.ins_filter) in that test
 #   (seed 1234): smooth 0.872/1.373/1.441/20.2, abrupt 0.819/1.521/1.631/16.7, dash
 #   3.692/6.539/6.673/25.0, corner 1.549/3.273/3.591/23.3: the smooth line's cross-track
-#   wander now comes out (RMS 0.67 -> 0.87 m).
+#   wander now comes out (RMS 0.67 -> 0.87 m). run18 (test, with the accelerometer bias
+#   states) PX4 smooth 0.888/1.425/1.473/20.9, abrupt 0.987/1.556/1.626/21.0, dash 4.415/
+#   8.295/8.622/24.7, corner 1.682/3.313/3.618/20.1, simulator 0.877/1.386/1.452/20.2,
+#   0.818/1.514/1.619/16.7, 3.908/7.146/7.359/25.0, 1.565/3.282/3.585/23.3; run19 (test,
+#   onboard.sim.ins_filter) PX4 0.943/1.436/1.478/20.7, 0.928/1.556/1.614/21.0, 3.586/
+#   6.549/6.851/24.1, 1.821/3.666/3.910/19.6, simulator 0.883/1.404/1.472/20.4, 0.809/
+#   1.493/1.600/16.7, 4.115/7.748/8.000/25.0, 1.555/3.291/3.608/23.3. The same simulator
+#   on other seeds (through MAVSDK): seed 1 0.847/1.345/1.366, 0.824/1.487/1.572, 3.832/
+#   7.151/7.399, 1.659/3.480/3.835; seed 2 0.589/1.048/1.118, 0.854/1.456/1.578, 3.939/
+#   7.427/7.675, 1.377/2.661/3.060: seed 2's smooth line is outside the band against all
+#   six PX4 runs of the day (onboard.sim.estimator: the heading error PX4 builds up in the
+#   hover after take-off is not modelled).
 # Run 6's ulog: the client's figures equal PX4's own (trajectory_setpoint against
 # vehicle_local_position in PX4's clock: smooth 0.883/1.342/1.362, dash 5.194/9.965/
 # 10.213), the client's telemetry stamps trail PX4's samples by 3-4 ms: the link and
