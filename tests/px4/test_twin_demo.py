@@ -15,7 +15,9 @@ run 0.582 / 0.959 / 1.393 m, 0.653 / 0.268 m, 72.33 s); the simulator (seed 1234
 viewpoint 19, a lane's last: the estimate had wandered 0.9 m across the lane just
 before the turn). With EKF2's heading error modelled (onboard.sim.ins_filter; same
 day, later): PX4 0.624 / 0.934 / 1.238 m, 0.620 / 0.242 m, 71.55 s; the simulator
-0.497 / 0.814 / 1.075 m, 0.711 / 0.343 m, 72.43 s.
+0.497 / 0.814 / 1.075 m, 0.711 / 0.343 m, 72.43 s; with the one navigation filter
+(attitude error and accelerometer bias): PX4 0.618 / 1.001 / 1.139 m, 0.715 / 0.245 m,
+71.31 s; the simulator 0.493 / 0.839 / 1.025 m, 0.641 / 0.335 m, 72.42 s.
 """
 
 from __future__ import annotations
