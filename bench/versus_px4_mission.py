@@ -424,6 +424,62 @@ def line(label: str, fig: Figures, n_viewpoints: int, v_blur: float) -> str:
     )
 
 
+#: Window over which the velocity estimate is compared with its own position's rate of change.
+ESTIMATE_WINDOW_S = 3.0
+
+
+def estimate_line(seen: Observed) -> str:
+    """How far PX4's velocity estimate strays from the rate of its own position estimate.
+
+    The speed at exposure is read off the estimator's velocity (LOCAL_POSITION_NED vx, vy),
+    which no flight model predicts: over a few seconds it can disagree with the position
+    estimate's change (which follows GPS) by tenths of a m/s. Each window's mean velocity
+    against its position change over the window, horizontal, airborne windows only.
+    """
+    pos = np.array(seen.positions, dtype=float).reshape(-1, 7)
+    pos = pos[np.argsort(pos[:, 0])]
+    if pos.shape[0] < 2:
+        return "velocity estimate vs position rate: no positions"
+    edges = np.arange(pos[0, 0], pos[-1, 0] - ESTIMATE_WINDOW_S, ESTIMATE_WINDOW_S)
+    bias: list[float] = []
+    for start in edges:
+        window = pos[(pos[:, 0] >= start) & (pos[:, 0] <= start + ESTIMATE_WINDOW_S)]
+        span = float(window[-1, 0] - window[0, 0]) if len(window) > 10 else 0.0
+        if span < 0.8 * ESTIMATE_WINDOW_S or float(-window[:, 3].mean()) < 2.0:  # on the ground
+            continue
+        mean_velocity = np.trapezoid(window[:, 4:6], window[:, 0], axis=0) / span
+        rate = (window[-1, 1:3] - window[0, 1:3]) / span
+        bias.append(float(np.linalg.norm(mean_velocity - rate)))
+    if not bias:
+        return "velocity estimate vs position rate: not airborne"
+    return (
+        f"velocity estimate vs position rate ({ESTIMATE_WINDOW_S:g} s windows, horizontal): "
+        f"RMS {math.sqrt(float(np.mean(np.square(bias)))):.2f} m/s, max {max(bias):.2f} m/s "
+        f"({len(bias)} windows)"
+    )
+
+
+def prediction_line(recording: Path) -> str:
+    """Flown against predicted speed at the pictures (the daemon's own telemetry at the
+    exposure against the plan's flight prediction): the scatter the blur margin must cover."""
+    from onboard.analysis import analyze_recording
+
+    pictures = [
+        (v.speed_m_s, v.predicted_speed_m_s)
+        for v in analyze_recording(recording)[0].viewpoints
+        if v.planned_speed_m_s >= 0.5 and math.isfinite(v.speed_m_s + v.predicted_speed_m_s)
+    ]
+    if not pictures:
+        return "speed at the pictures, flown - predicted: no prediction recorded"
+    flown, predicted = np.array(pictures, dtype=float).T
+    residual = flown - predicted
+    return (
+        f"speed at the pictures, flown - predicted ({len(residual)} in motion): mean "
+        f"{residual.mean():+.2f} sd {residual.std():.2f} max {residual.max():+.2f} m/s; "
+        f"fastest predicted {predicted.max():.2f}, flown {flown.max():.2f} m/s"
+    )
+
+
 def stream_line(recording: Path) -> str:
     from onboard.analysis import analyze_recording
 
@@ -515,6 +571,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         )
         print(lines[-1], flush=True)
+        print(estimate_line(seen))
     if args.only in (None, "daemon"):
         planner = [
             f"{key.strip()} = {value.strip()}"
@@ -525,8 +582,10 @@ def main(argv: list[str] | None = None) -> int:
             line("onboard daemon", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur)
         )
         print(lines[-1], flush=True)
+        print(estimate_line(seen))
         if recording is not None:
             print(stream_line(recording))
+            print(prediction_line(recording))
             print(f"daemon recording: {recording}; logs in {out}")
     return 0
 
