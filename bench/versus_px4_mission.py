@@ -85,6 +85,7 @@ class Observed:
     disarmed_host_s: float | None = None
     home: tuple[float, float, float, float, float, float] | None = None  # lat, lon, alt, x, y, z
     status_texts: list[str] = field(default_factory=list)
+    armable: bool = False  # SYS_STATUS health: PX4's pre-arm checks pass (what MAVSDK reads)
 
 
 class GroundStation:
@@ -137,6 +138,10 @@ class GroundStation:
                 msg.x,
                 msg.y,
                 msg.z,
+            )
+        elif kind == "SYS_STATUS":
+            seen.armable = bool(
+                msg.onboard_control_sensors_health & MAV.MAV_SYS_STATUS_PREARM_CHECK
             )
         elif kind == "STATUSTEXT":
             seen.status_texts.append(str(msg.text))
@@ -334,6 +339,9 @@ def fly_daemon(
         daemon = _spawn_daemon(config_path, out / "daemon.log", env, realtime)
         try:
             gcs.start_camera_trigger_stream()
+            # a survey that plans in a second reaches preflight before PX4's estimator has
+            # settled, and preflight refuses it ("not armable"): submit once PX4 could arm
+            wait_for("PX4 armable", lambda: gcs.seen.armable, 90.0, gcs)
             final = submit_and_follow(
                 f"tcp/127.0.0.1:{zenoh_port}",
                 "versus",
