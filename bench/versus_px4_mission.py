@@ -14,7 +14,13 @@ both on PX4's clock), measures both. Viewpoints come from the survey room
 (``onboard.tasking``), never re-derived here. One line per run:
 
     first-to-last picture time, pictures taken, pictures within 1.0 m (horizontal) of a
-    viewpoint, the fastest picture against v_blur, and the whole mission (arm to disarm).
+    viewpoint, the fastest picture against v_blur, and the whole mission (arm to disarm);
+
+then how far PX4's velocity estimate (off which that speed is read) strays from the rate of
+its own position, and for the daemon the speed at the pictures flown against predicted (the
+scatter ``planner.passage_speed_target`` must leave room for). ``--px4-log`` keeps PX4's
+work dir (OUT/px4-<run>) and compares its estimate with the simulator's ground truth at the
+pictures (needs pyulog).
 
 Needs ``ONBOARD_PX4_BUILD`` and a private network namespace (PX4 listens on every
 interface); run as root it enters one itself (``unshare -n``):
@@ -281,8 +287,11 @@ def upload_mission(gcs: GroundStation, items: list[Item]) -> None:
         )
 
 
-def fly_mission(build: Path, grid: SurveyGrid, timeout_s: float) -> Observed:
-    with Px4Sitl(build, params={"TRIG_MODE": 4}) as px4:
+def fly_mission(
+    build: Path, grid: SurveyGrid, timeout_s: float, px4_workdir: Path | None = None
+) -> Observed:
+    """``px4_workdir``: PX4's work dir, kept (its ulog) instead of a temporary one."""
+    with Px4Sitl(build, params={"TRIG_MODE": 4}, workdir=px4_workdir) as px4:
         gcs = GroundStation()
         try:
             gcs.start_camera_trigger_stream()
@@ -319,8 +328,10 @@ def fly_daemon(
     timeout_s: float,
     planner: Sequence[str] = (),
     realtime: bool = False,
+    px4_workdir: Path | None = None,
 ) -> tuple[Observed, Path | None]:
-    """``planner``: ``key = value`` lines (TOML) for the daemon's ``[planner]`` table."""
+    """``planner``: ``key = value`` lines (TOML) for the daemon's ``[planner]`` table;
+    ``px4_workdir`` as :func:`fly_mission`'s."""
     from onboard.commands.demo import _stop
     from onboard.testing.ground import submit_and_follow, write_daemon_config
 
@@ -333,7 +344,7 @@ def fly_daemon(
         planner=planner,
     )
     recording: Path | None = None
-    with Px4Sitl(build, params={"TRIG_MODE": 1}) as px4:
+    with Px4Sitl(build, params={"TRIG_MODE": 1}, workdir=px4_workdir) as px4:
         gcs = GroundStation()
         env = {**os.environ, "PYTHONPATH": str(REPO)}
         daemon = _spawn_daemon(config_path, out / "daemon.log", env, realtime)
@@ -488,6 +499,43 @@ def prediction_line(recording: Path) -> str:
     )
 
 
+def truth_line(px4_workdir: Path) -> str:
+    """PX4's velocity estimate against the simulator's ground truth at the pictures, from
+    the run's ulog (PX4 SITL logs vehicle_local_position_groundtruth): what a real camera
+    would have blurred with, beside the figure above (which, like any flight log, is the
+    estimate)."""
+    logs = sorted(px4_workdir.glob("log/**/*.ulg"), key=lambda p: p.stat().st_mtime)
+    if not logs:
+        return f"ground truth: no ulog under {px4_workdir}"
+    try:
+        from pyulog import ULog  # type: ignore[import-not-found]  # optional, bench only
+    except ImportError:
+        return f"ground truth: pip install pyulog to read {logs[-1]}"
+    topics = ["vehicle_local_position", "vehicle_local_position_groundtruth", "camera_trigger"]
+    data = {d.name: d.data for d in ULog(str(logs[-1]), topics).data_list}
+    if any(name not in data for name in topics):
+        return f"ground truth: {logs[-1]} lacks one of {topics}"
+
+    def at(topic: str, key: str, t: np.ndarray) -> np.ndarray:
+        return np.interp(t, data[topic]["timestamp"] * 1e-6, data[topic][key])
+
+    t = data["camera_trigger"]["timestamp"] * 1e-6
+    t = t[-at("vehicle_local_position", "z", t) > 2.0]  # airborne (not PX4's seq-0 publish)
+    if t.size == 0:
+        return "ground truth: no picture in the air"
+    estimate = np.hypot(
+        at("vehicle_local_position", "vx", t), at("vehicle_local_position", "vy", t)
+    )
+    truth_topic = "vehicle_local_position_groundtruth"
+    truth = np.hypot(at(truth_topic, "vx", t), at(truth_topic, "vy", t))
+    error = estimate - truth
+    return (
+        f"ground truth at the {t.size} pictures: fastest {truth.max():.2f} m/s (estimate "
+        f"{estimate.max():.2f}); estimate - truth mean {error.mean():+.2f} sd {error.std():.2f} "
+        f"max {error.max():+.2f} min {error.min():+.2f} m/s ({logs[-1].name})"
+    )
+
+
 def stream_line(recording: Path) -> str:
     from onboard.analysis import analyze_recording
 
@@ -540,6 +588,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--rt", action="store_true", help="run the daemon under chrt -r 1 (root): clean timing"
     )
+    parser.add_argument(
+        "--px4-log",
+        action="store_true",
+        help="keep PX4's work dir in OUT/px4-<run> and compare its estimate with ground truth",
+    )
     args = parser.parse_args(argv)
     try:
         build = px4_build_from_env()
@@ -566,13 +619,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("the request needs a shutter time: v_blur sets the mission's speed")
     out = Path(args.out or tempfile.mkdtemp(prefix="onboard-versus-")).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    for run in ("mission", "daemon"):
+        if args.px4_log and (out / f"px4-{run}").exists():  # PX4 keeps its parameters there
+            parser.error(f"--px4-log: {out / f'px4-{run}'} exists; PX4 needs a fresh work dir")
     print(
         f"{request_path.name}: {grid.n_viewpoints} viewpoints in {grid.n_lanes} lanes at "
         f"{grid.altitude_m:.1f} m, v_blur {grid.v_blur:.2f} m/s; PX4 {build}"
     )
     lines: list[str] = []
     if args.only in (None, "mission"):
-        seen = fly_mission(build, grid, args.timeout)
+        mission_work = out / "px4-mission" if args.px4_log else None
+        seen = fly_mission(build, grid, args.timeout, mission_work)
         lines.append(
             line(
                 "PX4 mission (QGC)", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur
@@ -580,17 +637,24 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(lines[-1], flush=True)
         print(estimate_line(seen))
+        if mission_work is not None:
+            print(truth_line(mission_work))
     if args.only in (None, "daemon"):
         planner = [
             f"{key.strip()} = {value.strip()}"
             for key, _, value in (option.partition("=") for option in args.planner)
         ]
-        seen, recording = fly_daemon(build, request_path, out, args.timeout, planner, args.rt)
+        daemon_work = out / "px4-daemon" if args.px4_log else None
+        seen, recording = fly_daemon(
+            build, request_path, out, args.timeout, planner, args.rt, daemon_work
+        )
         lines.append(
             line("onboard daemon", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur)
         )
         print(lines[-1], flush=True)
         print(estimate_line(seen))
+        if daemon_work is not None:
+            print(truth_line(daemon_work))
         if recording is not None:
             print(stream_line(recording))
             print(prediction_line(recording))

@@ -55,3 +55,10 @@ def test_a_velocity_estimate_off_its_position_rate_is_measured(versus: ModuleTyp
 def test_windows_on_the_ground_are_left_out(versus: ModuleType) -> None:
     line = versus.estimate_line(_flight(versus, 0.3, altitude=0.5))
     assert line.endswith("not airborne"), line
+
+
+def test_ground_truth_without_a_ulog_says_where_it_looked(
+    versus: ModuleType, tmp_path: Path
+) -> None:
+    (tmp_path / "log").mkdir()
+    assert versus.truth_line(tmp_path) == f"ground truth: no ulog under {tmp_path}"
