@@ -552,6 +552,41 @@ def stream_line(recording: Path) -> str:
 # -- entry ----------------------------------------------------------------------------------
 
 
+def _fly_and_report_mission(
+    build: Path, grid: SurveyGrid, timeout_s: float, px4_log_out: Path | None
+) -> None:
+    work = px4_log_out / "px4-mission" if px4_log_out is not None else None
+    seen = fly_mission(build, grid, timeout_s, work)
+    assert grid.v_blur is not None  # main refuses a request without one
+    fig = figures(seen, grid.viewpoints)
+    print(line("PX4 mission (QGC)", fig, grid.n_viewpoints, grid.v_blur), flush=True)
+    print(estimate_line(seen))
+    if work is not None:
+        print(truth_line(work))
+
+
+def _fly_and_report_daemon(
+    build: Path,
+    request_path: Path,
+    grid: SurveyGrid,
+    args: argparse.Namespace,
+    planner: list[str],
+    out: Path,
+) -> None:
+    work = out / "px4-daemon" if args.px4_log else None
+    seen, recording = fly_daemon(build, request_path, out, args.timeout, planner, args.rt, work)
+    assert grid.v_blur is not None
+    fig = figures(seen, grid.viewpoints)
+    print(line("onboard daemon", fig, grid.n_viewpoints, grid.v_blur), flush=True)
+    print(estimate_line(seen))
+    if work is not None:
+        print(truth_line(work))
+    if recording is not None:
+        print(stream_line(recording))
+        print(prediction_line(recording))
+        print(f"daemon recording: {recording}; logs in {out}")
+
+
 def _enter_netns(argv: list[str]) -> int:
     """Re-run this script inside a private network namespace (root only)."""
     problem = private_netns_problem()
@@ -626,39 +661,14 @@ def main(argv: list[str] | None = None) -> int:
         f"{request_path.name}: {grid.n_viewpoints} viewpoints in {grid.n_lanes} lanes at "
         f"{grid.altitude_m:.1f} m, v_blur {grid.v_blur:.2f} m/s; PX4 {build}"
     )
-    lines: list[str] = []
     if args.only in (None, "mission"):
-        mission_work = out / "px4-mission" if args.px4_log else None
-        seen = fly_mission(build, grid, args.timeout, mission_work)
-        lines.append(
-            line(
-                "PX4 mission (QGC)", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur
-            )
-        )
-        print(lines[-1], flush=True)
-        print(estimate_line(seen))
-        if mission_work is not None:
-            print(truth_line(mission_work))
+        _fly_and_report_mission(build, grid, args.timeout, out if args.px4_log else None)
     if args.only in (None, "daemon"):
         planner = [
             f"{key.strip()} = {value.strip()}"
             for key, _, value in (option.partition("=") for option in args.planner)
         ]
-        daemon_work = out / "px4-daemon" if args.px4_log else None
-        seen, recording = fly_daemon(
-            build, request_path, out, args.timeout, planner, args.rt, daemon_work
-        )
-        lines.append(
-            line("onboard daemon", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur)
-        )
-        print(lines[-1], flush=True)
-        print(estimate_line(seen))
-        if daemon_work is not None:
-            print(truth_line(daemon_work))
-        if recording is not None:
-            print(stream_line(recording))
-            print(prediction_line(recording))
-            print(f"daemon recording: {recording}; logs in {out}")
+        _fly_and_report_daemon(build, request_path, grid, args, planner, out)
     return 0
 
 

@@ -54,7 +54,7 @@ class PlanningJob:
     # ``passage_speed_target`` x v_blur are re-planned slower, at most ``max_replans`` times.
     predictor_params: dict[str, float] | None = None
     passage_speed_target: float = 0.86
-    max_replans: int = 3
+    max_replans: int = 6
     speed_cap: bool = True
     # planner.smoothing: the worker also fits the paper's 4th-order polynomials to the plan
     smoothing: bool = False
