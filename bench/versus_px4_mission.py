@@ -194,6 +194,19 @@ class GroundStation:
         self.conn.close()
 
 
+def settle(gcs: GroundStation, settle_s: float) -> None:
+    """Wait until PX4 could arm, then ``settle_s`` more on the ground.
+
+    SITL boots, and its estimator reports ready, seconds before a flight; a real aircraft
+    sits powered for minutes first. Flown within ~15 s of boot, the first lane drifted: the
+    paper flight's ended 1.0-1.1 m across (truth 1.5 m, predicted 0.27; two flights), the
+    demo's carried its fastest pictures (7-9, in every flight). 60 s later (one flight each):
+    0.27 m, as predicted, and the demo's lane 1 no faster than the others.
+    """
+    wait_for("PX4 armable", lambda: gcs.seen.armable, 90.0, gcs)
+    time.sleep(settle_s)
+
+
 def wait_for(what: str, condition: Any, timeout_s: float, gcs: GroundStation) -> None:
     give_up = time.monotonic() + timeout_s
     while not condition():
@@ -288,14 +301,20 @@ def upload_mission(gcs: GroundStation, items: list[Item]) -> None:
 
 
 def fly_mission(
-    build: Path, grid: SurveyGrid, timeout_s: float, px4_workdir: Path | None = None
+    build: Path,
+    grid: SurveyGrid,
+    timeout_s: float,
+    px4_workdir: Path | None = None,
+    settle_s: float = 0.0,
 ) -> Observed:
-    """``px4_workdir``: PX4's work dir, kept (its ulog) instead of a temporary one."""
+    """``px4_workdir``: PX4's work dir, kept (its ulog) instead of a temporary one;
+    ``settle_s``: seconds PX4 sits armable on the ground before the flight (:func:`settle`)."""
     with Px4Sitl(build, params={"TRIG_MODE": 4}, workdir=px4_workdir) as px4:
         gcs = GroundStation()
         try:
             gcs.start_camera_trigger_stream()
             upload_mission(gcs, survey_items(grid))
+            settle(gcs, settle_s)
             give_up = time.monotonic() + 90.0
             while gcs.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) != MAV.MAV_RESULT_ACCEPTED:
                 if time.monotonic() > give_up:  # the EKF needs a few seconds after boot
@@ -329,9 +348,10 @@ def fly_daemon(
     planner: Sequence[str] = (),
     realtime: bool = False,
     px4_workdir: Path | None = None,
+    settle_s: float = 0.0,
 ) -> tuple[Observed, Path | None]:
     """``planner``: ``key = value`` lines (TOML) for the daemon's ``[planner]`` table;
-    ``px4_workdir`` as :func:`fly_mission`'s."""
+    ``px4_workdir`` and ``settle_s`` as :func:`fly_mission`'s."""
     from onboard.commands.demo import _stop
     from onboard.testing.ground import submit_and_follow, write_daemon_config
 
@@ -352,7 +372,7 @@ def fly_daemon(
             gcs.start_camera_trigger_stream()
             # a survey that plans in a second reaches preflight before PX4's estimator has
             # settled, and preflight refuses it ("not armable"): submit once PX4 could arm
-            wait_for("PX4 armable", lambda: gcs.seen.armable, 90.0, gcs)
+            settle(gcs, settle_s)
             final = submit_and_follow(
                 f"tcp/127.0.0.1:{zenoh_port}",
                 "versus",
@@ -553,10 +573,10 @@ def stream_line(recording: Path) -> str:
 
 
 def _fly_and_report_mission(
-    build: Path, grid: SurveyGrid, timeout_s: float, px4_log_out: Path | None
+    build: Path, grid: SurveyGrid, args: argparse.Namespace, px4_log_out: Path | None
 ) -> None:
     work = px4_log_out / "px4-mission" if px4_log_out is not None else None
-    seen = fly_mission(build, grid, timeout_s, work)
+    seen = fly_mission(build, grid, args.timeout, work, args.settle)
     assert grid.v_blur is not None  # main refuses a request without one
     fig = figures(seen, grid.viewpoints)
     print(line("PX4 mission (QGC)", fig, grid.n_viewpoints, grid.v_blur), flush=True)
@@ -574,7 +594,9 @@ def _fly_and_report_daemon(
     out: Path,
 ) -> None:
     work = out / "px4-daemon" if args.px4_log else None
-    seen, recording = fly_daemon(build, request_path, out, args.timeout, planner, args.rt, work)
+    seen, recording = fly_daemon(
+        build, request_path, out, args.timeout, planner, args.rt, work, args.settle
+    )
     assert grid.v_blur is not None
     fig = figures(seen, grid.viewpoints)
     print(line("onboard daemon", fig, grid.n_viewpoints, grid.v_blur), flush=True)
@@ -624,6 +646,13 @@ def main(argv: list[str] | None = None) -> int:
         "--rt", action="store_true", help="run the daemon under chrt -r 1 (root): clean timing"
     )
     parser.add_argument(
+        "--settle",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="seconds PX4 sits armable on the ground before each flight (estimator settling)",
+    )
+    parser.add_argument(
         "--px4-log",
         action="store_true",
         help="keep PX4's work dir in OUT/px4-<run> and compare its estimate with ground truth",
@@ -662,7 +691,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{grid.altitude_m:.1f} m, v_blur {grid.v_blur:.2f} m/s; PX4 {build}"
     )
     if args.only in (None, "mission"):
-        _fly_and_report_mission(build, grid, args.timeout, out if args.px4_log else None)
+        _fly_and_report_mission(build, grid, args, out if args.px4_log else None)
     if args.only in (None, "daemon"):
         planner = [
             f"{key.strip()} = {value.strip()}"
