@@ -549,10 +549,14 @@ def truth_line(px4_workdir: Path) -> str:
     truth_topic = "vehicle_local_position_groundtruth"
     truth = np.hypot(at(truth_topic, "vx", t), at(truth_topic, "vy", t))
     error = estimate - truth
+    spread = " ".join(
+        f"{name} {value:+.2f}"
+        for name, value in (("mean", error.mean()), ("max", error.max()), ("min", error.min()))
+    )
+    head = f"ground truth at the {t.size} pictures: fastest {truth.max():.2f} m/s"
     return (
-        f"ground truth at the {t.size} pictures: fastest {truth.max():.2f} m/s (estimate "
-        f"{estimate.max():.2f}); estimate - truth mean {error.mean():+.2f} sd {error.std():.2f} "
-        f"max {error.max():+.2f} min {error.min():+.2f} m/s ({logs[-1].name})"
+        f"{head} (estimate {estimate.max():.2f}); estimate - truth {spread} "
+        f"sd {error.std():.2f} m/s ({logs[-1].name})"
     )
 
 
