@@ -14,7 +14,13 @@ both on PX4's clock), measures both. Viewpoints come from the survey room
 (``onboard.tasking``), never re-derived here. One line per run:
 
     first-to-last picture time, pictures taken, pictures within 1.0 m (horizontal) of a
-    viewpoint, the fastest picture against v_blur, and the whole mission (arm to disarm).
+    viewpoint, the fastest picture against v_blur, and the whole mission (arm to disarm);
+
+then how far PX4's velocity estimate (off which that speed is read) strays from the rate of
+its own position, and for the daemon the speed at the pictures flown against predicted (the
+scatter ``planner.passage_speed_target`` must leave room for). ``--px4-log`` keeps PX4's
+work dir (OUT/px4-<run>) and compares its estimate with the simulator's ground truth at the
+pictures (needs pyulog).
 
 Needs ``ONBOARD_PX4_BUILD`` and a private network namespace (PX4 listens on every
 interface); run as root it enters one itself (``unshare -n``):
@@ -85,6 +91,7 @@ class Observed:
     disarmed_host_s: float | None = None
     home: tuple[float, float, float, float, float, float] | None = None  # lat, lon, alt, x, y, z
     status_texts: list[str] = field(default_factory=list)
+    armable: bool = False  # SYS_STATUS health: PX4's pre-arm checks pass (what MAVSDK reads)
 
 
 class GroundStation:
@@ -138,6 +145,10 @@ class GroundStation:
                 msg.y,
                 msg.z,
             )
+        elif kind == "SYS_STATUS":
+            seen.armable = bool(
+                msg.onboard_control_sensors_health & MAV.MAV_SYS_STATUS_PREARM_CHECK
+            )
         elif kind == "STATUSTEXT":
             seen.status_texts.append(str(msg.text))
         elif kind in self._PROTOCOL:
@@ -181,6 +192,19 @@ class GroundStation:
         self._stop.set()
         self._thread.join(timeout=2.0)
         self.conn.close()
+
+
+def settle(gcs: GroundStation, settle_s: float) -> None:
+    """Wait until PX4 could arm, then ``settle_s`` more on the ground.
+
+    SITL boots, and its estimator reports ready, seconds before a flight; a real aircraft
+    sits powered for minutes first. Flown within ~15 s of boot, the first lane drifted: the
+    paper flight's ended 1.0-1.1 m across (truth 1.5 m, predicted 0.27; two flights), the
+    demo's carried its fastest pictures (7-9, in every flight). 60 s later (one flight each):
+    0.27 m, as predicted, and the demo's lane 1 no faster than the others.
+    """
+    wait_for("PX4 armable", lambda: gcs.seen.armable, 90.0, gcs)
+    time.sleep(settle_s)
 
 
 def wait_for(what: str, condition: Any, timeout_s: float, gcs: GroundStation) -> None:
@@ -276,12 +300,21 @@ def upload_mission(gcs: GroundStation, items: list[Item]) -> None:
         )
 
 
-def fly_mission(build: Path, grid: SurveyGrid, timeout_s: float) -> Observed:
-    with Px4Sitl(build, params={"TRIG_MODE": 4}) as px4:
+def fly_mission(
+    build: Path,
+    grid: SurveyGrid,
+    timeout_s: float,
+    px4_workdir: Path | None = None,
+    settle_s: float = 0.0,
+) -> Observed:
+    """``px4_workdir``: PX4's work dir, kept (its ulog) instead of a temporary one;
+    ``settle_s``: seconds PX4 sits armable on the ground before the flight (:func:`settle`)."""
+    with Px4Sitl(build, params={"TRIG_MODE": 4}, workdir=px4_workdir) as px4:
         gcs = GroundStation()
         try:
             gcs.start_camera_trigger_stream()
             upload_mission(gcs, survey_items(grid))
+            settle(gcs, settle_s)
             give_up = time.monotonic() + 90.0
             while gcs.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) != MAV.MAV_RESULT_ACCEPTED:
                 if time.monotonic() > give_up:  # the EKF needs a few seconds after boot
@@ -314,8 +347,11 @@ def fly_daemon(
     timeout_s: float,
     planner: Sequence[str] = (),
     realtime: bool = False,
+    px4_workdir: Path | None = None,
+    settle_s: float = 0.0,
 ) -> tuple[Observed, Path | None]:
-    """``planner``: ``key = value`` lines (TOML) for the daemon's ``[planner]`` table."""
+    """``planner``: ``key = value`` lines (TOML) for the daemon's ``[planner]`` table;
+    ``px4_workdir`` and ``settle_s`` as :func:`fly_mission`'s."""
     from onboard.commands.demo import _stop
     from onboard.testing.ground import submit_and_follow, write_daemon_config
 
@@ -328,12 +364,15 @@ def fly_daemon(
         planner=planner,
     )
     recording: Path | None = None
-    with Px4Sitl(build, params={"TRIG_MODE": 1}) as px4:
+    with Px4Sitl(build, params={"TRIG_MODE": 1}, workdir=px4_workdir) as px4:
         gcs = GroundStation()
         env = {**os.environ, "PYTHONPATH": str(REPO)}
         daemon = _spawn_daemon(config_path, out / "daemon.log", env, realtime)
         try:
             gcs.start_camera_trigger_stream()
+            # a survey that plans in a second reaches preflight before PX4's estimator has
+            # settled, and preflight refuses it ("not armable"): submit once PX4 could arm
+            settle(gcs, settle_s)
             final = submit_and_follow(
                 f"tcp/127.0.0.1:{zenoh_port}",
                 "versus",
@@ -424,6 +463,103 @@ def line(label: str, fig: Figures, n_viewpoints: int, v_blur: float) -> str:
     )
 
 
+#: Window over which the velocity estimate is compared with its own position's rate of change.
+ESTIMATE_WINDOW_S = 3.0
+
+
+def estimate_line(seen: Observed) -> str:
+    """How far PX4's velocity estimate strays from the rate of its own position estimate.
+
+    The speed at exposure is read off the estimator's velocity (LOCAL_POSITION_NED vx, vy),
+    which no flight model predicts: over a few seconds it can disagree with the position
+    estimate's change (which follows GPS) by tenths of a m/s. Each window's mean velocity
+    against its position change over the window, horizontal, airborne windows only.
+    """
+    pos = np.array(seen.positions, dtype=float).reshape(-1, 7)
+    pos = pos[np.argsort(pos[:, 0])]
+    if pos.shape[0] < 2:
+        return "velocity estimate vs position rate: no positions"
+    edges = np.arange(pos[0, 0], pos[-1, 0] - ESTIMATE_WINDOW_S, ESTIMATE_WINDOW_S)
+    bias: list[float] = []
+    for start in edges:
+        window = pos[(pos[:, 0] >= start) & (pos[:, 0] <= start + ESTIMATE_WINDOW_S)]
+        span = float(window[-1, 0] - window[0, 0]) if len(window) > 10 else 0.0
+        if span < 0.8 * ESTIMATE_WINDOW_S or float(-window[:, 3].mean()) < 2.0:  # on the ground
+            continue
+        mean_velocity = np.trapezoid(window[:, 4:6], window[:, 0], axis=0) / span
+        rate = (window[-1, 1:3] - window[0, 1:3]) / span
+        bias.append(float(np.linalg.norm(mean_velocity - rate)))
+    if not bias:
+        return "velocity estimate vs position rate: not airborne"
+    return (
+        f"velocity estimate vs position rate ({ESTIMATE_WINDOW_S:g} s windows, horizontal): "
+        f"RMS {math.sqrt(float(np.mean(np.square(bias)))):.2f} m/s, max {max(bias):.2f} m/s "
+        f"({len(bias)} windows)"
+    )
+
+
+def prediction_line(recording: Path) -> str:
+    """Flown against predicted speed at the pictures (the daemon's own telemetry at the
+    exposure against the plan's flight prediction): the scatter the blur margin must cover."""
+    from onboard.analysis import analyze_recording
+
+    pictures = [
+        (v.speed_m_s, v.predicted_speed_m_s)
+        for v in analyze_recording(recording)[0].viewpoints
+        if v.planned_speed_m_s >= 0.5 and math.isfinite(v.speed_m_s + v.predicted_speed_m_s)
+    ]
+    if not pictures:
+        return "speed at the pictures, flown - predicted: no prediction recorded"
+    flown, predicted = np.array(pictures, dtype=float).T
+    residual = flown - predicted
+    return (
+        f"speed at the pictures, flown - predicted ({len(residual)} in motion): mean "
+        f"{residual.mean():+.2f} sd {residual.std():.2f} max {residual.max():+.2f} m/s; "
+        f"fastest predicted {predicted.max():.2f}, flown {flown.max():.2f} m/s"
+    )
+
+
+def truth_line(px4_workdir: Path) -> str:
+    """PX4's velocity estimate against the simulator's ground truth at the pictures, from
+    the run's ulog (PX4 SITL logs vehicle_local_position_groundtruth): what a real camera
+    would have blurred with, beside the figure above (which, like any flight log, is the
+    estimate)."""
+    logs = sorted(px4_workdir.glob("log/**/*.ulg"), key=lambda p: p.stat().st_mtime)
+    if not logs:
+        return f"ground truth: no ulog under {px4_workdir}"
+    try:
+        from pyulog import ULog  # type: ignore[import-not-found]  # optional, bench only
+    except ImportError:
+        return f"ground truth: pip install pyulog to read {logs[-1]}"
+    topics = ["vehicle_local_position", "vehicle_local_position_groundtruth", "camera_trigger"]
+    data = {d.name: d.data for d in ULog(str(logs[-1]), topics).data_list}
+    if any(name not in data for name in topics):
+        return f"ground truth: {logs[-1]} lacks one of {topics}"
+
+    def at(topic: str, key: str, t: np.ndarray) -> np.ndarray:
+        return np.interp(t, data[topic]["timestamp"] * 1e-6, data[topic][key])
+
+    t = data["camera_trigger"]["timestamp"] * 1e-6
+    t = t[-at("vehicle_local_position", "z", t) > 2.0]  # airborne (not PX4's seq-0 publish)
+    if t.size == 0:
+        return "ground truth: no picture in the air"
+    estimate = np.hypot(
+        at("vehicle_local_position", "vx", t), at("vehicle_local_position", "vy", t)
+    )
+    truth_topic = "vehicle_local_position_groundtruth"
+    truth = np.hypot(at(truth_topic, "vx", t), at(truth_topic, "vy", t))
+    error = estimate - truth
+    spread = " ".join(
+        f"{name} {value:+.2f}"
+        for name, value in (("mean", error.mean()), ("max", error.max()), ("min", error.min()))
+    )
+    head = f"ground truth at the {t.size} pictures: fastest {truth.max():.2f} m/s"
+    return (
+        f"{head} (estimate {estimate.max():.2f}); estimate - truth {spread} "
+        f"sd {error.std():.2f} m/s ({logs[-1].name})"
+    )
+
+
 def stream_line(recording: Path) -> str:
     from onboard.analysis import analyze_recording
 
@@ -438,6 +574,43 @@ def stream_line(recording: Path) -> str:
 
 
 # -- entry ----------------------------------------------------------------------------------
+
+
+def _fly_and_report_mission(
+    build: Path, grid: SurveyGrid, args: argparse.Namespace, px4_log_out: Path | None
+) -> None:
+    work = px4_log_out / "px4-mission" if px4_log_out is not None else None
+    seen = fly_mission(build, grid, args.timeout, work, args.settle)
+    assert grid.v_blur is not None  # main refuses a request without one
+    fig = figures(seen, grid.viewpoints)
+    print(line("PX4 mission (QGC)", fig, grid.n_viewpoints, grid.v_blur), flush=True)
+    print(estimate_line(seen))
+    if work is not None:
+        print(truth_line(work))
+
+
+def _fly_and_report_daemon(
+    build: Path,
+    request_path: Path,
+    grid: SurveyGrid,
+    args: argparse.Namespace,
+    planner: list[str],
+    out: Path,
+) -> None:
+    work = out / "px4-daemon" if args.px4_log else None
+    seen, recording = fly_daemon(
+        build, request_path, out, args.timeout, planner, args.rt, work, args.settle
+    )
+    assert grid.v_blur is not None
+    fig = figures(seen, grid.viewpoints)
+    print(line("onboard daemon", fig, grid.n_viewpoints, grid.v_blur), flush=True)
+    print(estimate_line(seen))
+    if work is not None:
+        print(truth_line(work))
+    if recording is not None:
+        print(stream_line(recording))
+        print(prediction_line(recording))
+        print(f"daemon recording: {recording}; logs in {out}")
 
 
 def _enter_netns(argv: list[str]) -> int:
@@ -476,6 +649,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--rt", action="store_true", help="run the daemon under chrt -r 1 (root): clean timing"
     )
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="seconds PX4 sits armable on the ground before each flight (estimator settling)",
+    )
+    parser.add_argument(
+        "--px4-log",
+        action="store_true",
+        help="keep PX4's work dir in OUT/px4-<run> and compare its estimate with ground truth",
+    )
     args = parser.parse_args(argv)
     try:
         build = px4_build_from_env()
@@ -502,32 +687,21 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("the request needs a shutter time: v_blur sets the mission's speed")
     out = Path(args.out or tempfile.mkdtemp(prefix="onboard-versus-")).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    for run in ("mission", "daemon"):
+        if args.px4_log and (out / f"px4-{run}").exists():  # PX4 keeps its parameters there
+            parser.error(f"--px4-log: {out / f'px4-{run}'} exists; PX4 needs a fresh work dir")
     print(
         f"{request_path.name}: {grid.n_viewpoints} viewpoints in {grid.n_lanes} lanes at "
         f"{grid.altitude_m:.1f} m, v_blur {grid.v_blur:.2f} m/s; PX4 {build}"
     )
-    lines: list[str] = []
     if args.only in (None, "mission"):
-        seen = fly_mission(build, grid, args.timeout)
-        lines.append(
-            line(
-                "PX4 mission (QGC)", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur
-            )
-        )
-        print(lines[-1], flush=True)
+        _fly_and_report_mission(build, grid, args, out if args.px4_log else None)
     if args.only in (None, "daemon"):
         planner = [
             f"{key.strip()} = {value.strip()}"
             for key, _, value in (option.partition("=") for option in args.planner)
         ]
-        seen, recording = fly_daemon(build, request_path, out, args.timeout, planner, args.rt)
-        lines.append(
-            line("onboard daemon", figures(seen, grid.viewpoints), grid.n_viewpoints, grid.v_blur)
-        )
-        print(lines[-1], flush=True)
-        if recording is not None:
-            print(stream_line(recording))
-            print(f"daemon recording: {recording}; logs in {out}")
+        _fly_and_report_daemon(build, request_path, grid, args, planner, out)
     return 0
 
 
