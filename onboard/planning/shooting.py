@@ -1,11 +1,15 @@
 """Exact re-shoot: turn an optimiser's approximate pieces into ones that hit every waypoint.
 
 Solvers stop at a tolerance; integrated open-loop from the start over hundreds of seconds,
-a 1e-8 thrust error would drift by centimetres. Each leg is therefore re-shot from the
-state the previous leg really reached, with the least-norm thrust correction that lands on
-the waypoint with the planned velocity, then clipped back into the thrust set. The leg's
-correction only has to absorb one leg's error, so nothing accumulates. The planner and the
-limit solver (:mod:`onboard.planning.reference`) share this one correction.
+a 1e-8 thrust error would drift by centimetres. Each leg is therefore re-shot with the
+least-norm thrust correction that lands on the waypoint with the planned velocity, then
+clipped back into the thrust set. The leg's correction only has to absorb one leg's error,
+so nothing accumulates. The planner and the limit solver (:mod:`onboard.planning.reference`)
+share this one correction.
+
+Every leg's end map and its pseudo-inverse are computed for all legs at once; the walk
+from leg to leg, which must start each leg from the state the previous one really
+reached, is then a few 2 x pieces products per leg (800 legs: ~50 ms instead of ~0.2 s).
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from onboard.planning.dynamics import ThrustSet, leg_end_map
+from onboard.planning.dynamics import ThrustBall, ThrustSet, piece_factors
 from onboard.planning.legs import leg_piece_ranges
 from onboard.planning.problem import FloatArray, PlanningProblem
 
@@ -34,7 +38,7 @@ def reshoot(
     ``leg_end_velocities`` (L x 3) are the optimiser's velocities at the ends of the legs of
     ``waypoint_piece_index`` (the last one is replaced by the problem's end velocity). A leg's
     end state is linear in its thrusts (:func:`dynamics.leg_end_map`, exact with drag), so the
-    least-norm correction is one small least-squares solve; a second pass absorbs what
+    least-norm correction is one pseudo-inverse product; a second pass absorbs what
     clipping back into ``thrust_set`` undid.
     """
     g = np.asarray(problem.gravity, dtype=float)
@@ -44,19 +48,62 @@ def reshoot(
     targets_v = np.array(leg_end_velocities, dtype=float, copy=True).reshape(-1, 3)
     targets_v[-1] = problem.v_end
     u = thrust_set.clip(np.asarray(thrust, dtype=float).reshape(-1, 3), g)
-    r = problem.r0.astype(float).copy()
-    v = problem.v0.astype(float).copy()
-    for leg, (first, stop) in enumerate(leg_piece_ranges(waypoint_piece_index)):
-        rho, decay, pos_coeff, vel_coeff = leg_end_map(k, dt[first:stop])
-        c = np.vstack((pos_coeff, vel_coeff))  # 2 x pieces
+    ranges = leg_piece_ranges(waypoint_piece_index)
+    if not ranges:
+        return u
+    legs = _LegMaps(k, dt, ranges)
+    state = np.vstack((problem.r0, problem.v0)).astype(float)  # (r, v) at the leg's start
+    for leg, (first, stop) in enumerate(ranges):
+        coeff, pinv = legs.coeff[leg, :, : stop - first], legs.pinv[leg, : stop - first]
+        free = np.array([targets_r[leg], targets_v[leg]]) - legs.transition[leg] @ state
         for _ in range(2):
-            acc = u[first:stop] + g
-            r_end = r + rho * v + pos_coeff @ acc
-            v_end = decay * v + vel_coeff @ acc
-            rhs = np.vstack((targets_r[leg] - r_end, targets_v[leg] - v_end))
-            delta, *_ = np.linalg.lstsq(c, rhs, rcond=None)  # least-norm: pieces x 3
-            u[first:stop] = thrust_set.clip(u[first:stop] + delta, g)
-        acc = u[first:stop] + g
-        r = r + rho * v + pos_coeff @ acc
-        v = decay * v + vel_coeff @ acc
+            corrected = u[first:stop] + pinv @ (free - coeff @ (u[first:stop] + g))
+            u[first:stop] = (
+                corrected if _inside(thrust_set, corrected) else thrust_set.clip(corrected, g)
+            )
+        state = legs.transition[leg] @ state + coeff @ (u[first:stop] + g)
     return u
+
+
+def _inside(thrust_set: ThrustSet, thrust: FloatArray) -> bool:
+    """True if ``thrust_set.clip`` would return ``thrust`` unchanged: a cheap test that
+    spares the re-shoot most clips (a plain ball only)."""
+    if (
+        not isinstance(thrust_set, ThrustBall)
+        or thrust_set.tan_tilt is not None
+        or (thrust_set.min_thrust_up > 0.0)
+    ):
+        return False
+    return bool(np.max(np.einsum("ij,ij->i", thrust, thrust)) <= thrust_set.u_max**2)
+
+
+class _LegMaps:
+    """Every leg's end map (:func:`dynamics.leg_end_map`) and its pseudo-inverse, padded to
+    the longest leg (a padding piece has zero length: it moves nothing)."""
+
+    def __init__(self, k: float, dt: FloatArray, ranges: list[tuple[int, int]]) -> None:
+        counts = np.array([stop - first for first, stop in ranges])
+        width = int(np.max(counts))
+        self.piece = np.full((len(ranges), width), -1)
+        for leg, (first, stop) in enumerate(ranges):
+            self.piece[leg, : stop - first] = np.arange(first, stop)
+        real = self.piece >= 0
+        h = np.where(real, dt[np.maximum(self.piece, 0)], 0.0)
+        e, p1, p2 = piece_factors(k, h)
+        pos = np.empty_like(h)
+        vel = np.empty_like(h)
+        to_r = np.zeros(len(ranges))
+        to_v = np.ones(len(ranges))
+        for j in range(width - 1, -1, -1):  # leg_end_map's backward walk, all legs at once
+            pos[:, j] = p2[:, j] + to_r * p1[:, j]
+            vel[:, j] = to_v * p1[:, j]
+            to_r = p1[:, j] + to_r * e[:, j]
+            to_v = to_v * e[:, j]
+        # (r, v) at a leg's end without thrust: transition @ (r, v) at its start
+        self.transition = np.zeros((len(ranges), 2, 2))
+        self.transition[:, 0, 0] = 1.0
+        self.transition[:, 0, 1] = to_r
+        self.transition[:, 1, 1] = to_v
+        self.coeff = np.stack((pos, vel), axis=1)  # (L, 2, width)
+        rcond = np.finfo(float).eps * max(2, width)  # lstsq's default cut-off
+        self.pinv = np.linalg.pinv(self.coeff, rcond=rcond)  # (L, width, 2)
