@@ -89,8 +89,11 @@ def make_layout(problem: PlanningProblem, switching_points: int | None = None) -
         raise ValueError("switching_points must be >= 0")
     on_first = problem.starts_on_first_waypoint
     points = problem.waypoints if on_first else np.vstack([problem.r0, problem.waypoints])
-    return LegLayout(path_points=np.asarray(points, dtype=float), pieces_per_leg=k + 1,
-                     starts_on_first_waypoint=on_first)
+    return LegLayout(
+        path_points=np.asarray(points, dtype=float),
+        pieces_per_leg=k + 1,
+        starts_on_first_waypoint=on_first,
+    )
 
 
 def axis_acceleration(problem: PlanningProblem, direction: FloatArray) -> float:
@@ -135,30 +138,54 @@ def leg_phase_estimates(problem: PlanningProblem, layout: LegLayout) -> FloatArr
     unit = disp / length[:, None]
     n_legs = layout.n_legs
     accel = line_acceleration(problem, unit)
-    cap = np.array([cruise_speed_cap(problem, unit[i], float(accel[i])) for i in range(n_legs)])
+    cap = _cruise_caps(problem, unit, accel)
     # speed limit at each path point (path point i is waypoint i - offset)
     blur = problem.waypoint_v_blur
     offset = 0 if layout.starts_on_first_waypoint else -1
     limit = np.empty(n_legs + 1)
     limit[0] = float(np.linalg.norm(problem.v0))
     limit[-1] = float(np.linalg.norm(problem.v_end))
-    for i in range(1, n_legs):
-        cos_turn = float(np.clip(unit[i - 1] @ unit[i], -1.0, 1.0))
-        corner = min(cap[i - 1], cap[i]) * max(0.1, math.sqrt(max(0.0, (1.0 + cos_turn) / 2.0)))
-        limit[i] = corner if blur is None else min(corner, float(blur[i + offset]))
-    speed = limit.copy()
+    if n_legs > 1:
+        cos_turn = np.clip(np.sum(unit[:-1] * unit[1:], axis=1), -1.0, 1.0)
+        corner = np.minimum(cap[:-1], cap[1:]) * np.maximum(
+            0.1, np.sqrt(np.maximum(0.0, (1.0 + cos_turn) / 2.0))
+        )
+        limit[1:-1] = (
+            corner if blur is None else np.minimum(corner, blur[np.arange(1, n_legs) + offset])
+        )
+    reach = (2.0 * accel * length).tolist()
+    speed = limit.tolist()
     for i in range(1, n_legs + 1):
-        speed[i] = min(speed[i], math.sqrt(speed[i - 1] ** 2 + 2.0 * accel[i - 1] * length[i - 1]))
+        speed[i] = min(speed[i], math.sqrt(speed[i - 1] ** 2 + reach[i - 1]))
     for i in range(n_legs - 1, -1, -1):
-        speed[i] = min(speed[i], math.sqrt(speed[i + 1] ** 2 + 2.0 * accel[i] * length[i]))
-    phases = np.empty((n_legs, 3))
-    for i in range(n_legs):
-        v1, v2, a, d = speed[i], speed[i + 1], accel[i], length[i]
-        peak = min(cap[i], math.sqrt(max((2.0 * a * d + v1 * v1 + v2 * v2) / 2.0, 0.0)))
-        peak = max(peak, v1, v2, 1e-3)
-        ramp = (2.0 * peak * peak - v1 * v1 - v2 * v2) / (2.0 * a)
-        phases[i] = ((peak - v1) / a, max(d - ramp, 0.0) / peak, (peak - v2) / a)
-    return phases
+        speed[i] = min(speed[i], math.sqrt(speed[i + 1] ** 2 + reach[i]))
+    v1, v2 = np.asarray(speed[:-1]), np.asarray(speed[1:])
+    peak = np.minimum(
+        cap, np.sqrt(np.maximum((2.0 * accel * length + v1 * v1 + v2 * v2) / 2.0, 0.0))
+    )
+    peak = np.maximum.reduce([peak, v1, v2, np.full(n_legs, 1e-3)])
+    ramp = (2.0 * peak * peak - v1 * v1 - v2 * v2) / (2.0 * accel)
+    return np.stack(
+        ((peak - v1) / accel, np.maximum(length - ramp, 0.0) / peak, (peak - v2) / accel), axis=1
+    )
+
+
+def _cruise_caps(problem: PlanningProblem, unit: FloatArray, accel: FloatArray) -> FloatArray:
+    """:func:`cruise_speed_cap` of every leg direction (rows of ``unit``) at once."""
+    bounds = np.where(unit >= 0.0, problem.velocity_upper, -problem.velocity_lower)
+    along = np.abs(unit)
+    moving = along > 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap = np.min(np.where(moving, bounds / np.where(moving, along, 1.0), np.inf), axis=1)
+        horizontal = np.hypot(unit[:, 0], unit[:, 1])
+        if problem.v_max_horizontal is not None:
+            cap = np.where(
+                horizontal > 1e-12, np.minimum(cap, problem.v_max_horizontal / horizontal), cap
+            )
+    if problem.drag_per_s > 0.0:
+        cap = np.minimum(cap, TERMINAL_FRACTION * accel / problem.drag_per_s)
+    result: FloatArray = cap
+    return result
 
 
 def leg_time_estimates(problem: PlanningProblem, layout: LegLayout) -> FloatArray:
@@ -184,18 +211,19 @@ def piece_time_estimates(problem: PlanningProblem, layout: LegLayout) -> FloatAr
     """
     phases = leg_phase_estimates(problem, layout)
     per = layout.pieces_per_leg
-    tau = np.empty((layout.n_legs, per))
-    for leg, durations in enumerate(phases):
-        total = max(float(np.sum(durations)), 1e-3)
-        live = durations > 1e-3 * total
-        counts = live.astype(int)
-        if not np.any(live) or int(np.sum(counts)) > per:
-            tau[leg] = total / per
-            continue
-        for _ in range(per - int(np.sum(counts))):
-            share = np.where(live, durations / np.maximum(counts, 1), -1.0)
-            counts[int(np.argmax(share))] += 1
-        row = [float(d) / c for d, c in zip(durations, counts, strict=True) if c > 0
-               for _ in range(c)]
-        tau[leg] = np.asarray(row) * (total / float(np.sum(row)))
+    total = np.maximum(np.sum(phases, axis=1), 1e-3)
+    live = phases > 1e-3 * total[:, None]
+    counts = live.astype(int)
+    even = ~np.any(live, axis=1) | (np.sum(counts, axis=1) > per)
+    rows = np.arange(len(phases))
+    for _ in range(per):  # the spare pieces, one at a time, all legs at once
+        share = np.where(live, phases / np.maximum(counts, 1), -1.0)
+        spare = ~even & (np.sum(counts, axis=1) < per)
+        counts[rows[spare], np.argmax(share[spare], axis=1)] += 1
+    counts[even] = 0
+    counts[even, 0] = per
+    lengths = np.where(counts > 0, phases / np.maximum(counts, 1), 0.0)
+    lengths[even, 0] = total[even] / per
+    tau = np.repeat(lengths.ravel(), counts.ravel()).reshape(len(phases), per)
+    tau *= (total / np.sum(tau, axis=1))[:, None]
     return tau.ravel()
