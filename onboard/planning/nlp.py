@@ -6,9 +6,10 @@ its own pieces. Piece ``k`` couples only to its neighbours, so the KKT matrix is
 an IPOPT iteration costs O(N). The expressions are built as whole-matrix SX operations and
 everything that varies between problems of one shape (waypoints, start and end state,
 limits) enters through bounds and parameters, so a compiled solver is reused for every
-problem with the same number of legs and pieces. Building one costs ~1.2 s at 800
-viewpoints (CasADi's symbolic Jacobian and Hessian), so the pipeline builds it in a thread
-while Clarabel solves the warm start (:func:`prepare_solver`).
+problem with the same number of legs and pieces. Building one cost ~1.4-1.6 s of CPU at 800
+viewpoints while CasADi derived the Jacobian and Hessian of the whole graph; assembled from
+one piece's derivatives (:mod:`onboard.planning.nlp_derivatives`) it costs ~0.8 s, and the
+pipeline builds it in a thread while Clarabel solves the warm start (:func:`prepare_solver`).
 
 Measured on the 800-viewpoint survey (1 km x 1 km, K = 3, 22 369 variables): an IPOPT
 iteration costs ~45 ms, almost all of it MUMPS factorising the banded KKT matrix (about two
@@ -26,7 +27,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -35,6 +36,7 @@ import numpy as np
 from onboard.planning.dynamics import ThrustBall, piece_factors
 from onboard.planning.leg_speed import knot_horizontal_bounds, knot_vertical_bounds
 from onboard.planning.legs import LegLayout
+from onboard.planning.nlp_derivatives import ConstraintLayout, NlpSymbols, derivative_functions
 from onboard.planning.problem import FloatArray, PlanningProblem
 
 # Bounds the NLP sees are pulled in by this much (relative) so IPOPT's tolerance and the
@@ -58,9 +60,27 @@ SPLIT_REGULARISATION = 1e-4
 # On a dozen legs probing wandered (the paper's grid: 102 iterations against 55), so short
 # problems keep the default; both are milliseconds there.
 PROBING_MIN_LEGS = 20
+# On a long survey without a blur bound (1 km^2 at 80 m, vz 3 / 1.5) IPOPT had the time to
+# 2e-6 by iteration 41 and then crept along the flat valley of the cruise legs (lateral and
+# vertical motion the time does not see) for 86 more iterations at a constraint violation of
+# ~1e-4, which the exact re-shoot removes anyway. From PROBING_MIN_LEGS legs on, five
+# iterations in a row that change the objective by less than 1e-6 (relative) at an overall
+# error below 1e-3 end the solve: 127 -> 43 iterations there for the same time (to 1e-7),
+# none fewer or more on the daemon's job (46), 1 km^2 with v_blur (21) or with PX4's
+# airframe (52).
+LONG_SURVEY_ACCEPTABLE: dict[str, bool | int | float | str] = {
+    "ipopt.acceptable_tol": 1e-3,
+    "ipopt.acceptable_constr_viol_tol": 1e-3,
+    "ipopt.acceptable_iter": 5,
+    "ipopt.acceptable_obj_change_tol": 1e-6,
+}
 # What CasADi's and IPOPT's options take (CasADi's own stubs name no public alias).
 IpoptValue = bool | int | float | str
 IPOPT_OVERRIDES: dict[str, IpoptValue] = {}  # for experiments and benchmarks; empty in flight
+# Jacobian and Hessian assembled from one piece's derivatives (:mod:`nlp_derivatives`):
+# measured at 800 viewpoints 1.4 s -> ~0.3 s of solver build; False lets CasADi derive them
+# from the whole graph (the reference the tests compare against).
+ASSEMBLED_DERIVATIVES = True
 _solvers: OrderedDict[_Key, tuple[ca.Function, _Deadline]] = OrderedDict()
 
 
@@ -214,8 +234,13 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
          + SPLIT_REGULARISATION * split)
     nlp = {"x": x, "p": p, "f": f, "g": g_all}
     deadline = _Deadline(x.numel(), g_all.numel(), p.numel())
+    derivatives = (_assembled_derivatives(layout, features, NlpSymbols(
+        x=x, p=p, f=f, g=g_all, dt=dt, u=u, v=v, u_max=u_max, gravity=g, drag=drag,
+        tan_tilt=tan_tilt)) if ASSEMBLED_DERIVATIVES else {})
     options: dict[str, IpoptValue | ca.Function] = {
         "print_time": False,
+        # nothing reads the parameters' multipliers; their gradient costs ~0.15 s to build
+        "calc_lam_p": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.linear_solver": "mumps",
@@ -240,8 +265,42 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
     }
     if layout.n_legs >= PROBING_MIN_LEGS:
         options["ipopt.mu_oracle"] = "probing"
+        options.update(LONG_SURVEY_ACCEPTABLE)
+    options.update(derivatives)
     options.update(IPOPT_OVERRIDES)
     return ca.nlpsol("minimum_time", "ipopt", nlp, options), deadline
+
+
+def _assembled_derivatives(layout: LegLayout, features: Features, symbols: NlpSymbols
+                           ) -> dict[str, ca.Function]:
+    """:func:`nlp_derivatives.derivative_functions` for :func:`_build`'s parameter layout."""
+    m, p = layout.n_pieces, symbols.p
+    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
+    xy_bound = (p[8 + n_wp:] if features.horizontal_legs
+                else p[7] if features.horizontal else None)
+    constraints = ConstraintLayout(
+        n_pieces=m, n_legs=layout.n_legs, leg_of_piece=layout.leg_of_piece,
+        blur_knots=np.asarray(layout.speed_bounded_knots if features.blur else (),
+                              dtype=np.int64),
+        blur_bound=p[8:8 + n_wp] if features.blur else None, tilt=features.tilt,
+        xy_bound=xy_bound if m > 1 else None)
+    return derivative_functions(symbols, constraints, _piece_rows(features))
+
+
+def _piece_rows(features: Features) -> Callable[..., list[ca.SX]]:
+    """One piece's rows of :func:`_build`'s constraints (defect, step, thrust, tilt) in its
+    own variables: what :mod:`nlp_derivatives` differentiates."""
+
+    def rows(dt: ca.SX, u: ca.SX, v_a: ca.SX, v_b: ca.SX, u_max: ca.SX, q: ca.SX
+             ) -> list[ca.SX]:
+        g, drag, tan_tilt = q[0:3], q[3], q[4]
+        (p1, p2), (w1, w2) = piece_motion(drag, dt, v_a, u + g, drag=features.drag)
+        out = [v_b - w1 - w2, p1 + p2, ca.sumsqr(u) / (u_max * u_max) - 1.0]
+        if features.tilt:
+            out.append((ca.sumsqr(u[:2]) - tan_tilt**2 * u[2] ** 2) / (u_max * u_max))
+        return out
+
+    return rows
 
 
 _cache_lock = threading.Lock()
@@ -297,7 +356,7 @@ def solver_features(problem: PlanningProblem, layout: LegLayout) -> Features:
 def prepare_solver(layout: LegLayout, features: Features) -> float:
     """Build (or find) the solver for this shape; returns the seconds it took.
 
-    Building costs about 1.2 s at 800 viewpoints and needs only the shape, not the SOCP's
+    Building costs about 0.8 s of CPU at 800 viewpoints and needs only the shape, not the SOCP's
     answer, so :func:`onboard.planning.pipeline.plan` runs it in a thread while Clarabel
     solves the warm start (both release the GIL: measured 1.3 s for the pair instead of 1.65).
     A solver instance is not re-entrant: two threads must not solve the same shape at once.
