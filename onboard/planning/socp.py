@@ -42,6 +42,13 @@ _INFEASIBLE = {"PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible",
                "AlmostDualInfeasible"}
 
 
+class IterativeRefinement:
+    """Clarabel's iterative refinement of each KKT solve: off (see :func:`_solve`); a
+    benchmark can switch it on to compare."""
+
+    enabled = False
+
+
 class SocpFailed(RuntimeError):
     """No feasible fixed-step solution was found (or the time limit ran out)."""
 
@@ -251,6 +258,10 @@ def _solve(program: _Program, time_limit_s: float | None) -> tuple[str, np.ndarr
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.max_iter = 200
+    # Iterative refinement cost ~40 % of the solve (800 viewpoints: 0.78 -> 0.45 s, the same
+    # objective to 1e-8 and iterations); the result is re-shot and verified anyway, so its
+    # last digits are not needed.
+    settings.iterative_refinement_enable = IterativeRefinement.enabled
     if time_limit_s is not None:
         settings.time_limit = max(time_limit_s, 1e-3)
     solver = clarabel.DefaultSolver(program.p, program.q, program.a, program.b, program.cones,
