@@ -38,15 +38,15 @@ _SOLVED = {"Solved", "AlmostSolved"}
 # With drag, the final fixed-scale solve sits this far (relative) above the extrapolated
 # fixed point of the scaled solves, and grows by it when that is still infeasible.
 DRAG_FIXED_POINT_RTOL = 5e-4
+# Clarabel's iterative refinement of its KKT solves costs ~40 % of a long survey's solve
+# (800 viewpoints: 0.78 -> 0.45 s) for the same objective to 1e-8 and the same IPOPT
+# iterations after it (46/47, 21/21, 43/42 on the bench's 800-viewpoint cases). On short
+# paths IPOPT feels the last digits of its warm start (without: the paper's flight 86 -> 122
+# iterations, the 170 deg zigzag 0.34 % slower) and the solve is milliseconds, so only
+# programs of this many variables (~400 pieces) and more go without.
+REFINEMENT_MAX_VARS = 2400
 _INFEASIBLE = {"PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible",
                "AlmostDualInfeasible"}
-
-
-class IterativeRefinement:
-    """Clarabel's iterative refinement of each KKT solve: off (see :func:`_solve`); a
-    benchmark can switch it on to compare."""
-
-    enabled = False
 
 
 class SocpFailed(RuntimeError):
@@ -258,10 +258,7 @@ def _solve(program: _Program, time_limit_s: float | None) -> tuple[str, np.ndarr
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.max_iter = 200
-    # Iterative refinement cost ~40 % of the solve (800 viewpoints: 0.78 -> 0.45 s, the same
-    # objective to 1e-8 and iterations); the result is re-shot and verified anyway, so its
-    # last digits are not needed.
-    settings.iterative_refinement_enable = IterativeRefinement.enabled
+    settings.iterative_refinement_enable = program.n_vars < REFINEMENT_MAX_VARS
     if time_limit_s is not None:
         settings.time_limit = max(time_limit_s, 1e-3)
     solver = clarabel.DefaultSolver(program.p, program.q, program.a, program.b, program.cones,
