@@ -16,7 +16,8 @@ starts (ours, stop-and-go, bang-singular-bang; ``limit_from`` says which won), b
 refined from ours; ``ratio`` = ours / limit; ``bsb``
 bang-singular-bang and ``conv_amax`` / ``conv_3`` the conventional survey at
 ``sqrt(u_max^2 - g^2)`` and at PX4's MPC_ACC_HOR = 3 m/s^2, each with ours / it in
-parentheses; socp/nlp/total the planner's compute time (``nlp`` includes waiting for the CasADi build that
+parentheses; socp/nlp/total the planner's compute time (wall; ``cpu`` the process CPU
+time of the same plan, all threads: on a shared machine the steadier figure) (``nlp`` includes waiting for the CasADi build that
 overlaps the SOCP: a cold solver is charged, as a cold daemon would be); ``limit_s`` the
 reference's; ``dive`` how far the plan sinks below its lowest viewpoint and ``vz`` its
 extreme vertical speeds (NED, climb negative).
@@ -282,15 +283,22 @@ def _drag_free_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int],
     ]
 
 
-def _timed(fn: Callable[[], Plan], repeat: int) -> Plan:
-    """Best of ``repeat`` runs: the machine is shared, the fastest run is the planner's cost."""
+def _timed(fn: Callable[[], Plan], repeat: int) -> tuple[Plan, float]:
+    """Best of ``repeat`` runs: the machine is shared, the fastest run is the planner's cost.
+
+    Also returns the least CPU time (s) of the runs, all threads of this process (the
+    solver build overlaps the SOCP): on a loaded machine wall time measures the neighbours.
+    """
     best: Plan | None = None
+    cpu = math.inf
     for _ in range(repeat):
+        started = time.process_time()
         result = fn()
+        cpu = min(cpu, time.process_time() - started)
         if best is None or result.timings_s["total"] < best.timings_s["total"]:
             best = result
     assert best is not None
-    return best
+    return best, cpu
 
 
 def _check(
@@ -304,7 +312,7 @@ def _check(
 def run_case(case: Case, misses: list[str]) -> bool:
     problem = case.problem
     n = problem.n_waypoints
-    ours = _timed(lambda: plan(problem, method="nlp"), 3 if n <= 100 else 1)
+    ours, cpu_s = _timed(lambda: plan(problem, method="nlp"), 3 if n <= 100 else 1)
     failures: list[str] = []
     _check("ours", problem, ours.trajectory, failures)
     t0 = time.perf_counter()
@@ -334,7 +342,7 @@ def run_case(case: Case, misses: list[str]) -> bool:
         f"conv_amax={conv_amax.duration:.1f}s ({t_ours / conv_amax.duration:.3f}) "
         f"conv_3={conv_3.duration:.1f}s ({t_ours / conv_3.duration:.3f}) "
         f"socp={timings.get('socp', 0.0):.3f}s nlp={timings.get('nlp', 0.0):.3f}s "
-        f"total={timings['total']:.3f}s ipopt_it={ours.ipopt_iterations} "
+        f"total={timings['total']:.3f}s cpu={cpu_s:.3f}s ipopt_it={ours.ipopt_iterations} "
         f"method={ours.method} limit_s={limit_s:.1f} limit_it={limit.iterations} "
         f"limit_from={limit_from} "
         + (f"tilt={ours.verification.max_tilt_deg:.1f}deg "
@@ -377,7 +385,8 @@ def scaling(sizes: list[int], misses: list[str]) -> bool:
     """Compute time against N: lanes of 10 viewpoints 20 m apart, lanes 40 m apart, 80 m up."""
     print("scaling: lawnmower, 10 viewpoints per lane, 20 m x 40 m, u_max 14, v_max 10, v_blur 5")
     print(
-        f"{'N':>6} {'ours_s':>10} {'socp_s':>8} {'nlp_s':>8} {'total_s':>8} {'ipopt_it':>8} "
+        f"{'N':>6} {'ours_s':>10} {'socp_s':>8} {'nlp_s':>8} {'total_s':>8} {'cpu_s':>8} "
+        f"{'ipopt_it':>8} "
         f"{'method':>12} verified"
     )
     ok = True
@@ -386,13 +395,15 @@ def scaling(sizes: list[int], misses: list[str]) -> bool:
         points, _ = lawnmower(max(1, n // 10), 10, 40.0, 20.0, 80.0)
         points = points[:n]
         problem = make_problem(points, u_max=14.0, v_max=10.0, v_blur=5.0)
-        result = _timed(lambda problem=problem: plan(problem, method="nlp"), 3 if n <= 100 else 1)
+        result, cpu_s = _timed(lambda problem=problem: plan(problem, method="nlp"),
+                               3 if n <= 100 else 1)
         report = verify(problem, result.trajectory)
         ok = ok and report.ok
         t = result.timings_s
         print(
             f"{n:>6} {result.duration_s:>10.2f} {t.get('socp', 0.0):>8.3f} "
-            f"{t.get('nlp', 0.0):>8.3f} {t['total']:>8.3f} {result.ipopt_iterations:>8} "
+            f"{t.get('nlp', 0.0):>8.3f} {t['total']:>8.3f} {cpu_s:>8.3f} "
+            f"{result.ipopt_iterations:>8} "
             f"{result.method:>12} {'ok' if report.ok else 'FAIL: ' + '; '.join(report.failures)}",
             flush=True,
         )
