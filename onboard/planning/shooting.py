@@ -7,9 +7,10 @@ clipped back into the thrust set. The leg's correction only has to absorb one le
 so nothing accumulates. The planner and the limit solver (:mod:`onboard.planning.reference`)
 share this one correction.
 
-Every leg's end map and its pseudo-inverse are computed for all legs at once; the walk
-from leg to leg, which must start each leg from the state the previous one really
-reached, is then a few 2 x pieces products per leg (800 legs: ~50 ms instead of ~0.2 s).
+Every leg's end map is computed for all legs at once, and a correction that lands inside
+the thrust ball skips the clip; the walk from leg to leg, which must start each leg from
+the state the previous one really reached, keeps the leg-by-leg least-squares solve and
+its arithmetic, so the thrusts are the same to the last bit.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def reshoot(
     ``leg_end_velocities`` (L x 3) are the optimiser's velocities at the ends of the legs of
     ``waypoint_piece_index`` (the last one is replaced by the problem's end velocity). A leg's
     end state is linear in its thrusts (:func:`dynamics.leg_end_map`, exact with drag), so the
-    least-norm correction is one pseudo-inverse product; a second pass absorbs what
+    least-norm correction is one small least-squares solve; a second pass absorbs what
     clipping back into ``thrust_set`` undid.
     """
     g = np.asarray(problem.gravity, dtype=float)
@@ -52,16 +53,28 @@ def reshoot(
     if not ranges:
         return u
     legs = _LegMaps(k, dt, ranges)
-    state = np.vstack((problem.r0, problem.v0)).astype(float)  # (r, v) at the leg's start
+    r = problem.r0.astype(float).copy()
+    v = problem.v0.astype(float).copy()
     for leg, (first, stop) in enumerate(ranges):
-        coeff, pinv = legs.coeff[leg, :, : stop - first], legs.pinv[leg, : stop - first]
-        free = np.array([targets_r[leg], targets_v[leg]]) - legs.transition[leg] @ state
+        pos, vel = legs.coeff[leg, 0, : stop - first], legs.coeff[leg, 1, : stop - first]
+        c = legs.coeff[leg, :, : stop - first]  # 2 x pieces
+        rho, decay = legs.rho[leg], legs.decay[leg]
         for _ in range(2):
-            corrected = u[first:stop] + pinv @ (free - coeff @ (u[first:stop] + g))
+            acc = u[first:stop] + g
+            rhs = np.array(
+                [
+                    targets_r[leg] - (r + rho * v + pos @ acc),
+                    targets_v[leg] - (decay * v + vel @ acc),
+                ]
+            )
+            delta, *_ = np.linalg.lstsq(c, rhs, rcond=None)  # least-norm: pieces x 3
+            corrected = u[first:stop] + delta
             u[first:stop] = (
                 corrected if _inside(thrust_set, corrected) else thrust_set.clip(corrected, g)
             )
-        state = legs.transition[leg] @ state + coeff @ (u[first:stop] + g)
+        acc = u[first:stop] + g
+        r = r + rho * v + pos @ acc
+        v = decay * v + vel @ acc
     return u
 
 
@@ -78,8 +91,8 @@ def _inside(thrust_set: ThrustSet, thrust: FloatArray) -> bool:
 
 
 class _LegMaps:
-    """Every leg's end map (:func:`dynamics.leg_end_map`) and its pseudo-inverse, padded to
-    the longest leg (a padding piece has zero length: it moves nothing)."""
+    """Every leg's end map (:func:`dynamics.leg_end_map`, the same arithmetic), padded to the
+    longest leg (a padding piece has zero length: it moves nothing)."""
 
     def __init__(self, k: float, dt: FloatArray, ranges: list[tuple[int, int]]) -> None:
         counts = np.array([stop - first for first, stop in ranges])
@@ -99,11 +112,5 @@ class _LegMaps:
             vel[:, j] = to_v * p1[:, j]
             to_r = p1[:, j] + to_r * e[:, j]
             to_v = to_v * e[:, j]
-        # (r, v) at a leg's end without thrust: transition @ (r, v) at its start
-        self.transition = np.zeros((len(ranges), 2, 2))
-        self.transition[:, 0, 0] = 1.0
-        self.transition[:, 0, 1] = to_r
-        self.transition[:, 1, 1] = to_v
+        self.rho, self.decay = to_r, to_v  # a leg's end (r, v) per unit start velocity
         self.coeff = np.stack((pos, vel), axis=1)  # (L, 2, width)
-        rcond = np.finfo(float).eps * max(2, width)  # lstsq's default cut-off
-        self.pinv = np.linalg.pinv(self.coeff, rcond=rcond)  # (L, width, 2)
