@@ -1,11 +1,16 @@
 """Exact re-shoot: turn an optimiser's approximate pieces into ones that hit every waypoint.
 
 Solvers stop at a tolerance; integrated open-loop from the start over hundreds of seconds,
-a 1e-8 thrust error would drift by centimetres. Each leg is therefore re-shot from the
-state the previous leg really reached, with the least-norm thrust correction that lands on
-the waypoint with the planned velocity, then clipped back into the thrust set. The leg's
-correction only has to absorb one leg's error, so nothing accumulates. The planner and the
-limit solver (:mod:`onboard.planning.reference`) share this one correction.
+a 1e-8 thrust error would drift by centimetres. Each leg is therefore re-shot with the
+least-norm thrust correction that lands on the waypoint with the planned velocity, then
+clipped back into the thrust set. The leg's correction only has to absorb one leg's error,
+so nothing accumulates. The planner and the limit solver (:mod:`onboard.planning.reference`)
+share this one correction.
+
+Every leg's end map is computed for all legs at once, and a correction that lands inside
+the thrust ball skips the clip; the walk from leg to leg, which must start each leg from
+the state the previous one really reached, keeps the leg-by-leg least-squares solve and
+its arithmetic, so the thrusts are the same to the last bit.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from onboard.planning.dynamics import ThrustSet, leg_end_map
+from onboard.planning.dynamics import ThrustBall, ThrustSet, piece_factors
 from onboard.planning.legs import leg_piece_ranges
 from onboard.planning.problem import FloatArray, PlanningProblem
 
@@ -44,19 +49,68 @@ def reshoot(
     targets_v = np.array(leg_end_velocities, dtype=float, copy=True).reshape(-1, 3)
     targets_v[-1] = problem.v_end
     u = thrust_set.clip(np.asarray(thrust, dtype=float).reshape(-1, 3), g)
+    ranges = leg_piece_ranges(waypoint_piece_index)
+    if not ranges:
+        return u
+    legs = _LegMaps(k, dt, ranges)
     r = problem.r0.astype(float).copy()
     v = problem.v0.astype(float).copy()
-    for leg, (first, stop) in enumerate(leg_piece_ranges(waypoint_piece_index)):
-        rho, decay, pos_coeff, vel_coeff = leg_end_map(k, dt[first:stop])
-        c = np.vstack((pos_coeff, vel_coeff))  # 2 x pieces
+    for leg, (first, stop) in enumerate(ranges):
+        pos, vel = legs.coeff[leg, 0, : stop - first], legs.coeff[leg, 1, : stop - first]
+        c = legs.coeff[leg, :, : stop - first]  # 2 x pieces
+        rho, decay = legs.rho[leg], legs.decay[leg]
         for _ in range(2):
             acc = u[first:stop] + g
-            r_end = r + rho * v + pos_coeff @ acc
-            v_end = decay * v + vel_coeff @ acc
-            rhs = np.vstack((targets_r[leg] - r_end, targets_v[leg] - v_end))
+            rhs = np.array(
+                [
+                    targets_r[leg] - (r + rho * v + pos @ acc),
+                    targets_v[leg] - (decay * v + vel @ acc),
+                ]
+            )
             delta, *_ = np.linalg.lstsq(c, rhs, rcond=None)  # least-norm: pieces x 3
-            u[first:stop] = thrust_set.clip(u[first:stop] + delta, g)
+            corrected = u[first:stop] + delta
+            u[first:stop] = (
+                corrected if _inside(thrust_set, corrected) else thrust_set.clip(corrected, g)
+            )
         acc = u[first:stop] + g
-        r = r + rho * v + pos_coeff @ acc
-        v = decay * v + vel_coeff @ acc
+        r = r + rho * v + pos @ acc
+        v = decay * v + vel @ acc
     return u
+
+
+def _inside(thrust_set: ThrustSet, thrust: FloatArray) -> bool:
+    """True if ``thrust_set.clip`` would return ``thrust`` unchanged: a cheap test that
+    spares the re-shoot most clips (a plain ball only)."""
+    if (
+        not isinstance(thrust_set, ThrustBall)
+        or thrust_set.tan_tilt is not None
+        or (thrust_set.min_thrust_up > 0.0)
+    ):
+        return False
+    return bool(np.max(np.einsum("ij,ij->i", thrust, thrust)) <= thrust_set.u_max**2)
+
+
+class _LegMaps:
+    """Every leg's end map (:func:`dynamics.leg_end_map`, the same arithmetic), padded to the
+    longest leg (a padding piece has zero length: it moves nothing)."""
+
+    def __init__(self, k: float, dt: FloatArray, ranges: list[tuple[int, int]]) -> None:
+        counts = np.array([stop - first for first, stop in ranges])
+        width = int(np.max(counts))
+        self.piece = np.full((len(ranges), width), -1)
+        for leg, (first, stop) in enumerate(ranges):
+            self.piece[leg, : stop - first] = np.arange(first, stop)
+        real = self.piece >= 0
+        h = np.where(real, dt[np.maximum(self.piece, 0)], 0.0)
+        e, p1, p2 = piece_factors(k, h)
+        pos = np.empty_like(h)
+        vel = np.empty_like(h)
+        to_r = np.zeros(len(ranges))
+        to_v = np.ones(len(ranges))
+        for j in range(width - 1, -1, -1):  # leg_end_map's backward walk, all legs at once
+            pos[:, j] = p2[:, j] + to_r * p1[:, j]
+            vel[:, j] = to_v * p1[:, j]
+            to_r = p1[:, j] + to_r * e[:, j]
+            to_v = to_v * e[:, j]
+        self.rho, self.decay = to_r, to_v  # a leg's end (r, v) per unit start velocity
+        self.coeff = np.stack((pos, vel), axis=1)  # (L, 2, width)
