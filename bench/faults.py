@@ -101,7 +101,9 @@ class TelemetryCounter:
             await self._task
 
 
-def recording_loss(flight: Flight, counter: TelemetryCounter, streamer: SetpointStreamer | None) -> str:
+def recording_loss(
+    flight: Flight, counter: TelemetryCounter, streamer: SetpointStreamer | None
+) -> str:
     path = flight.daemon.last_recording
     if not path:
         return "no recording"
@@ -154,10 +156,17 @@ def flight_fault_rows(name: str, fault_at_s: float, vehicle: dict[str, float]) -
             rows.append(f"{backend:<4}| {name:<16}| skipped: {skip}")
             continue
         try:
-            outcome = fly_fault(backend, FLIGHT_FAULTS[name], px4_build=px4_build_from_env(),
-                                fault_at_s=fault_at_s, vehicle_settings=vehicle)
+            outcome = fly_fault(
+                backend,
+                FLIGHT_FAULTS[name],
+                px4_build=px4_build_from_env(),
+                fault_at_s=fault_at_s,
+                vehicle_settings=vehicle,
+            )
         except Exception as error:  # a bench reports, it does not stop at the first failure
-            rows.append(f"{backend:<4}| {name:<16}| BENCH FAILED: {type(error).__name__}: {error}"[:160])
+            rows.append(
+                f"{backend:<4}| {name:<16}| BENCH FAILED: {type(error).__name__}: {error}"[:160]
+            )
             continue
         rows.append(outcome.row())
     return rows
@@ -167,7 +176,9 @@ async def refusal(record_dir: Path, scenario: str) -> Line:
     """Offboard refused (in the air), arming refused, take-off stalled (on the ground)."""
     setups: dict[str, Callable[[SimulatedAutopilot], None]] = {
         "offboard_refused": lambda sim: sim.refuse_offboard(),
-        "arming_refused": lambda sim: sim.refuse_arming("Arming denied: Preflight Fail: Accel uncalibrated"),
+        "arming_refused": lambda sim: sim.refuse_arming(
+            "Arming denied: Preflight Fail: Accel uncalibrated"
+        ),
         "takeoff_timeout": lambda sim: sim.stall_takeoff(),
     }
     sections = {"vehicle": {"takeoff_timeout_s": 3.0}} if scenario == "takeoff_timeout" else {}
@@ -178,15 +189,20 @@ async def refusal(record_dir: Path, scenario: str) -> Line:
         await flight.wait_mission_done(timeout_s=120.0)
         daemon = flight.daemon
         # The fault "happens" when the daemon asks: offboard start, arm, or take-off.
-        asked_state = {"offboard_refused": "SURVEY", "arming_refused": "ARMING",
-                       "takeoff_timeout": "TAKEOFF"}[scenario]
+        asked_state = {
+            "offboard_refused": "SURVEY",
+            "arming_refused": "ARMING",
+            "takeoff_timeout": "TAKEOFF",
+        }[scenario]
         asked = _first_transition_after(flight, {asked_state}, started)
         if scenario == "offboard_refused" and asked is not None:  # asked after the pre-roll
             asked += flight.config.vehicle.offboard_preroll_s
         acted = _first_transition_after(flight, {"ABORTING"}, started)
         snap = flight.sim.snapshot()
-        outcome = (f"{(daemon.last_error or '')[:52]}; PX4 {snap.mode} "
-                   f"{'armed' if snap.armed else 'disarmed'}")
+        outcome = (
+            f"{(daemon.last_error or '')[:52]}; PX4 {snap.mode} "
+            f"{'armed' if snap.armed else 'disarmed'}"
+        )
         detect = None if asked is None or acted is None else acted - asked
         return Line(scenario, outcome, detect, f"setpoints sent {len(flight.sim.setpoint_log)}")
 
@@ -230,12 +246,18 @@ async def disk_full(record_dir: Path, on_error: str) -> Line:
         aborted = any(t.to_state == "ABORTING" for t in flight.daemon.transitions)
         recording = read_recording(sorted(record_dir.glob("*.mcap"))[-1])
         kept = len(recording.topic("/setpoint"))
-        outcome = (f"stream {streamer.stop_reason.value if streamer.stop_reason else '?'}; "
-                   f"{'aborted' if aborted else 'flew on'}; daemon {flight.daemon.state.value}; "
-                   f"PX4 {flight.sim.snapshot().mode}")
-        return Line(f"disk_full_{on_error}", outcome, noticed,
-                    f"setpoints {streamer.sent - kept}/{streamer.sent} (after the disk filled); "
-                    f"the partial file reads back ({len(recording.messages)} messages)")
+        outcome = (
+            f"stream {streamer.stop_reason.value if streamer.stop_reason else '?'}; "
+            f"{'aborted' if aborted else 'flew on'}; daemon {flight.daemon.state.value}; "
+            f"PX4 {flight.sim.snapshot().mode}"
+        )
+        return Line(
+            f"disk_full_{on_error}",
+            outcome,
+            noticed,
+            f"setpoints {streamer.sent - kept}/{streamer.sent} (after the disk filled); "
+            f"the partial file reads back ({len(recording.messages)} messages)",
+        )
 
 
 async def ground_vanish_and_flood(record_dir: Path, flood_s: float) -> list[Line]:
@@ -246,15 +268,18 @@ async def ground_vanish_and_flood(record_dir: Path, flood_s: float) -> list[Line
     )
     async with running_daemon(record_dir) as flight:
         counter = TelemetryCounter(flight)
-        watcher = subprocess.Popen([sys.executable, "-c", watcher_code, flight.zenoh_endpoint],
-                                   stdout=subprocess.DEVNULL)
+        watcher = subprocess.Popen(
+            [sys.executable, "-c", watcher_code, flight.zenoh_endpoint], stdout=subprocess.DEVNULL
+        )
         try:
             streamer = await start_survey(flight, into_survey_s=0.5)
             await asyncio.sleep(1.0)
             watcher.kill()
             await asyncio.to_thread(watcher.wait, 5.0)
             vanished = time.monotonic()
-            client = await asyncio.to_thread(GroundClient, [flight.zenoh_endpoint], vehicle_id="test1")
+            client = await asyncio.to_thread(
+                GroundClient, [flight.zenoh_endpoint], vehicle_id="test1"
+            )
             statuses: list[Any] = []
             client.subscribe_status(statuses.append)
             while not statuses and time.monotonic() - vanished < 5.0:
@@ -263,8 +288,9 @@ async def ground_vanish_and_flood(record_dir: Path, flood_s: float) -> list[Line
             await asyncio.to_thread(client.close)
             state_after = flight.daemon.state.value
             flood_started = time.time()
-            outcomes = await asyncio.to_thread(flood, flight.zenoh_endpoint, fault_request(),
-                                               100.0, flood_s)
+            outcomes = await asyncio.to_thread(
+                flood, flight.zenoh_endpoint, fault_request(), 100.0, flood_s
+            )
             flood_ended = time.time()
             await flight.wait_mission_done(timeout_s=120.0)
         finally:
@@ -277,12 +303,21 @@ async def ground_vanish_and_flood(record_dir: Path, flood_s: float) -> list[Line
         counts = {o: outcomes.count(o) for o in sorted(set(outcomes))}
         lost = recording_loss(flight, counter, streamer)
         return [
-            Line("ground_vanish", f"mission went on ({state_after}), ended "
-                 f"{streamer.stop_reason.value if streamer.stop_reason else '?'}; status back "
-                 f"{'-' if resumed is None else f'{resumed:.2f} s'} after reconnect", None, lost),
-            Line(f"flood_{flood_s:g}s", f"{len(outcomes)} queries in {flood_ended - flood_started:.1f} s: "
-                 f"{counts}; setpoint p99 {window.p99_s * 1e3:.2f} ms max {window.max_s * 1e3:.1f} ms",
-                 None, lost),
+            Line(
+                "ground_vanish",
+                f"mission went on ({state_after}), ended "
+                f"{streamer.stop_reason.value if streamer.stop_reason else '?'}; status back "
+                f"{'-' if resumed is None else f'{resumed:.2f} s'} after reconnect",
+                None,
+                lost,
+            ),
+            Line(
+                f"flood_{flood_s:g}s",
+                f"{len(outcomes)} queries in {flood_ended - flood_started:.1f} s: "
+                f"{counts}; setpoint p99 {window.p99_s * 1e3:.2f} ms max {window.max_s * 1e3:.1f} ms",
+                None,
+                lost,
+            ),
         ]
 
 
@@ -294,11 +329,14 @@ def signal_scenario(record_dir: Path, signum: int) -> Line:
     log_file = record_dir / "daemon.log"
     sim = SimulatedAutopilot(local_port=0, target=("127.0.0.1", port), boot_params={"TRIG_MODE": 1})
     sim.start()
-    process = _spawn_daemon(_daemon_config(record_dir / "d.toml", port, zenoh_port, record_dir), log_file)
+    process = _spawn_daemon(
+        _daemon_config(record_dir / "d.toml", port, zenoh_port, record_dir), log_file
+    )
     try:
         client = _client_when_up(zenoh_port)
-        reply = client.submit(request_json(end_action="hold",
-                                           area_ned=[[8, -10], [60, -10], [60, 10], [8, 10]]))
+        reply = client.submit(
+            request_json(end_action="hold", area_ned=[[8, -10], [60, -10], [60, 10], [8, 10]])
+        )
         assert reply.accepted, reply
         _wait_for("OFFBOARD", lambda: sim.snapshot().mode == "OFFBOARD", 90.0)
         time.sleep(2.0)
@@ -318,17 +356,23 @@ def signal_scenario(record_dir: Path, signum: int) -> Line:
     recording = read_recording(path)
     telemetry = [m.decode()["time"] for m in recording.topic("/telemetry/position_velocity_ned")]
     recorded = len(recording.topic("/setpoint"))
-    distinct = sum(1 for a, b in zip([None, *received], received, strict=False)
-                   if a is None or a.position != b.position)
+    distinct = sum(
+        1
+        for a, b in zip([None, *received], received, strict=False)
+        if a is None or a.position != b.position
+    )
     modes = "->".join(mode for _t, mode in after[:3]) or "none"
     outcome = f"exit {code}; PX4 {modes}; file {'complete' if recording.complete else 'truncated'}"
-    lost = (f"last {max(0.0, sent_at - telemetry[-1]):.2f} s of telemetry before the signal, setpoints "
-            f"{max(0, distinct - recorded)}/{distinct} (received by PX4, not recorded)")
+    lost = (
+        f"last {max(0.0, sent_at - telemetry[-1]):.2f} s of telemetry before the signal, setpoints "
+        f"{max(0, distinct - recorded)}/{distinct} (received by PX4, not recorded)"
+    )
     return Line(name, outcome, detect, lost)
 
 
-def _status_flood(client: GroundClient, stop: threading.Event, rate_hz: float,
-                  outcomes: list[str]) -> None:
+def _status_flood(
+    client: GroundClient, stop: threading.Event, rate_hz: float, outcomes: list[str]
+) -> None:
     """``command status`` at ``rate_hz`` on absolute deadlines until ``stop``; each outcome."""
     start, k = time.monotonic(), 0
     while not stop.is_set() and k < rate_hz * 60:
@@ -349,12 +393,17 @@ async def abort_during_flood(record_dir: Path, rate_hz: float = 2000.0) -> Line:
         counter = TelemetryCounter(flight)
         streamer = await start_survey(flight)
         mission_id = flight.daemon.mission.mission_id if flight.daemon.mission else None
-        flooder, operator = await asyncio.gather(*(
-            asyncio.to_thread(GroundClient, [flight.zenoh_endpoint], vehicle_id="test1")
-            for _ in range(2)))
+        flooder, operator = await asyncio.gather(
+            *(
+                asyncio.to_thread(GroundClient, [flight.zenoh_endpoint], vehicle_id="test1")
+                for _ in range(2)
+            )
+        )
         stop, outcomes = threading.Event(), []
-        threads = [threading.Thread(target=_status_flood, args=(flooder, stop, rate_hz / 2, outcomes))
-                   for _ in range(2)]
+        threads = [
+            threading.Thread(target=_status_flood, args=(flooder, stop, rate_hz / 2, outcomes))
+            for _ in range(2)
+        ]
         flood_started = time.time()
         for thread in threads:
             thread.start()
@@ -402,13 +451,27 @@ async def abort_during_flood(record_dir: Path, rate_hz: float = 2000.0) -> Line:
             f"{late_ms(flood_started, stream_stopped)}"
         )
         detect = (modes[0][0] - sim_sent) if modes else None
-        return Line("abort_during_flood", outcome, detect, recording_loss(flight, counter, streamer))
+        return Line(
+            "abort_during_flood", outcome, detect, recording_loss(flight, counter, streamer)
+        )
 
 
 SCENARIOS = (
-    "link_loss_0.5s", "link_loss_2s", "link_loss_10s", "pilot_takeover", "freeze_2s", "offboard_refused",
-    "arming_refused", "takeoff_timeout", "planner_crash", "planner_timeout", "ground_vanish+flood",
-    "sigterm", "sigkill", "disk_full_continue", "disk_full_abort",
+    "link_loss_0.5s",
+    "link_loss_2s",
+    "link_loss_10s",
+    "pilot_takeover",
+    "freeze_2s",
+    "offboard_refused",
+    "arming_refused",
+    "takeoff_timeout",
+    "planner_crash",
+    "planner_timeout",
+    "ground_vanish+flood",
+    "sigterm",
+    "sigkill",
+    "disk_full_continue",
+    "disk_full_abort",
 )
 SCENARIOS = (*SCENARIOS, "abort_during_flood")
 
@@ -430,8 +493,9 @@ async def run(name: str, directory: Path, flood_s: float) -> list[Line]:
     raise SystemExit(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
 
 
-async def main(names: list[str], flood_s: float, telemetry_timeout_s: float | None,
-               fault_at_s: float) -> None:
+async def main(
+    names: list[str], flood_s: float, telemetry_timeout_s: float | None, fault_at_s: float
+) -> None:
     vehicle = {} if telemetry_timeout_s is None else {"telemetry_timeout_s": telemetry_timeout_s}
     for name in names:
         if name in FLIGHT_FAULTS:
@@ -442,19 +506,31 @@ async def main(names: list[str], flood_s: float, telemetry_timeout_s: float | No
             try:
                 lines = await run(name, Path(directory), flood_s)
             except Exception as error:  # a bench reports, it does not stop at the first failure
-                lines = [Line(name, f"BENCH FAILED: {type(error).__name__}: {error}"[:90], None, "-")]
+                lines = [
+                    Line(name, f"BENCH FAILED: {type(error).__name__}: {error}"[:90], None, "-")
+                ]
             for line in lines:
                 print(line, flush=True)
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("scenarios", nargs="*", default=list(SCENARIOS))
     parser.add_argument("--flood-s", type=float, default=10.0, help="flood duration (issue: 10 s)")
-    parser.add_argument("--telemetry-timeout-s", type=float, default=None,
-                        help="vehicle.telemetry_timeout_s for the flight faults (default: config's)")
-    parser.add_argument("--fault-at-s", type=float, default=15.0,
-                        help="flight faults: seconds into OFFBOARD (issue: 15 s into the demo survey)")
+    parser.add_argument(
+        "--telemetry-timeout-s",
+        type=float,
+        default=None,
+        help="vehicle.telemetry_timeout_s for the flight faults (default: config's)",
+    )
+    parser.add_argument(
+        "--fault-at-s",
+        type=float,
+        default=15.0,
+        help="flight faults: seconds into OFFBOARD (issue: 15 s into the demo survey)",
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.CRITICAL)
     route_mavsdk_logs(logging.CRITICAL)

@@ -125,8 +125,15 @@ def _survey_case(
     grid = survey_grid(
         area, PAPER_CAMERA, altitude_m=altitude_m, overlap_front=front, overlap_side=side
     )
-    problem = make_problem(grid.viewpoints, u_max=u_max, v_max=v_max, v_blur=v_blur,
-                           v_max_up=v_max_up, v_max_down=v_max_down, **(airframe or {}))
+    problem = make_problem(
+        grid.viewpoints,
+        u_max=u_max,
+        v_max=v_max,
+        v_blur=v_blur,
+        v_max_up=v_max_up,
+        v_max_down=v_max_down,
+        **(airframe or {}),
+    )
     return Case(name, problem, _lanes_from_index(np.asarray(grid.lane_index)), note, large)
 
 
@@ -140,12 +147,15 @@ SIH_LIMITS = {"u_max": 16.0, "v_max": 12.0, "v_max_up": 3.0, "v_max_down": 1.5}
 def cases() -> list[Case]:
     # The paper's grid: lanes at x = 0, 10, 20, 30 with points at y = 0, 10, 20.
     grid_points, grid_lanes = lawnmower(4, 3, 10.0, 10.0, 10.0)
-    return [*_drag_free_cases(grid_points, grid_lanes), *_zigzag_cases(), *_daemon_cases(),
-            *_airframe_cases(grid_points, grid_lanes)]
+    return [
+        *_drag_free_cases(grid_points, grid_lanes),
+        *_zigzag_cases(),
+        *_daemon_cases(),
+        *_airframe_cases(grid_points, grid_lanes),
+    ]
 
 
-def zigzag(n_points: int, leg_m: float, turn_deg: float, altitude_m: float = 30.0
-           ) -> FloatArray:
+def zigzag(n_points: int, leg_m: float, turn_deg: float, altitude_m: float = 30.0) -> FloatArray:
     """Viewpoints on a level zigzag: every leg ``leg_m`` long, the heading turning by
     ``turn_deg`` alternately left and right (legs at +-turn/2 about north)."""
     half = math.radians(turn_deg) / 2.0
@@ -160,9 +170,12 @@ def _zigzag_cases() -> list[Case]:
     """Sharp reversals at a low v_blur: where K + 1 pieces per leg find the wrong basin
     (issue 12: 0.87 % above an independent optimum at +-150 deg)."""
     return [
-        Case(f"zigzag-{turn}", make_problem(zigzag(10, 20.0, float(turn)), u_max=14.0,
-                                            v_max=10.0, v_blur=2.0),
-             None, f"10 viewpoints, 20 m legs, +-{turn} deg turns, v_blur 2")
+        Case(
+            f"zigzag-{turn}",
+            make_problem(zigzag(10, 20.0, float(turn)), u_max=14.0, v_max=10.0, v_blur=2.0),
+            None,
+            f"10 viewpoints, 20 m legs, +-{turn} deg turns, v_blur 2",
+        )
         for turn in (90, 150, 170)
     ]
 
@@ -179,18 +192,40 @@ def _daemon_cases() -> list[Case]:
     """What the daemon really plans: PX4's vertical bounds (MPC_Z_VEL_MAX_UP 3 / _DN 1.5)."""
     _, lanes = lawnmower(20, 40, 30.0, 25.0, 60.0)
     return [
-        Case("daemon-800", make_problem(daemon_job_points(), u_max=14.0, v_max=10.0,
-                                        v_max_up=3.0, v_max_down=1.5, v_blur=5.0,
-                                        start_position=[0.0, 0.0, -60.0]),
-             lanes, "bench/streamer.py's PlanningJob, vz 3/1.5", large=True),
-        _survey_case("km2-80m-noblur", 1000.0, 1000.0, 80.0, 0.8, 0.7, u_max=14.0, v_max=10.0,
-                     v_blur=None, v_max_up=3.0, v_max_down=1.5,
-                     note="km2-80m without a blur bound, vz 3/1.5", large=True),
+        Case(
+            "daemon-800",
+            make_problem(
+                daemon_job_points(),
+                u_max=14.0,
+                v_max=10.0,
+                v_max_up=3.0,
+                v_max_down=1.5,
+                v_blur=5.0,
+                start_position=[0.0, 0.0, -60.0],
+            ),
+            lanes,
+            "bench/streamer.py's PlanningJob, vz 3/1.5",
+            large=True,
+        ),
+        _survey_case(
+            "km2-80m-noblur",
+            1000.0,
+            1000.0,
+            80.0,
+            0.8,
+            0.7,
+            u_max=14.0,
+            v_max=10.0,
+            v_blur=None,
+            v_max_up=3.0,
+            v_max_down=1.5,
+            note="km2-80m without a blur bound, vz 3/1.5",
+            large=True,
+        ),
     ]
 
 
-def _airframe_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], ...]
-                    ) -> list[Case]:
+def _airframe_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], ...]) -> list[Case]:
     """The same surveys flown by PX4 SIH's airframe (drag, tilt cone, xy speed norm)."""
     return [
         Case(
@@ -199,17 +234,49 @@ def _airframe_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], 
             grid_lanes,
             "paper grid, SIH airframe",
         ),
-        _survey_case("sih-paper-flight", 40.0, 30.0, 10.0, 0.5, 0.5, v_blur=8.0,
-                     note="paper flight, SIH airframe", airframe=SIH, **SIH_LIMITS),
-        _survey_case("sih-paper-area-50", 350.0, 600.0, 120.0, 0.5, 0.5, v_blur=5.0,
-                     note="paper-area-50, SIH airframe", airframe=SIH, **SIH_LIMITS),
-        _survey_case("sih-km2-80m", 1000.0, 1000.0, 80.0, 0.8, 0.7, v_blur=5.0,
-                     note="km2-80m, SIH airframe", airframe=SIH, large=True, **SIH_LIMITS),
+        _survey_case(
+            "sih-paper-flight",
+            40.0,
+            30.0,
+            10.0,
+            0.5,
+            0.5,
+            v_blur=8.0,
+            note="paper flight, SIH airframe",
+            airframe=SIH,
+            **SIH_LIMITS,
+        ),
+        _survey_case(
+            "sih-paper-area-50",
+            350.0,
+            600.0,
+            120.0,
+            0.5,
+            0.5,
+            v_blur=5.0,
+            note="paper-area-50, SIH airframe",
+            airframe=SIH,
+            **SIH_LIMITS,
+        ),
+        _survey_case(
+            "sih-km2-80m",
+            1000.0,
+            1000.0,
+            80.0,
+            0.8,
+            0.7,
+            v_blur=5.0,
+            note="km2-80m, SIH airframe",
+            airframe=SIH,
+            large=True,
+            **SIH_LIMITS,
+        ),
     ]
 
 
-def _drag_free_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], ...]
-                     ) -> list[Case]:
+def _drag_free_cases(
+    grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], ...]
+) -> list[Case]:
     return [
         Case(
             "paper-grid",
@@ -345,9 +412,12 @@ def run_case(case: Case, misses: list[str]) -> bool:
         f"total={timings['total']:.3f}s cpu={cpu_s:.3f}s ipopt_it={ours.ipopt_iterations} "
         f"method={ours.method} limit_s={limit_s:.1f} limit_it={limit.iterations} "
         f"limit_from={limit_from} "
-        + (f"tilt={ours.verification.max_tilt_deg:.1f}deg "
-           f"vxy={ours.verification.max_horizontal_speed:.2f} "
-           if problem.drag_per_s > 0.0 or problem.tilt_max_deg is not None else "")
+        + (
+            f"tilt={ours.verification.max_tilt_deg:.1f}deg "
+            f"vxy={ours.verification.max_horizontal_speed:.2f} "
+            if problem.drag_per_s > 0.0 or problem.tilt_max_deg is not None
+            else ""
+        )
         + f"verified={verified}  [{case.note}]",
         flush=True,
     )
@@ -395,8 +465,9 @@ def scaling(sizes: list[int], misses: list[str]) -> bool:
         points, _ = lawnmower(max(1, n // 10), 10, 40.0, 20.0, 80.0)
         points = points[:n]
         problem = make_problem(points, u_max=14.0, v_max=10.0, v_blur=5.0)
-        result, cpu_s = _timed(lambda problem=problem: plan(problem, method="nlp"),
-                               3 if n <= 100 else 1)
+        result, cpu_s = _timed(
+            lambda problem=problem: plan(problem, method="nlp"), 3 if n <= 100 else 1
+        )
         report = verify(problem, result.trajectory)
         ok = ok and report.ok
         t = result.timings_s
@@ -428,8 +499,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="skip the 800-viewpoint case and N = 1000 in the scaling table",
     )
-    parser.add_argument("--only", default="",
-                        help="comma-separated case names: run only these (and no scaling table)")
+    parser.add_argument(
+        "--only",
+        default="",
+        help="comma-separated case names: run only these (and no scaling table)",
+    )
     args = parser.parse_args(argv)
     only = {name for name in args.only.split(",") if name}
     # Warm up imports and CasADi/IPOPT plugin loading so the first case is not charged.

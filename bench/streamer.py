@@ -406,25 +406,42 @@ async def live_view_row(
 
         def on_setpoint(record: StreamedSetpoint) -> None:
             records.append(record)
-            live.write("/setpoint", SetpointMessage(
-                t=record.t_traj, position_ned=record.position, velocity_ned=record.velocity,
-                acceleration_ned=record.acceleration, send_time=record.sent_utc_s,
-                late_s=record.sent_monotonic_s - record.deadline_s))
+            live.write(
+                "/setpoint",
+                SetpointMessage(
+                    t=record.t_traj,
+                    position_ned=record.position,
+                    velocity_ned=record.velocity,
+                    acceleration_ned=record.acceleration,
+                    send_time=record.sent_utc_s,
+                    late_s=record.sent_monotonic_s - record.deadline_s,
+                ),
+            )
 
         async def telemetry() -> None:
             async for snap in vehicle.positions():
-                live.write("/telemetry/position_velocity_ned", PositionVelocityNedRecord(
-                    time=time.time(), position_ned=snap.position_ned,
-                    velocity_ned=snap.velocity_ned))
-                pose = foxglove.pose(time.time_ns(), snap.position_ned,
-                                     foxglove.quaternion_from_euler_deg(*snap.attitude_euler_deg))
+                live.write(
+                    "/telemetry/position_velocity_ned",
+                    PositionVelocityNedRecord(
+                        time=time.time(),
+                        position_ned=snap.position_ned,
+                        velocity_ned=snap.velocity_ned,
+                    ),
+                )
+                pose = foxglove.pose(
+                    time.time_ns(),
+                    snap.position_ned,
+                    foxglove.quaternion_from_euler_deg(*snap.attitude_euler_deg),
+                )
                 if pose is not None:
                     live.write("/pose", pose)
 
         async def attitudes() -> None:
             async for roll, pitch, yaw in vehicle.attitudes():
-                live.write("/telemetry/attitude", AttitudeRecord(
-                    time=time.time(), roll_deg=roll, pitch_deg=pitch, yaw_deg=yaw))
+                live.write(
+                    "/telemetry/attitude",
+                    AttitudeRecord(time=time.time(), roll_deg=roll, pitch_deg=pitch, yaw_deg=yaw),
+                )
 
         pumps = [asyncio.create_task(telemetry()), asyncio.create_task(attitudes())]
         for _ in range(100):  # a loaded machine can starve the simulator for a moment
@@ -458,8 +475,10 @@ async def live_view_row(
             f"CPU {cpu:5.1f} % of a core  [{result.reason.value}]"
         )
         if connected:
-            print(f"  Foxglove client got {delivered} messages ({size / 1e3:.0f} kB), "
-                  f"the live view sent {live.sent}")
+            print(
+                f"  Foxglove client got {delivered} messages ({size / 1e3:.0f} kB), "
+                f"the live view sent {live.sent}"
+            )
         if late_p99 > P99_TOLERANCE_S:
             misses.append(f"{label}: late p99 {late_p99 * 1e3:.2f} ms above 2 ms")
         if received != len(ours):

@@ -17,12 +17,20 @@ def paper_grid_points(altitude_m: float = 10.0) -> np.ndarray:
 
 
 def paper_grid(switching_points: int = 3) -> PlanningProblem:
-    return make_problem(paper_grid_points(), u_max=12.0, v_max=10.0, v_blur=None,
-                        switching_points=switching_points)
+    return make_problem(
+        paper_grid_points(), u_max=12.0, v_max=10.0, v_blur=None, switching_points=switching_points
+    )
 
 
-def lawnmower(lanes: int, per_lane: int, lane_spacing: float, point_spacing: float, *,
-              altitude_m: float = 50.0, **limits: float | int | None) -> PlanningProblem:
+def lawnmower(
+    lanes: int,
+    per_lane: int,
+    lane_spacing: float,
+    point_spacing: float,
+    *,
+    altitude_m: float = 50.0,
+    **limits: float | int | None,
+) -> PlanningProblem:
     points = []
     for lane in range(lanes):
         ys = np.arange(per_lane) * point_spacing

@@ -59,8 +59,16 @@ async def test_survey_flown_end_to_end_through_zenoh(tmp_path: Path) -> None:
         assert daemon.state.value == "IDLE"
         assert daemon.last_error is None
         path = [t.to_state for t in daemon.transitions]
-        assert path == ["PLANNING", "READY", "PREFLIGHT", "ARMING", "TAKEOFF", "SURVEY",
-                        "FINISHING", "IDLE"]
+        assert path == [
+            "PLANNING",
+            "READY",
+            "PREFLIGHT",
+            "ARMING",
+            "TAKEOFF",
+            "SURVEY",
+            "FINISHING",
+            "IDLE",
+        ]
         snap = flight.sim.snapshot()
         assert snap.landed and not snap.armed  # the end action (land) was flown to the end
         seen = {s.state for s in statuses if s.mission_id == reply.mission_id}
@@ -132,7 +140,8 @@ def test_sigterm_mid_survey_holds_closes_the_recording_and_exits_0(tmp_path: Pat
     sim.start()
     daemon = subprocess.Popen(
         [sys.executable, "-m", "onboard.cli", "daemon", "--config", str(config_file)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
     )
     try:
         client = None
@@ -180,4 +189,3 @@ def test_sigterm_mid_survey_holds_closes_the_recording_and_exits_0(tmp_path: Pat
     states = [m.decode()["to_state"] for m in recording.topic("/state")]
     assert "ABORTING" in states and states[-1] == "IDLE"
     assert recording.topic("/setpoint")
-

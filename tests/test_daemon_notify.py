@@ -48,7 +48,9 @@ def test_ready_only_once_the_autopilot_answers_then_watchdog_then_stopping(tmp_p
     env = {"NOTIFY_SOCKET": str(notify_path), "WATCHDOG_USEC": "1500000", "PATH": "/usr/bin:/bin"}
     daemon = subprocess.Popen(
         [sys.executable, "-m", "onboard.cli", "daemon", "--config", str(config_file)],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     sim = SimulatedAutopilot(local_port=0, target=("127.0.0.1", port))
     try:

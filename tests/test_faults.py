@@ -48,7 +48,9 @@ def fault_request(**changes: Any) -> bytes:
     return request_json(**{**FAULT_SURVEY, **changes}).encode()
 
 
-async def start_survey(flight: Flight, into_survey_s: float = 1.0, **changes: Any) -> SetpointStreamer:
+async def start_survey(
+    flight: Flight, into_survey_s: float = 1.0, **changes: Any
+) -> SetpointStreamer:
     """Submit, wait until the trajectory is being tracked for ``into_survey_s``."""
     reply = await flight.daemon.on_survey(fault_request(**changes))
     assert reply.accepted, reply
@@ -65,7 +67,9 @@ async def start_survey(flight: Flight, into_survey_s: float = 1.0, **changes: An
     # Into the survey by that many setpoints (seconds of the stream's beat), not wall time.
     sent = streamer.sent
     await wait_for(
-        lambda: streamer.sent - sent >= into_survey_s / streamer.period or streamer.stopped.is_set(),
+        lambda: (
+            streamer.sent - sent >= into_survey_s / streamer.period or streamer.stopped.is_set()
+        ),
         into_survey_s + 10.0,
         f"{into_survey_s:g} s of the survey streamed",
     )
@@ -181,8 +185,11 @@ async def test_pilot_mode_switch_stops_streaming_at_once_and_leaves_the_vehicle_
         assert last - sim_switched_at < 0.1 + 0.05, last - sim_switched_at
         assert modes_after(sim, sim_switched_at) == ["POSCTL"]
         mav_cmd_do_set_mode = 176
-        assert not [c for c in sim.command_log if c.time_s >= sim_switched_at
-                    and c.command == mav_cmd_do_set_mode]
+        assert not [
+            c
+            for c in sim.command_log
+            if c.time_s >= sim_switched_at and c.command == mav_cmd_do_set_mode
+        ]
         assert sim.snapshot().mode == "POSCTL" and sim.snapshot().armed
         # What the daemon said: ABORTING with the reason, then IDLE with last_error.
         assert daemon.state.value == "IDLE"
@@ -193,8 +200,10 @@ async def test_pilot_mode_switch_stops_streaming_at_once_and_leaves_the_vehicle_
         assert [t.to_state for t in daemon.transitions][-2:] == ["ABORTING", "IDLE"]
         assert any(s.state == "ABORTING" and s.message and "POSCTL" in s.message for s in statuses)
         assert statuses[-1].state == "IDLE" and statuses[-1].last_error == daemon.last_error
-        assert any(e.kind == "transition" and e.data and e.data.get("to_state") == "ABORTING"
-                   for e in events)
+        assert any(
+            e.kind == "transition" and e.data and e.data.get("to_state") == "ABORTING"
+            for e in events
+        )
         recording = read_recording(Path(daemon.last_recording or ""))
         recorded = [m.decode() for m in recording.topic("/state")]
         assert any(r["to_state"] == "ABORTING" and "POSCTL" in r["reason"] for r in recorded)
@@ -221,13 +230,17 @@ async def test_offboard_refused_aborts_cleanly_with_the_reason(tmp_path: Path) -
         assert snap.mode == "HOLD" and snap.armed and not snap.landed  # hovering where it was
         recording = read_recording(Path(daemon.last_recording or ""))
         assert recording.complete
-        assert any("offboard start failed" in m.decode()["reason"] for m in recording.topic("/state"))
+        assert any(
+            "offboard start failed" in m.decode()["reason"] for m in recording.topic("/state")
+        )
 
 
 async def test_arming_refused_and_takeoff_timeout_abort_cleanly(tmp_path: Path) -> None:
     denial = "Arming denied: Preflight Fail: Accel uncalibrated"
     async with running_daemon(
-        tmp_path, vehicle={"takeoff_timeout_s": 3.0}, sim_setup=lambda sim: sim.refuse_arming(denial)
+        tmp_path,
+        vehicle={"takeoff_timeout_s": 3.0},
+        sim_setup=lambda sim: sim.refuse_arming(denial),
     ) as flight:
         sim, daemon = flight.sim, flight.daemon
         reply = await daemon.on_survey(fault_request())
@@ -366,9 +379,13 @@ def use_disk(flight: Flight, disk: FillingDisk) -> None:
         records = mission_metadata(mission_id=mission_id, vehicle_id=config.vehicle_id)
         records.update(metadata)
         return McapRecorder(
-            config.record.directory, mission_id, records,
-            flush_interval_s=config.record.flush_interval_s, loop=loop,
-            on_error=daemon._recording_failed, opener=disk.open,
+            config.record.directory,
+            mission_id,
+            records,
+            flush_interval_s=config.record.flush_interval_s,
+            loop=loop,
+            on_error=daemon._recording_failed,
+            opener=disk.open,
         )
 
     daemon.recorder_factory = recorder
@@ -411,7 +428,9 @@ async def test_disk_full_is_published_and_the_flight_continues_or_aborts_as_conf
         assert status is not None and status.state == "IDLE"
         assert disk.failed_writes >= 1
         errors = [e for e in events if e.kind == "error" and "recording" in e.message]
-        assert errors and "No space left on device" in errors[0].message, [e.message for e in events]
+        assert errors and "No space left on device" in errors[0].message, [
+            e.message for e in events
+        ]
         assert [t.to_state for t in daemon.transitions][-2:] == ["ABORTING", "IDLE"]
         aborting = next(t for t in daemon.transitions if t.to_state == "ABORTING")
         if on_error == "continue":
@@ -453,7 +472,9 @@ def flood(endpoint: str, payload: bytes, rate_hz: float, duration_s: float) -> l
         while time.monotonic() < start + duration_s:
             try:
                 reply = client.submit(payload, timeout_s=2.0)
-                outcomes.append("accepted" if reply.accepted else str(reply.error and reply.error.code))
+                outcomes.append(
+                    "accepted" if reply.accepted else str(reply.error and reply.error.code)
+                )
             except NoReply:
                 outcomes.append("no reply")
             k += 1
@@ -491,8 +512,9 @@ async def test_query_flood_and_a_vanishing_ground_station_leave_the_flight_alone
             seen = await asyncio.to_thread(_read_line, watcher, 15.0)
             assert seen in {"PLANNING", "READY", "PREFLIGHT", "ARMING", "TAKEOFF", "SURVEY"}
             flood_started = time.time()
-            flooding = asyncio.ensure_future(asyncio.to_thread(
-                flood, flight.zenoh_endpoint, fault_request(), 100.0, FLOOD_S))
+            flooding = asyncio.ensure_future(
+                asyncio.to_thread(flood, flight.zenoh_endpoint, fault_request(), 100.0, FLOOD_S)
+            )
             await asyncio.sleep(FLOOD_S / 2)
             # Mid-flood, mid-flight: the watching ground station dies without a goodbye.
             watcher.kill()
@@ -556,7 +578,8 @@ def _spawn_daemon(config_file: Path, log_file: Path) -> subprocess.Popen[bytes]:
     with log_file.open("ab") as log:
         return subprocess.Popen(
             [sys.executable, "-m", "onboard.cli", "daemon", "--config", str(config_file)],
-            stdout=log, stderr=subprocess.STDOUT,
+            stdout=log,
+            stderr=subprocess.STDOUT,
         )
 
 
@@ -592,26 +615,43 @@ def test_sigkill_mid_survey_restart_starts_clean_and_the_killed_run_is_analysabl
     sim.start()
     processes: list[subprocess.Popen[bytes]] = []
     try:
-        processes.append(_spawn_daemon(
-            _daemon_config(tmp_path / "first.toml", port, first_port, tmp_path), log_file))
+        processes.append(
+            _spawn_daemon(
+                _daemon_config(tmp_path / "first.toml", port, first_port, tmp_path), log_file
+            )
+        )
         client = _client_when_up(first_port)
         # High enough that PX4's failsafe descent (0.85 m/s without RC) outlasts the restart.
-        reply = client.submit(request_json(
-            altitude_m=16.0, area_ned=[[8, -10], [60, -10], [60, 10], [8, 10]], end_action="hold"))
+        reply = client.submit(
+            request_json(
+                altitude_m=16.0,
+                area_ned=[[8, -10], [60, -10], [60, 10], [8, 10]],
+                end_action="hold",
+            )
+        )
         assert reply.accepted, reply
-        _wait_for("OFFBOARD above 12 m", lambda: sim.snapshot().mode == "OFFBOARD"
-                  and -sim.snapshot().position_ned[2] > 12.0, 90.0)
+        _wait_for(
+            "OFFBOARD above 12 m",
+            lambda: sim.snapshot().mode == "OFFBOARD" and -sim.snapshot().position_ned[2] > 12.0,
+            90.0,
+        )
         received = sim.snapshot().setpoints_received  # a second of the survey: 50 setpoints
-        _wait_for("a second of the survey", lambda: sim.snapshot().setpoints_received
-                  >= received + 50, 10.0)
+        _wait_for(
+            "a second of the survey",
+            lambda: sim.snapshot().setpoints_received >= received + 50,
+            10.0,
+        )
         client.close()
         killed_at = time.time()
         sim_killed_at = sim.snapshot().time_s
         processes[0].send_signal(signal.SIGKILL)
         assert processes[0].wait(timeout=10.0) == -signal.SIGKILL
 
-        processes.append(_spawn_daemon(
-            _daemon_config(tmp_path / "second.toml", port, second_port, tmp_path), log_file))
+        processes.append(
+            _spawn_daemon(
+                _daemon_config(tmp_path / "second.toml", port, second_port, tmp_path), log_file
+            )
+        )
         client = _client_when_up(second_port)
         published: list[Status] = []
         client.subscribe_status(published.append)
@@ -620,17 +660,26 @@ def test_sigkill_mid_survey_restart_starts_clean_and_the_killed_run_is_analysabl
             assert status is not None and status.state == "IDLE" and status.mission_id is None
             assert status.last_error is None
             # It says the vehicle is flying (PX4's failsafe has it) and commands nothing.
-            _wait_for("the airborne report", lambda: any(
-                "in the air in POSCTL" in (s.message or "") for s in published), 10.0)
+            _wait_for(
+                "the airborne report",
+                lambda: any("in the air in POSCTL" in (s.message or "") for s in published),
+                10.0,
+            )
             assert sim.snapshot().armed and not sim.snapshot().landed
             commands = [c.command for c in sim.command_log if c.time_s > sim_killed_at]
             assert not set(commands) & {176, 21, 20, 400}, commands  # set mode, land, RTL, arm
             # A new survey is accepted, then refused by preflight: the vehicle is in the air.
             second = client.submit(request_json())
             assert second.accepted, second
-            _wait_for("the preflight refusal", lambda: (
-                (s := client.status()) is not None and s.state == "IDLE"
-                and "already armed or in the air" in (s.last_error or "")), 60.0)
+            _wait_for(
+                "the preflight refusal",
+                lambda: (
+                    (s := client.status()) is not None
+                    and s.state == "IDLE"
+                    and "already armed or in the air" in (s.last_error or "")
+                ),
+                60.0,
+            )
         finally:
             client.close()
         modes = [mode for t, mode in sim.mode_log if t >= sim_killed_at]
@@ -647,7 +696,9 @@ def test_sigkill_mid_survey_restart_starts_clean_and_the_killed_run_is_analysabl
     killed = next(tmp_path.glob(f"*_{reply.mission_id}.mcap"))
     recording = read_recording(killed)
     assert not recording.complete  # no footer: the process died mid-chunk
-    last_telemetry = max(m.decode()["time"] for m in recording.topic("/telemetry/position_velocity_ned"))
+    last_telemetry = max(
+        m.decode()["time"] for m in recording.topic("/telemetry/position_velocity_ned")
+    )
     assert killed_at - last_telemetry <= 1.0, killed_at - last_telemetry
     analysis, _series, _data = analyze_recording(killed)
     assert analysis.file.truncated and analysis.has_survey
@@ -668,8 +719,13 @@ def test_a_frozen_daemon_process_stops_for_good_holds_and_names_the_stall(
     the stall is the reason, HOLD is commanded on the resume, no new setpoint follows."""
     from onboard.testing.fault_flight import Fault, fly_fault
 
-    outcome = fly_fault("sim", Fault("freeze", 2.0), fault_at_s=3.0, workdir=tmp_path,
-                        request={**json.loads(request_json()), "end_action": "hold"})
+    outcome = fly_fault(
+        "sim",
+        Fault("freeze", 2.0),
+        fault_at_s=3.0,
+        workdir=tmp_path,
+        request={**json.loads(request_json()), "end_action": "hold"},
+    )
     assert outcome.stream_reason == StopReason.LOOP_STALLED.value, outcome
     words = outcome.stream_detail.split()
     assert words[:3] == ["setpoint", "loop", "stalled"] and float(words[3]) >= 2.0, outcome

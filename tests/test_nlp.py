@@ -18,9 +18,15 @@ from onboard.planning.verify import verify
 def _solve(problem, sphere=False, time_limit_s=None):
     warm = solve_socp(problem)
     thrust_set = ThrustBall.of(problem, sphere=sphere)
-    result = solve_nlp(problem, warm.layout, dt=warm.dt, thrust=warm.thrust,
-                       knot_velocities=warm.knot_velocities, thrust_set=thrust_set,
-                       time_limit_s=time_limit_s)
+    result = solve_nlp(
+        problem,
+        warm.layout,
+        dt=warm.dt,
+        thrust=warm.thrust,
+        knot_velocities=warm.knot_velocities,
+        thrust_set=thrust_set,
+        time_limit_s=time_limit_s,
+    )
     return warm, result
 
 
@@ -41,9 +47,9 @@ def test_sphere_keeps_full_thrust_on_every_piece():
 
 def test_k3_beats_k1_where_v_max_binds():
     """A 120 m leg must accelerate, cruise at v_max and brake: K = 1 has no cruise piece."""
+
     def straight(k):
-        return make_problem([[0, 0, -20], [120, 0, -20]], u_max=12.0, v_max=8.0,
-                            switching_points=k)
+        return make_problem([[0, 0, -20], [120, 0, -20]], u_max=12.0, v_max=8.0, switching_points=k)
 
     _, k1 = _solve(straight(1))
     k3 = plan(straight(3))

@@ -57,16 +57,23 @@ def test_duplicates_are_merged_and_said():
 
 
 def test_moving_start_off_the_first_waypoint():
-    problem = make_problem([[0, 0, -10], [20, 0, -10], [20, 20, -12]], u_max=12.0, v_max=8.0,
-                           v_blur=3.0, start_position=[-10, -5, -8],
-                           start_velocity=[2.0, 1.0, 0.0], end_velocity=[0.0, 1.0, 0.0])
+    problem = make_problem(
+        [[0, 0, -10], [20, 0, -10], [20, 20, -12]],
+        u_max=12.0,
+        v_max=8.0,
+        v_blur=3.0,
+        start_position=[-10, -5, -8],
+        start_velocity=[2.0, 1.0, 0.0],
+        end_velocity=[0.0, 1.0, 0.0],
+    )
     result = plan(problem)
     assert result.verification.ok and result.method.startswith("nlp")
     assert result.status == "optimal", result.reason
     limit = limit_result(problem, result.trajectory).trajectory.duration
     assert result.duration_s <= 1.01 * limit, (result.duration_s, limit)
-    assert np.allclose(result.trajectory.sample(result.duration_s - 1e-9).velocity,
-                       [0.0, 1.0, 0.0], atol=1e-3)
+    assert np.allclose(
+        result.trajectory.sample(result.duration_s - 1e-9).velocity, [0.0, 1.0, 0.0], atol=1e-3
+    )
 
 
 def test_time_limit_returns_a_verified_fallback():
@@ -102,8 +109,7 @@ def test_ipopt_failure_moves_down_the_chain(monkeypatch):
     def ball_fails(problem, layout, **kwargs):
         honest = real(problem, layout, **kwargs)
         if not kwargs["thrust_set"].sphere and layout.pieces_per_leg == 4:
-            return dataclasses.replace(honest, success=False,
-                                       return_status="Restoration_Failed")
+            return dataclasses.replace(honest, success=False, return_status="Restoration_Failed")
         return honest
 
     monkeypatch.setattr(pipeline, "solve_nlp", ball_fails)
@@ -118,7 +124,9 @@ def test_more_switching_points_when_both_thrust_sets_fail(monkeypatch):
     def coarse_fails(problem, layout, **kwargs):
         honest = real(problem, layout, **kwargs)
         if layout.pieces_per_leg == 4:
-            return dataclasses.replace(honest, success=False, return_status="Maximum_Iterations_Exceeded")
+            return dataclasses.replace(
+                honest, success=False, return_status="Maximum_Iterations_Exceeded"
+            )
         return honest
 
     monkeypatch.setattr(pipeline, "solve_nlp", coarse_fails)
@@ -143,8 +151,9 @@ def test_planning_failed_only_when_nothing_verifies(monkeypatch):
         raise SocpFailed("Clarabel: NumericalError")
 
     def bad_stop_and_go(problem):
-        return PiecewiseThrustTrajectory(problem.r0, problem.v0, np.array([1.0]),
-                                         np.array([[0.0, 0.0, -9.81]]), (-1, 0))
+        return PiecewiseThrustTrajectory(
+            problem.r0, problem.v0, np.array([1.0]), np.array([[0.0, 0.0, -9.81]]), (-1, 0)
+        )
 
     monkeypatch.setattr(pipeline, "solve_socp", broken)
     monkeypatch.setattr(pipeline, "stop_and_go", bad_stop_and_go)
@@ -196,5 +205,7 @@ def test_sharp_turns_are_refined_to_within_a_hair_of_an_independent_limit():
     assert any("refined to K = 7" in note for note in result.notes), result.notes
     independent = limit_result(problem, stop_and_go(problem)).trajectory
     assert verify(problem, independent).ok
-    assert result.duration_s <= 1.003 * independent.duration, (result.duration_s,
-                                                                 independent.duration)
+    assert result.duration_s <= 1.003 * independent.duration, (
+        result.duration_s,
+        independent.duration,
+    )

@@ -15,10 +15,25 @@ from onboard.cli import main
 from onboard.planning.planfile import problem_from_json, trajectory_from_plan_json
 from onboard.planning.problem import ProblemError
 
-GRID = {"waypoints_ned": paper_grid_points().tolist(), "u_max": 12.0, "v_max": 10.0,
-        "v_blur": None, "switching_points": 3}
-CONTRACT = {"duration_s", "method", "status", "gravity_ned", "start", "pieces",
-            "waypoint_piece_index", "waypoint_times_s", "timings_s", "verification"}
+GRID = {
+    "waypoints_ned": paper_grid_points().tolist(),
+    "u_max": 12.0,
+    "v_max": 10.0,
+    "v_blur": None,
+    "switching_points": 3,
+}
+CONTRACT = {
+    "duration_s",
+    "method",
+    "status",
+    "gravity_ned",
+    "start",
+    "pieces",
+    "waypoint_piece_index",
+    "waypoint_times_s",
+    "timings_s",
+    "verification",
+}
 
 
 def _write(tmp_path, obj, name="problem.json"):
@@ -51,8 +66,19 @@ def test_plan_json_contract(tmp_path, capsys):
 def test_plot_smooth_and_method(tmp_path):
     out = tmp_path / "plan.json"
     png = tmp_path / "plan.png"
-    rc = main(["plan", str(_write(tmp_path, GRID)), "--out", str(out), "--plot", str(png),
-               "--method", "socp", "--smooth"])
+    rc = main(
+        [
+            "plan",
+            str(_write(tmp_path, GRID)),
+            "--out",
+            str(out),
+            "--plot",
+            str(png),
+            "--method",
+            "socp",
+            "--smooth",
+        ]
+    )
     assert rc == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads(out.read_text())
@@ -61,10 +87,14 @@ def test_plot_smooth_and_method(tmp_path):
 
 
 def test_optional_fields_and_merged_duplicates(tmp_path, capsys):
-    problem = {"waypoints_ned": [[0, 0, -10], [0, 0, -10], [20, 0, -10], [20, 10, -10]],
-               "u_max": 12.0, "v_max": 8.0, "v_blur": 4.0,
-               "start": {"position_ned": [-5, 0, -10], "velocity_ned": [1, 0, 0]},
-               "end_velocity_ned": [0, 0, 0]}
+    problem = {
+        "waypoints_ned": [[0, 0, -10], [0, 0, -10], [20, 0, -10], [20, 10, -10]],
+        "u_max": 12.0,
+        "v_max": 8.0,
+        "v_blur": 4.0,
+        "start": {"position_ned": [-5, 0, -10], "velocity_ned": [1, 0, 0]},
+        "end_velocity_ned": [0, 0, 0],
+    }
     out = tmp_path / "plan.json"
     assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 0
     data = json.loads(out.read_text())
@@ -104,9 +134,14 @@ def test_bad_input_names_the_field(tmp_path, capsys, problem, field):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("text", ['{"waypoints_ned": [[0,0,NaN],[1,1,1]], "u_max": 12, "v_max": 5}',
-                                  '{"waypoints_ned": [[0,0,0],[1,1,1]], "u_max": Infinity, "v_max": 5}',
-                                  '{"waypoints_ned": [[0,0,0],[1,1,1]], "u_max": 12, "v_max": 5, "v_blur": NaN}'])
+@pytest.mark.parametrize(
+    "text",
+    [
+        '{"waypoints_ned": [[0,0,NaN],[1,1,1]], "u_max": 12, "v_max": 5}',
+        '{"waypoints_ned": [[0,0,0],[1,1,1]], "u_max": Infinity, "v_max": 5}',
+        '{"waypoints_ned": [[0,0,0],[1,1,1]], "u_max": 12, "v_max": 5, "v_blur": NaN}',
+    ],
+)
 def test_nan_and_inf_are_refused(tmp_path, capsys, text):
     assert main(["plan", str(_write(tmp_path, text)), "--out", str(tmp_path / "p.json")]) == 2
     assert "finite" in capsys.readouterr().err
@@ -115,7 +150,9 @@ def test_nan_and_inf_are_refused(tmp_path, capsys, text):
 def test_unreadable_and_invalid_files(tmp_path, capsys):
     assert main(["plan", str(tmp_path / "missing.json"), "--out", str(tmp_path / "p.json")]) == 2
     assert "problem: cannot read" in capsys.readouterr().err
-    assert main(["plan", str(_write(tmp_path, "{not json")), "--out", str(tmp_path / "p.json")]) == 2
+    assert (
+        main(["plan", str(_write(tmp_path, "{not json")), "--out", str(tmp_path / "p.json")]) == 2
+    )
     assert "problem: not valid JSON" in capsys.readouterr().err
     assert main(["plan", str(_write(tmp_path, "[1, 2]")), "--out", str(tmp_path / "p.json")]) == 2
 
@@ -130,22 +167,45 @@ def test_problem_from_json_accepts_bytes_and_dicts():
 
 def test_trajectory_from_plan_json_refuses_broken_plans():
     with pytest.raises(ProblemError, match=r"pieces\[0\].dt"):
-        trajectory_from_plan_json({"start": {"position_ned": [0, 0, 0], "velocity_ned": [0, 0, 0]},
-                                   "pieces": [{"dt": -1.0, "thrust_ned": [0, 0, -9.81]}],
-                                   "waypoint_piece_index": [-1, 0]})
+        trajectory_from_plan_json(
+            {
+                "start": {"position_ned": [0, 0, 0], "velocity_ned": [0, 0, 0]},
+                "pieces": [{"dt": -1.0, "thrust_ned": [0, 0, -9.81]}],
+                "waypoint_piece_index": [-1, 0],
+            }
+        )
 
 
 def test_the_installed_entry_point(tmp_path):
     out = tmp_path / "plan.json"
-    proc = subprocess.run([sys.executable, "-m", "onboard.cli", "plan",
-                           str(_write(tmp_path, GRID)), "--out", str(out)],
-                          capture_output=True, text=True, timeout=120, check=False)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "onboard.cli",
+            "plan",
+            str(_write(tmp_path, GRID)),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(out.read_text())["verification"]["ok"] is True
 
 
-SIH_GRID = {**GRID, "u_max": 16.0, "v_max": 12.0, "drag_per_s": 1.0, "tilt_max_deg": 45.0,
-            "v_max_horizontal": 12.0, "v_blur": [4.0] * 5 + [1.5] + [4.0] * 6}
+SIH_GRID = {
+    **GRID,
+    "u_max": 16.0,
+    "v_max": 12.0,
+    "drag_per_s": 1.0,
+    "tilt_max_deg": 45.0,
+    "v_max_horizontal": 12.0,
+    "v_blur": [4.0] * 5 + [1.5] + [4.0] * 6,
+}
 
 
 def test_airframe_fields_round_trip_and_plan_json_echoes_the_model(tmp_path):
@@ -195,6 +255,11 @@ def test_cli_refuses_bad_airframe_fields(tmp_path, capsys, field, value, message
 
 def test_bad_drag_in_a_plan_json_is_refused():
     with pytest.raises(ProblemError, match="drag_per_s"):
-        trajectory_from_plan_json({"start": {"position_ned": [0, 0, 0], "velocity_ned": [0, 0, 0]},
-                                   "pieces": [], "waypoint_piece_index": [],
-                                   "drag_per_s": -1.0})
+        trajectory_from_plan_json(
+            {
+                "start": {"position_ned": [0, 0, 0], "velocity_ned": [0, 0, 0]},
+                "pieces": [],
+                "waypoint_piece_index": [],
+                "drag_per_s": -1.0,
+            }
+        )

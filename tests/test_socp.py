@@ -49,9 +49,14 @@ def test_the_scale_is_minimal():
 
 
 def test_a_moving_start_uses_bisection_and_stays_feasible():
-    problem = make_problem([[0, 0, -10], [30, 0, -10], [30, 30, -15]], u_max=12.0,
-                           v_max=8.0, v_blur=5.0, start_position=[-10, 0, -10],
-                           start_velocity=[4.0, 1.0, 0.0])
+    problem = make_problem(
+        [[0, 0, -10], [30, 0, -10], [30, 30, -15]],
+        u_max=12.0,
+        v_max=8.0,
+        v_blur=5.0,
+        start_position=[-10, 0, -10],
+        start_velocity=[4.0, 1.0, 0.0],
+    )
     result = solve_socp(problem)
     assert result.mode == "bisection" and result.solves > 2
     _within_limits(problem, result)
@@ -67,8 +72,13 @@ def test_min_thrust_up_is_a_constraint():
 
 
 def test_layout_when_the_start_is_off_the_first_waypoint():
-    problem = make_problem([[0, 0, -10], [10, 0, -10]], u_max=12.0, v_max=10.0,
-                           start_position=[0, -10, -10], switching_points=2)
+    problem = make_problem(
+        [[0, 0, -10], [10, 0, -10]],
+        u_max=12.0,
+        v_max=10.0,
+        start_position=[0, -10, -10],
+        switching_points=2,
+    )
     layout = make_layout(problem)
     assert layout.n_legs == 2 and layout.pieces_per_leg == 3
     assert layout.waypoint_piece_index == (2, 5)
@@ -78,8 +88,10 @@ def test_layout_when_the_start_is_off_the_first_waypoint():
 
 def test_time_limit_is_honoured():
     with pytest.raises(SocpFailed, match="time limit"):
-        solve_socp(lawnmower(2, 3, 10.0, 10.0, u_max=12.0, v_max=10.0,
-                             start_velocity=[1.0, 0.0, 0.0]), time_limit_s=1e-9)
+        solve_socp(
+            lawnmower(2, 3, 10.0, 10.0, u_max=12.0, v_max=10.0, start_velocity=[1.0, 0.0, 0.0]),
+            time_limit_s=1e-9,
+        )
 
 
 def test_with_drag_the_scale_is_the_fixed_point_and_the_knots_are_exact():
@@ -87,8 +99,18 @@ def test_with_drag_the_scale_is_the_fixed_point_and_the_knots_are_exact():
     the exact fixed-scale solution, within 0.2 % of the smallest feasible scale."""
     from onboard.planning.dynamics import propagate
 
-    problem = lawnmower(3, 4, 20.0, 25.0, u_max=16.0, v_max=12.0, v_blur=4.0, drag_per_s=1.0,
-                        tilt_max_deg=45.0, v_max_horizontal=12.0)
+    problem = lawnmower(
+        3,
+        4,
+        20.0,
+        25.0,
+        u_max=16.0,
+        v_max=12.0,
+        v_blur=4.0,
+        drag_per_s=1.0,
+        tilt_max_deg=45.0,
+        v_max_horizontal=12.0,
+    )
     result = solve_socp(problem)
     assert result.mode == "scaled+fixed" and result.solves <= 6
     assert not _fixed_scale_feasible(problem, result, 0.998 * result.scale)

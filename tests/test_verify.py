@@ -44,8 +44,13 @@ def test_exact_bang_bang_passes_with_its_figures():
 def test_thrust_above_u_max_fails():
     problem = straight_problem()
     traj = bang_bang(problem)
-    hot = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity, traj.dt,
-                                    traj.thrust * 1.001, traj.waypoint_piece_index)
+    hot = PiecewiseThrustTrajectory(
+        traj.start_position,
+        traj.start_velocity,
+        traj.dt,
+        traj.thrust * 1.001,
+        traj.waypoint_piece_index,
+    )
     report = verify(problem, hot)
     assert not report.ok
     assert any("thrust" in f for f in report.failures)
@@ -54,8 +59,13 @@ def test_thrust_above_u_max_fails():
 def test_missed_waypoint_fails_beyond_one_centimetre():
     problem = straight_problem()
     traj = bang_bang(problem)
-    short = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity,
-                                      traj.dt * 0.999, traj.thrust, traj.waypoint_piece_index)
+    short = PiecewiseThrustTrajectory(
+        traj.start_position,
+        traj.start_velocity,
+        traj.dt * 0.999,
+        traj.thrust,
+        traj.waypoint_piece_index,
+    )
     report = verify(problem, short)
     assert not report.ok and report.max_waypoint_error_m > 0.01
     assert any("waypoint missed" in f for f in report.failures)
@@ -66,12 +76,17 @@ def test_speed_limits_fail():
     traj = bang_bang(straight_problem())
     slow = straight_problem(v_max=10.0)
     assert any("v_max" in f for f in verify(slow, traj).failures)
-    three = make_problem([[0.0, 0.0, -10.0], [10.0, 0.0, -10.0], [20.0, 0.0, -10.0]],
-                         u_max=12.0, v_max=10.0, v_blur=2.0)
+    three = make_problem(
+        [[0.0, 0.0, -10.0], [10.0, 0.0, -10.0], [20.0, 0.0, -10.0]],
+        u_max=12.0,
+        v_max=10.0,
+        v_blur=2.0,
+    )
     a = math.sqrt(12.0**2 - 9.81**2)
     t = math.sqrt(20.0 / a)
-    tri = PiecewiseThrustTrajectory(three.r0, three.v0, np.array([t, t]),
-                                    np.array([[a, 0, -9.81], [-a, 0, -9.81]]), (-1, 0, 1))
+    tri = PiecewiseThrustTrajectory(
+        three.r0, three.v0, np.array([t, t]), np.array([[a, 0, -9.81], [-a, 0, -9.81]]), (-1, 0, 1)
+    )
     report = verify(three, tri)
     assert any("v_blur" in f for f in report.failures)
     assert report.max_waypoint_speed == pytest.approx(math.sqrt(20.0 * a))
@@ -91,8 +106,13 @@ def test_min_thrust_up_is_checked():
     ok = verify(problem, bang_bang(problem))
     assert ok.ok and ok.min_thrust_up == pytest.approx(9.81)
     traj = bang_bang(problem)
-    weak = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity, traj.dt,
-                                     traj.thrust * np.array([1.0, 1.0, 0.4]), (-1, 1))
+    weak = PiecewiseThrustTrajectory(
+        traj.start_position,
+        traj.start_velocity,
+        traj.dt,
+        traj.thrust * np.array([1.0, 1.0, 0.4]),
+        (-1, 1),
+    )
     assert any("min_thrust_up" in f for f in verify(problem, weak).failures)
 
 
@@ -100,9 +120,14 @@ def test_a_different_gravity_is_refused():
     """A trajectory integrated under another gravity would fly somewhere else."""
     problem = straight_problem()
     traj = bang_bang(problem)
-    moon = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity, traj.dt,
-                                     traj.thrust, traj.waypoint_piece_index,
-                                     np.array([0.0, 0.0, 9.80]))
+    moon = PiecewiseThrustTrajectory(
+        traj.start_position,
+        traj.start_velocity,
+        traj.dt,
+        traj.thrust,
+        traj.waypoint_piece_index,
+        np.array([0.0, 0.0, 9.80]),
+    )
     failures = verify(problem, moon).failures
     assert any("different gravity" in f for f in failures), failures
     assert verify(problem, traj).ok
@@ -111,8 +136,13 @@ def test_a_different_gravity_is_refused():
 def test_a_different_start_velocity_is_refused():
     problem = straight_problem()
     traj = bang_bang(problem)
-    moving = PiecewiseThrustTrajectory(traj.start_position, np.array([0.0, 1e-5, 0.0]), traj.dt,
-                                       traj.thrust, traj.waypoint_piece_index)
+    moving = PiecewiseThrustTrajectory(
+        traj.start_position,
+        np.array([0.0, 1e-5, 0.0]),
+        traj.dt,
+        traj.thrust,
+        traj.waypoint_piece_index,
+    )
     failures = verify(problem, moving).failures
     assert any("start velocity" in f for f in failures), failures
 
@@ -135,8 +165,13 @@ def test_it_does_not_trust_the_knot_arrays():
     """Forged knot states that hit the waypoints do not fool it: it re-integrates the pieces."""
     problem = straight_problem()
     traj = bang_bang(problem)
-    wrong = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity, traj.dt * 0.9,
-                                      traj.thrust, traj.waypoint_piece_index)
+    wrong = PiecewiseThrustTrajectory(
+        traj.start_position,
+        traj.start_velocity,
+        traj.dt * 0.9,
+        traj.thrust,
+        traj.waypoint_piece_index,
+    )
     forged = traj.knot_positions.copy()
     object.__setattr__(wrong, "knot_positions", forged)
     assert np.allclose(wrong.waypoint_positions, problem.waypoints)
@@ -146,22 +181,31 @@ def test_it_does_not_trust_the_knot_arrays():
 def test_malformed_trajectories_are_refused():
     problem = straight_problem()
     traj = bang_bang(problem)
-    nan = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity,
-                                    np.array([np.nan, 1.0]), traj.thrust, (-1, 1))
+    nan = PiecewiseThrustTrajectory(
+        traj.start_position, traj.start_velocity, np.array([np.nan, 1.0]), traj.thrust, (-1, 1)
+    )
     assert any("non-finite" in f for f in verify(problem, nan).failures)
-    backwards = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity, traj.dt,
-                                          traj.thrust, (1, 1))
+    backwards = PiecewiseThrustTrajectory(
+        traj.start_position, traj.start_velocity, traj.dt, traj.thrust, (1, 1)
+    )
     assert any("increase" in f for f in verify(problem, backwards).failures)
-    short = PiecewiseThrustTrajectory(traj.start_position, traj.start_velocity, traj.dt,
-                                      traj.thrust, (1,))
+    short = PiecewiseThrustTrajectory(
+        traj.start_position, traj.start_velocity, traj.dt, traj.thrust, (1,)
+    )
     assert not verify(problem, short).ok
 
 
 def test_stop_and_go_is_always_feasible_even_from_a_moving_start():
-    problem = make_problem([[0, 0, -10], [30, 5, -20], [30, -20, -5]], u_max=11.0, v_max=6.0,
-                           v_blur=1.0, start_position=[-5, 0, -10],
-                           start_velocity=[3.0, -2.0, 1.0], end_velocity=[0.5, 0.0, 0.0],
-                           min_thrust_up=2.0)
+    problem = make_problem(
+        [[0, 0, -10], [30, 5, -20], [30, -20, -5]],
+        u_max=11.0,
+        v_max=6.0,
+        v_blur=1.0,
+        start_position=[-5, 0, -10],
+        start_velocity=[3.0, -2.0, 1.0],
+        end_velocity=[0.5, 0.0, 0.0],
+        min_thrust_up=2.0,
+    )
     report = verify(problem, stop_and_go(problem))
     assert report.ok, report.failures
 
@@ -177,8 +221,9 @@ def test_verify_sampled_agrees_with_verify_on_pieces():
 
 
 def test_smoothing_matches_waypoints_and_reports_the_thrust_it_needs():
-    problem = make_problem([[0, 0, -10], [20, 0, -10], [20, 20, -10], [0, 20, -10]],
-                           u_max=12.0, v_max=10.0)
+    problem = make_problem(
+        [[0, 0, -10], [20, 0, -10], [20, 20, -10], [0, 20, -10]], u_max=12.0, v_max=10.0
+    )
     traj = stop_and_go(problem)
     smoothed = smooth(traj)
     at = smoothed.sample(traj.waypoint_times)

@@ -50,14 +50,17 @@ def test_defaults_are_v_max_and_explicit_equal_bounds_change_nothing():
     assert a.duration_s == pytest.approx(b.duration_s, rel=1e-12)
 
 
-@pytest.mark.parametrize(("kwargs", "field"), [
-    ({"v_max_up": 0.0}, "v_max_up"),
-    ({"v_max_down": -1.5}, "v_max_down"),
-    ({"v_max_down": float("nan")}, "v_max_down"),
-    ({"v_max_up": "3"}, "v_max_up"),
-    ({"start_velocity": [0.0, 0.0, 2.0]}, "start.velocity_ned"),  # descending at 2 > 1.5
-    ({"end_velocity": [0.0, 0.0, -3.5]}, "end_velocity_ned"),  # climbing at 3.5 > 3
-])
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"v_max_up": 0.0}, "v_max_up"),
+        ({"v_max_down": -1.5}, "v_max_down"),
+        ({"v_max_down": float("nan")}, "v_max_down"),
+        ({"v_max_up": "3"}, "v_max_up"),
+        ({"start_velocity": [0.0, 0.0, 2.0]}, "start.velocity_ned"),  # descending at 2 > 1.5
+        ({"end_velocity": [0.0, 0.0, -3.5]}, "end_velocity_ned"),  # climbing at 3.5 > 3
+    ],
+)
 def test_bad_vertical_bounds_name_the_field(kwargs, field):
     with pytest.raises(ProblemError) as info:
         climb_descent(**kwargs)
@@ -94,8 +97,9 @@ def test_climb_and_descent_bind_and_every_solver_keeps_them():
 
 def _paper_area(**limits):
     """The paper's 350 m x 600 m survey at 120 m, 50 % overlap (21 viewpoints)."""
-    camera = Camera.from_fov("paper 87x71", hfov_deg=87.0, vfov_deg=71.0,
-                             image_width_px=4000, image_height_px=3000)
+    camera = Camera.from_fov(
+        "paper 87x71", hfov_deg=87.0, vfov_deg=71.0, image_width_px=4000, image_height_px=3000
+    )
     area = area_polygon([(0.0, 0.0), (600.0, 0.0), (600.0, 350.0), (0.0, 350.0)])
     grid = survey_grid(area, camera, altitude_m=120.0, overlap_front=0.5, overlap_side=0.5)
     return make_problem(grid.viewpoints, u_max=14.0, v_max=10.0, v_blur=5.0, **limits)
@@ -137,8 +141,9 @@ def test_the_survey_no_longer_dives_to_borrow_thrust():
 
 def test_verifier_catches_a_descent_faster_than_v_max_down():
     """Straight down 20 m, rest to rest at 2 m/s^2: peaks at sqrt(2 * 2 * 10) = 6.3 m/s."""
-    problem = make_problem([[0.0, 0.0, -30.0], [0.0, 0.0, -10.0]], u_max=13.0, v_max=10.0,
-                           v_max_down=DOWN)
+    problem = make_problem(
+        [[0.0, 0.0, -30.0], [0.0, 0.0, -10.0]], u_max=13.0, v_max=10.0, v_max_down=DOWN
+    )
     a = 2.0
     t = math.sqrt(2.0 * 10.0 / a)  # 10 m each half
     thrust = np.array([[0.0, 0.0, a - 9.81], [0.0, 0.0, -a - 9.81]])
@@ -154,17 +159,28 @@ def test_verifier_catches_a_descent_faster_than_v_max_down():
     # the same dive is fine without the bound, and a climb is checked against v_max_up
     relaxed = make_problem([[0.0, 0.0, -30.0], [0.0, 0.0, -10.0]], u_max=13.0, v_max=10.0)
     assert verify(relaxed, dive).ok
-    climb = make_problem([[0.0, 0.0, -10.0], [0.0, 0.0, -30.0]], u_max=13.0, v_max=10.0,
-                         v_max_up=UP)
-    up = PiecewiseThrustTrajectory(climb.r0, climb.v0, np.array([t, t]),
-                                   np.array([[0.0, 0.0, -a - 9.81], [0.0, 0.0, a - 9.81]]),
-                                   (-1, 1))
+    climb = make_problem(
+        [[0.0, 0.0, -10.0], [0.0, 0.0, -30.0]], u_max=13.0, v_max=10.0, v_max_up=UP
+    )
+    up = PiecewiseThrustTrajectory(
+        climb.r0,
+        climb.v0,
+        np.array([t, t]),
+        np.array([[0.0, 0.0, -a - 9.81], [0.0, 0.0, a - 9.81]]),
+        (-1, 1),
+    )
     assert any("climb speed" in f and "v_max_up = 3" in f for f in verify(climb, up).failures)
 
 
 def test_problem_json_round_trip_and_plan_json_echo(tmp_path):
-    doc = {"waypoints_ned": CLIMB_DESCENT, "u_max": 13.0, "v_max": 10.0, "v_blur": 4.0,
-           "v_max_up": UP, "v_max_down": DOWN}
+    doc = {
+        "waypoints_ned": CLIMB_DESCENT,
+        "u_max": 13.0,
+        "v_max": 10.0,
+        "v_blur": 4.0,
+        "v_max_up": UP,
+        "v_max_down": DOWN,
+    }
     problem = problem_from_json(doc)
     assert (problem.v_max_up, problem.v_max_down) == (UP, DOWN)
     again = problem_from_json(problem_to_json(problem))
@@ -185,8 +201,11 @@ def test_problem_json_round_trip_and_plan_json_echo(tmp_path):
 @pytest.mark.parametrize(("value", "message"), [(0, "must be > 0"), ("fast", "must be a number")])
 def test_cli_refuses_bad_vertical_bounds(tmp_path, capsys, value, message):
     path = tmp_path / "problem.json"
-    path.write_text(json.dumps({"waypoints_ned": CLIMB_DESCENT, "u_max": 13.0, "v_max": 10.0,
-                                "v_max_down": value}))
+    path.write_text(
+        json.dumps(
+            {"waypoints_ned": CLIMB_DESCENT, "u_max": 13.0, "v_max": 10.0, "v_max_down": value}
+        )
+    )
     out = tmp_path / "plan.json"
     assert main(["plan", str(path), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -203,8 +222,16 @@ def test_cli_help_documents_the_vertical_bounds(capsys):
 
 def _level_lane(n: int, altitude_m: float = 60.0, **kw):
     points = [[20.0, 25.0 * j, -altitude_m] for j in range(n)]
-    return make_problem(points, u_max=14.0, v_max=10.0, v_blur=5.0, v_max_up=UP,
-                        v_max_down=DOWN, start_position=[0.0, 0.0, -altitude_m], **kw)
+    return make_problem(
+        points,
+        u_max=14.0,
+        v_max=10.0,
+        v_blur=5.0,
+        v_max_up=UP,
+        v_max_down=DOWN,
+        start_position=[0.0, 0.0, -altitude_m],
+        **kw,
+    )
 
 
 def test_a_long_level_survey_warm_starts_inside_the_vertical_box():
@@ -218,8 +245,13 @@ def test_a_long_level_survey_warm_starts_inside_the_vertical_box():
     assert warm.v_down == pytest.approx(WARM_START_VERTICAL_FRACTION * DOWN)
     assert np.array_equal(warm.waypoints, long_level.waypoints)
     assert warm_start_problem(_level_lane(5)).v_up == UP
-    climbing = make_problem([[0.0, 25.0 * j, -60.0 - 0.5 * j] for j in range(40)], u_max=14.0,
-                            v_max=10.0, v_max_up=UP, v_max_down=DOWN)
+    climbing = make_problem(
+        [[0.0, 25.0 * j, -60.0 - 0.5 * j] for j in range(40)],
+        u_max=14.0,
+        v_max=10.0,
+        v_max_up=UP,
+        v_max_down=DOWN,
+    )
     assert warm_start_problem(climbing).v_up == UP
 
 

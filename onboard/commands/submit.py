@@ -23,7 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_ground_arguments(parser)
     add_override_arguments(parser)
     parser.add_argument(
-        "--cameras", default=None, help="camera library TOML (default: onboard/resources/cameras.toml)"
+        "--cameras",
+        default=None,
+        help="camera library TOML (default: onboard/resources/cameras.toml)",
     )
     parser.add_argument(
         "--wait", action="store_true", help="follow progress until the mission ends"

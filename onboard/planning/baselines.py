@@ -250,8 +250,9 @@ class ConventionalSurvey:
         return self.trajectory.duration
 
 
-def _lane_table(problem: PlanningProblem, lanes: Sequence[tuple[int, int]] | None
-                ) -> tuple[list[tuple[int, int]], dict[int, int]]:
+def _lane_table(
+    problem: PlanningProblem, lanes: Sequence[tuple[int, int]] | None
+) -> tuple[list[tuple[int, int]], dict[int, int]]:
     """The lanes (detected unless given), checked, and each lane's last viewpoint by its first."""
     lane_list = (
         detect_lanes(problem.waypoints) if lanes is None else [(int(a), int(b)) for a, b in lanes]
@@ -379,5 +380,10 @@ def conventional_survey(
         gravity=g.copy(),
         drag_per_s=problem.drag_per_s,
     )
-    return ConventionalSurvey(trajectory=trajectory, lanes=tuple(lane_list), cruise_speed=cruise,
-                              a_max=a_nominal, turnaround_m=turnaround_m)
+    return ConventionalSurvey(
+        trajectory=trajectory,
+        lanes=tuple(lane_list),
+        cruise_speed=cruise,
+        a_max=a_nominal,
+        turnaround_m=turnaround_m,
+    )

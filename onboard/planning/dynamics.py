@@ -189,8 +189,9 @@ class AccelerationBox:
 ThrustSet = ThrustBall | AccelerationBox
 
 
-def in_thrust_set(problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.0
-                  ) -> NDArray[np.bool_]:
+def in_thrust_set(
+    problem: PlanningProblem, thrust: FloatArray, rtol: float = 0.0
+) -> NDArray[np.bool_]:
     """Per row of ``thrust`` (n, 3): inside the ball, the tilt cone and the min-up bound."""
     u = np.asarray(thrust, dtype=float).reshape(-1, 3)
     ok = np.linalg.norm(u, axis=1) <= problem.u_max * (1.0 + rtol)

@@ -106,8 +106,7 @@ class _Deadline(ca.Callback):
 
     def __init__(self, nx: int, ng: int, np_: int) -> None:
         ca.Callback.__init__(self)
-        self._dims = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1, "p": np_,
-                      "lam_p": np_}
+        self._dims = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1, "p": np_, "lam_p": np_}
         self.at: float | None = None
         self.max_iterations: int | None = None
         self.iterations = 0
@@ -156,8 +155,9 @@ class Features:
     horizontal_legs: bool = False
 
 
-def piece_motion(k: float | ca.SX, dt: ca.SX, v_start: ca.SX | ca.DM, acc: ca.SX, *, drag: bool
-                 ) -> tuple[tuple[ca.SX, ca.SX], tuple[ca.SX | ca.DM, ca.SX]]:
+def piece_motion(
+    k: float | ca.SX, dt: ca.SX, v_start: ca.SX | ca.DM, acc: ca.SX, *, drag: bool
+) -> tuple[tuple[ca.SX, ca.SX], tuple[ca.SX | ca.DM, ca.SX]]:
     """The knot update of constant-thrust pieces (one per column) as CasADi expressions: the
     one place both shooting NLPs (this planner's and the limit solver's,
     :mod:`onboard.planning.reference`) write it.
@@ -170,8 +170,9 @@ def piece_motion(k: float | ca.SX, dt: ca.SX, v_start: ca.SX | ca.DM, acc: ca.SX
     """
     h = ca.repmat(dt, 3, 1)
     if drag:
-        decay, phi1, phi2 = (ca.repmat(f, 3, 1)
-                             for f in piece_factors(k, dt, exp=ca.exp, where=ca.if_else))
+        decay, phi1, phi2 = (
+            ca.repmat(f, 3, 1) for f in piece_factors(k, dt, exp=ca.exp, where=ca.if_else)
+        )
         return (phi1 * v_start, phi2 * acc), (decay * v_start, phi1 * acc)
     return (v_start * h, 0.5 * acc * h * h), (v_start, acc * h)
 
@@ -196,14 +197,15 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
     n_xy_p = m - 1 if features.horizontal_legs else 0
     p = ca.SX.sym("p", 8 + n_wp + n_xy_p)
     u_max, g, t_ref = p[0], p[1:4], p[4]
-    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8:8 + n_wp]
+    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8 : 8 + n_wp]
     acc = u + ca.repmat(g, 1, m)
     (p1, p2), (w1, w2) = piece_motion(drag, dt.T, v[:, :-1], acc, drag=features.drag)
     defect = v[:, 1:] - w1 - w2
     step = p1 + p2
     # leg sums as one sparse matrix product: piece k belongs to leg k // pieces_per_leg
-    leg_sum = ca.DM(ca.Sparsity.triplet(m, n_legs, list(range(m)),
-                                        [int(x) for x in layout.leg_of_piece]), 1.0)
+    leg_sum = ca.DM(
+        ca.Sparsity.triplet(m, n_legs, list(range(m)), [int(x) for x in layout.leg_of_piece]), 1.0
+    )
     displacement = ca.mtimes(step, leg_sum)
     thrust = (ca.sum1(u * u) / (u_max * u_max) - 1.0).T
     constraints = [ca.vec(defect), ca.vec(displacement), thrust]
@@ -213,11 +215,12 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
         constraints.append(ca.sum1(vw * vw).T / (v_blur * v_blur) - 1.0)
     if features.tilt:
         # |u_xy|^2 <= tan^2 u_z^2 with u_z <= 0 (a bound): the upper nappe of PX4's tilt cone
-        constraints.append(((ca.sum1(u[:2, :] * u[:2, :]) - tan_tilt**2 * u[2, :] ** 2)
-                            / (u_max * u_max)).T)
+        constraints.append(
+            ((ca.sum1(u[:2, :] * u[:2, :]) - tan_tilt**2 * u[2, :] ** 2) / (u_max * u_max)).T
+        )
     if features.horizontal or features.horizontal_legs:
         inner = v[:2, 1:m]
-        limit = p[8 + n_wp:].T if features.horizontal_legs else v_xy
+        limit = p[8 + n_wp :].T if features.horizontal_legs else v_xy
         constraints.append((ca.sum1(inner * inner) / (limit * limit) - 1.0).T)
     x = ca.vertcat(dt, ca.vec(u), ca.vec(v))
     g_all = ca.vertcat(*constraints)
@@ -227,16 +230,41 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
     effort = ca.sumsqr(u / u_max) / m
     per = layout.pieces_per_leg
     within_leg = np.ones(max(m - 1, 0))
-    within_leg[per - 1::per] = 0.0  # no penalty across a waypoint
-    split = (ca.dot(ca.DM(within_leg), ((dt[1:] - dt[:-1]) * (m / t_ref)) ** 2) / m
-             if m > 1 else ca.SX(0.0))
-    f = (ca.sum1(dt) / t_ref + REGULARISATION * spread + THRUST_REGULARISATION * effort
-         + SPLIT_REGULARISATION * split)
+    within_leg[per - 1 :: per] = 0.0  # no penalty across a waypoint
+    split = (
+        ca.dot(ca.DM(within_leg), ((dt[1:] - dt[:-1]) * (m / t_ref)) ** 2) / m
+        if m > 1
+        else ca.SX(0.0)
+    )
+    f = (
+        ca.sum1(dt) / t_ref
+        + REGULARISATION * spread
+        + THRUST_REGULARISATION * effort
+        + SPLIT_REGULARISATION * split
+    )
     nlp = {"x": x, "p": p, "f": f, "g": g_all}
     deadline = _Deadline(x.numel(), g_all.numel(), p.numel())
-    derivatives = (_assembled_derivatives(layout, features, NlpSymbols(
-        x=x, p=p, f=f, g=g_all, dt=dt, u=u, v=v, u_max=u_max, gravity=g, drag=drag,
-        tan_tilt=tan_tilt)) if ASSEMBLED_DERIVATIVES else {})
+    derivatives = (
+        _assembled_derivatives(
+            layout,
+            features,
+            NlpSymbols(
+                x=x,
+                p=p,
+                f=f,
+                g=g_all,
+                dt=dt,
+                u=u,
+                v=v,
+                u_max=u_max,
+                gravity=g,
+                drag=drag,
+                tan_tilt=tan_tilt,
+            ),
+        )
+        if ASSEMBLED_DERIVATIVES
+        else {}
+    )
     options: dict[str, IpoptValue | ca.Function] = {
         "print_time": False,
         # nothing reads the parameters' multipliers; their gradient costs ~0.15 s to build
@@ -271,19 +299,22 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
     return ca.nlpsol("minimum_time", "ipopt", nlp, options), deadline
 
 
-def _assembled_derivatives(layout: LegLayout, features: Features, symbols: NlpSymbols
-                           ) -> dict[str, ca.Function]:
+def _assembled_derivatives(
+    layout: LegLayout, features: Features, symbols: NlpSymbols
+) -> dict[str, ca.Function]:
     """:func:`nlp_derivatives.derivative_functions` for :func:`_build`'s parameter layout."""
     m, p = layout.n_pieces, symbols.p
     n_wp = len(layout.speed_bounded_knots) if features.blur else 0
-    xy_bound = (p[8 + n_wp:] if features.horizontal_legs
-                else p[7] if features.horizontal else None)
+    xy_bound = p[8 + n_wp :] if features.horizontal_legs else p[7] if features.horizontal else None
     constraints = ConstraintLayout(
-        n_pieces=m, n_legs=layout.n_legs, leg_of_piece=layout.leg_of_piece,
-        blur_knots=np.asarray(layout.speed_bounded_knots if features.blur else (),
-                              dtype=np.int64),
-        blur_bound=p[8:8 + n_wp] if features.blur else None, tilt=features.tilt,
-        xy_bound=xy_bound if m > 1 else None)
+        n_pieces=m,
+        n_legs=layout.n_legs,
+        leg_of_piece=layout.leg_of_piece,
+        blur_knots=np.asarray(layout.speed_bounded_knots if features.blur else (), dtype=np.int64),
+        blur_bound=p[8 : 8 + n_wp] if features.blur else None,
+        tilt=features.tilt,
+        xy_bound=xy_bound if m > 1 else None,
+    )
     return derivative_functions(symbols, constraints, _piece_rows(features))
 
 
@@ -291,8 +322,7 @@ def _piece_rows(features: Features) -> Callable[..., list[ca.SX]]:
     """One piece's rows of :func:`_build`'s constraints (defect, step, thrust, tilt) in its
     own variables: what :mod:`nlp_derivatives` differentiates."""
 
-    def rows(dt: ca.SX, u: ca.SX, v_a: ca.SX, v_b: ca.SX, u_max: ca.SX, q: ca.SX
-             ) -> list[ca.SX]:
+    def rows(dt: ca.SX, u: ca.SX, v_a: ca.SX, v_b: ca.SX, u_max: ca.SX, q: ca.SX) -> list[ca.SX]:
         g, drag, tan_tilt = q[0:3], q[3], q[4]
         (p1, p2), (w1, w2) = piece_motion(drag, dt, v_a, u + g, drag=features.drag)
         out = [v_b - w1 - w2, p1 + p2, ca.sumsqr(u) / (u_max * u_max) - 1.0]
@@ -372,8 +402,13 @@ class _Bounds:
     ubg: FloatArray
 
 
-def _bounds(problem: PlanningProblem, layout: LegLayout, thrust_set: ThrustBall,
-            features: Features, n_blur: int) -> _Bounds:
+def _bounds(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    thrust_set: ThrustBall,
+    features: Features,
+    n_blur: int,
+) -> _Bounds:
     """Variable bounds ``[dt, u, v]`` and constraint bounds in :func:`_build`'s order."""
     m = layout.n_pieces
     inf = np.inf
@@ -398,25 +433,39 @@ def _bounds(problem: PlanningProblem, layout: LegLayout, thrust_set: ThrustBall,
     return _Bounds(
         lbx=np.concatenate([np.zeros(m), lb_u.ravel(), lb_v.ravel()]),
         ubx=np.concatenate([np.full(m, inf), ub_u.ravel(), ub_v.ravel()]),
-        lbg=np.concatenate([np.zeros(3 * m), disp, np.full(m, lower_thrust),
-                            np.full(n_blur + n_tilt + n_xy, -inf)]),
-        ubg=np.concatenate([np.zeros(3 * m), disp, np.zeros(m),
-                            np.zeros(n_blur + n_tilt + n_xy)]))
+        lbg=np.concatenate(
+            [np.zeros(3 * m), disp, np.full(m, lower_thrust), np.full(n_blur + n_tilt + n_xy, -inf)]
+        ),
+        ubg=np.concatenate([np.zeros(3 * m), disp, np.zeros(m), np.zeros(n_blur + n_tilt + n_xy)]),
+    )
 
 
-def _parameters(problem: PlanningProblem, layout: LegLayout, thrust_set: ThrustBall,
-                features: Features, t_ref: float) -> FloatArray:
+def _parameters(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    thrust_set: ThrustBall,
+    features: Features,
+    t_ref: float,
+) -> FloatArray:
     """``p`` of :func:`_build`: the limits in force, pulled in by :data:`MARGIN`."""
     blur = problem.waypoint_v_blur
-    v_blur = (blur[np.asarray(layout.speed_bounded_waypoints, dtype=np.int64)] * (1.0 - MARGIN)
-              if features.blur and blur is not None else np.zeros(0))
+    v_blur = (
+        blur[np.asarray(layout.speed_bounded_waypoints, dtype=np.int64)] * (1.0 - MARGIN)
+        if features.blur and blur is not None
+        else np.zeros(0)
+    )
     tan_tilt = thrust_set.tan_tilt
     tilt_param = 1.0 if tan_tilt is None else tan_tilt * (1.0 - MARGIN)
-    v_xy = (1.0 if problem.v_max_horizontal is None
-            else problem.v_max_horizontal * (1.0 - MARGIN))
-    return np.concatenate([[thrust_set.u_max * (1.0 - MARGIN)], problem.gravity,
-                           [t_ref, problem.drag_per_s, tilt_param, v_xy], v_blur,
-                           _knot_xy_param(problem, layout, features)])
+    v_xy = 1.0 if problem.v_max_horizontal is None else problem.v_max_horizontal * (1.0 - MARGIN)
+    return np.concatenate(
+        [
+            [thrust_set.u_max * (1.0 - MARGIN)],
+            problem.gravity,
+            [t_ref, problem.drag_per_s, tilt_param, v_xy],
+            v_blur,
+            _knot_xy_param(problem, layout, features),
+        ]
+    )
 
 
 def _knot_xy_param(problem: PlanningProblem, layout: LegLayout, features: Features) -> FloatArray:
@@ -425,8 +474,7 @@ def _knot_xy_param(problem: PlanningProblem, layout: LegLayout, features: Featur
     if not features.horizontal_legs:
         return np.zeros(0)
     bounds = knot_horizontal_bounds(problem, layout)
-    inner = (np.full(layout.n_pieces - 1, np.inf) if bounds is None
-             else bounds[1:layout.n_pieces])
+    inner = np.full(layout.n_pieces - 1, np.inf) if bounds is None else bounds[1 : layout.n_pieces]
     return np.where(np.isfinite(inner), inner * (1.0 - MARGIN), UNBOUNDED_XY_M_S)
 
 
@@ -452,25 +500,33 @@ def solve_nlp(
     features = solver_features(problem, layout)
     solver, deadline, build_time = _solver(layout, features)
     params = _parameters(problem, layout, thrust_set, features, max(float(np.sum(dt)), 1e-3))
-    bounds = _bounds(problem, layout, thrust_set, features,
-                     len(layout.speed_bounded_knots) if features.blur else 0)
+    bounds = _bounds(
+        problem,
+        layout,
+        thrust_set,
+        features,
+        len(layout.speed_bounded_knots) if features.blur else 0,
+    )
     u0 = np.asarray(thrust, dtype=float).reshape(m, 3)
     if thrust_set.sphere:
         norm = np.linalg.norm(u0, axis=1, keepdims=True)
         u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * params[0], u0)
     if features.tilt:  # start inside the cone: IPOPT's feasibility phase is slower
         u0 = thrust_set.clip(u0, problem.gravity)
-    v_init = np.clip(np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3),
-                     problem.velocity_lower * (1.0 - MARGIN),
-                     problem.velocity_upper * (1.0 - MARGIN))
+    v_init = np.clip(
+        np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3),
+        problem.velocity_lower * (1.0 - MARGIN),
+        problem.velocity_upper * (1.0 - MARGIN),
+    )
     x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
     x0 = np.clip(x0, bounds.lbx, bounds.ubx)
 
     started = time.perf_counter()
     deadline.set(None if time_limit_s is None else started + time_limit_s, max_iterations)
     try:
-        sol = solver(x0=x0, lbx=bounds.lbx, ubx=bounds.ubx, lbg=bounds.lbg, ubg=bounds.ubg,
-                     p=params)
+        sol = solver(
+            x0=x0, lbx=bounds.lbx, ubx=bounds.ubx, lbg=bounds.lbg, ubg=bounds.ubg, p=params
+        )
     finally:
         deadline.set(None)
     elapsed = time.perf_counter() - started
@@ -481,9 +537,14 @@ def solve_nlp(
     if status == "User_Requested_Stop":
         spent = max_iterations is not None and deadline.iterations > max_iterations
         status = "Maximum_Iterations_Exceeded" if spent else "Maximum_WallTime_Exceeded"
-    return NlpResult(dt=out_dt, thrust=x[m:4 * m].reshape(m, 3),
-                     knot_velocities=x[4 * m:].reshape(m + 1, 3),
-                     success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},
-                     return_status=status, iterations=int(stats.get("iter_count", 0)),
-                     solve_time_s=elapsed, build_time_s=build_time,
-                     duration_s=float(np.sum(out_dt)))
+    return NlpResult(
+        dt=out_dt,
+        thrust=x[m : 4 * m].reshape(m, 3),
+        knot_velocities=x[4 * m :].reshape(m + 1, 3),
+        success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},
+        return_status=status,
+        iterations=int(stats.get("iter_count", 0)),
+        solve_time_s=elapsed,
+        build_time_s=build_time,
+        duration_s=float(np.sum(out_dt)),
+    )

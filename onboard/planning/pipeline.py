@@ -118,20 +118,34 @@ class _Attempts:
         return left is not None and left <= 0.0
 
 
-def _trajectory(problem: PlanningProblem, layout: LegLayout, dt: FloatArray, thrust: FloatArray,
-                knot_velocities: FloatArray) -> PiecewiseThrustTrajectory:
+def _trajectory(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    dt: FloatArray,
+    thrust: FloatArray,
+    knot_velocities: FloatArray,
+) -> PiecewiseThrustTrajectory:
     per = layout.pieces_per_leg
     leg_end_v = np.asarray(knot_velocities)[per::per]
-    u = reshoot(problem, dt, thrust, layout.waypoint_piece_index, leg_end_v,
-                ThrustBall.of(problem))
-    return PiecewiseThrustTrajectory(problem.r0, problem.v0, np.asarray(dt, dtype=float), u,
-                                     layout.waypoint_piece_index, problem.gravity,
-                                     drag_per_s=problem.drag_per_s)
+    u = reshoot(problem, dt, thrust, layout.waypoint_piece_index, leg_end_v, ThrustBall.of(problem))
+    return PiecewiseThrustTrajectory(
+        problem.r0,
+        problem.v0,
+        np.asarray(dt, dtype=float),
+        u,
+        layout.waypoint_piece_index,
+        problem.gravity,
+        drag_per_s=problem.drag_per_s,
+    )
 
 
-def _finish_nlp(problem: PlanningProblem, layout: LegLayout, result: NlpResult,
-                attempts: _Attempts, notes: list[str]
-                ) -> tuple[PiecewiseThrustTrajectory, VerificationReport]:
+def _finish_nlp(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    result: NlpResult,
+    attempts: _Attempts,
+    notes: list[str],
+) -> tuple[PiecewiseThrustTrajectory, VerificationReport]:
     """Re-shoot IPOPT's pieces and verify; if that fails, polish onto the constraint set.
 
     The polish (one convex solve with the NLP's relative piece lengths) absorbs whatever
@@ -150,9 +164,11 @@ def _finish_nlp(problem: PlanningProblem, layout: LegLayout, result: NlpResult,
         return trajectory, report
     finally:
         attempts.timings["polish"] = attempts.timings.get("polish", 0.0) + (
-            time.perf_counter() - t0)
-    polished_traj = _trajectory(problem, layout, polished.dt, polished.thrust,
-                                polished.knot_velocities)
+            time.perf_counter() - t0
+        )
+    polished_traj = _trajectory(
+        problem, layout, polished.dt, polished.thrust, polished.knot_velocities
+    )
     polished_report = verify(problem, polished_traj)
     if polished_report.ok:
         notes.append(f"polished onto the constraint set (scale {polished.scale:.7f})")
@@ -160,31 +176,39 @@ def _finish_nlp(problem: PlanningProblem, layout: LegLayout, result: NlpResult,
     return trajectory, report
 
 
-def _split(layout: LegLayout, problem: PlanningProblem, socp: SocpResult
-           ) -> tuple[LegLayout, FloatArray, FloatArray, FloatArray]:
+def _split(
+    layout: LegLayout, problem: PlanningProblem, socp: SocpResult
+) -> tuple[LegLayout, FloatArray, FloatArray, FloatArray]:
     """Every piece halved: the same motion with twice the pieces (K -> 2K + 1)."""
     finer = make_layout(problem, 2 * layout.pieces_per_leg - 1)
     dt = np.repeat(socp.dt / 2.0, 2)
     thrust = np.repeat(socp.thrust, 2, axis=0)
-    _, velocities = propagate(problem.drag_per_s, dt, problem.r0, problem.v0,
-                              thrust + problem.gravity)
+    _, velocities = propagate(
+        problem.drag_per_s, dt, problem.r0, problem.v0, thrust + problem.gravity
+    )
     return finer, dt, thrust, velocities
 
 
-def _fallback(problem: PlanningProblem, attempts: _Attempts, socp_traj:
-              tuple[PiecewiseThrustTrajectory, VerificationReport] | None,
-              notes: list[str]) -> tuple[str, PiecewiseThrustTrajectory, VerificationReport]:
+def _fallback(
+    problem: PlanningProblem,
+    attempts: _Attempts,
+    socp_traj: tuple[PiecewiseThrustTrajectory, VerificationReport] | None,
+    notes: list[str],
+) -> tuple[str, PiecewiseThrustTrajectory, VerificationReport]:
     if socp_traj is not None:
         return "socp", socp_traj[0], socp_traj[1]
     try:
         trajectory = stop_and_go(problem)
     except ValueError as exc:
-        raise PlanningFailed("no verified trajectory: " + "; ".join(
-            [*attempts.failures, f"stop-and-go: {exc}"])) from None
+        raise PlanningFailed(
+            "no verified trajectory: " + "; ".join([*attempts.failures, f"stop-and-go: {exc}"])
+        ) from None
     report = verify(problem, trajectory)
     if not report.ok:
-        raise PlanningFailed("no verified trajectory: " + "; ".join(
-            [*attempts.failures, *("stop-and-go: " + f for f in report.failures)]))
+        raise PlanningFailed(
+            "no verified trajectory: "
+            + "; ".join([*attempts.failures, *("stop-and-go: " + f for f in report.failures)])
+        )
     return "stop-and-go", trajectory, report
 
 
@@ -201,12 +225,16 @@ def warm_start_problem(problem: PlanningProblem) -> PlanningProblem:
     tight = min(problem.v_up, problem.v_down) < problem.v_max
     if not (level and tight) or make_layout(problem).n_legs < PROBING_MIN_LEGS:
         return problem
-    return replace(problem, v_max_up=WARM_START_VERTICAL_FRACTION * problem.v_up,
-                   v_max_down=WARM_START_VERTICAL_FRACTION * problem.v_down)
+    return replace(
+        problem,
+        v_max_up=WARM_START_VERTICAL_FRACTION * problem.v_up,
+        v_max_down=WARM_START_VERTICAL_FRACTION * problem.v_down,
+    )
 
 
-def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str], *,
-                for_nlp: bool) -> tuple[SocpResult | None, _Verified | None]:
+def _warm_start(
+    problem: PlanningProblem, attempts: _Attempts, notes: list[str], *, for_nlp: bool
+) -> tuple[SocpResult | None, _Verified | None]:
     """The SOCP, re-shot and verified (a verified SOCP is the first fallback). Only a warm
     start for the NLP keeps a vertical reserve (:func:`warm_start_problem`); the SOCP as a
     method of its own flies the problem's full box."""
@@ -214,10 +242,10 @@ def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str],
     socp_traj: _Verified | None = None
     t0 = time.perf_counter()
     try:
-        socp = solve_socp(warm_start_problem(problem) if for_nlp else problem,
-                          time_limit_s=attempts.remaining())
-        trajectory = _trajectory(problem, socp.layout, socp.dt, socp.thrust,
-                                 socp.knot_velocities)
+        socp = solve_socp(
+            warm_start_problem(problem) if for_nlp else problem, time_limit_s=attempts.remaining()
+        )
+        trajectory = _trajectory(problem, socp.layout, socp.dt, socp.thrust, socp.knot_velocities)
         report = verify(problem, trajectory)
         if report.ok:
             socp_traj = (trajectory, report)
@@ -232,8 +260,13 @@ def _warm_start(problem: PlanningProblem, attempts: _Attempts, notes: list[str],
     return socp, socp_traj
 
 
-def _nlp_chain(problem: PlanningProblem, socp: SocpResult, socp_traj: _Verified | None,
-               attempts: _Attempts, notes: list[str]) -> tuple[str, _Verified] | None:
+def _nlp_chain(
+    problem: PlanningProblem,
+    socp: SocpResult,
+    socp_traj: _Verified | None,
+    attempts: _Attempts,
+    notes: list[str],
+) -> tuple[str, _Verified] | None:
     """The NLP attempts in order (module docstring); the first verified one that is not
     slower than the SOCP wins."""
     layout = socp.layout
@@ -251,11 +284,17 @@ def _nlp_chain(problem: PlanningProblem, socp: SocpResult, socp_traj: _Verified 
             lay, dt, thrust, vel = _split(layout, problem, socp)
         else:
             lay, dt, thrust, vel = layout, socp.dt, socp.thrust, socp.knot_velocities
-        result = solve_nlp(problem, lay, dt=dt, thrust=thrust, knot_velocities=vel,
-                           thrust_set=thrust_set, time_limit_s=attempts.remaining())
+        result = solve_nlp(
+            problem,
+            lay,
+            dt=dt,
+            thrust=thrust,
+            knot_velocities=vel,
+            thrust_set=thrust_set,
+            time_limit_s=attempts.remaining(),
+        )
         attempts.iterations += result.iterations
-        attempts.timings["nlp_build"] = (attempts.timings.get("nlp_build", 0.0)
-                                         + result.build_time_s)
+        attempts.timings["nlp_build"] = attempts.timings.get("nlp_build", 0.0) + result.build_time_s
         if not result.success:
             attempts.failures.append(f"{name}: IPOPT {result.return_status}")
             if result.return_status == "Maximum_WallTime_Exceeded":
@@ -264,15 +303,13 @@ def _nlp_chain(problem: PlanningProblem, socp: SocpResult, socp_traj: _Verified 
             continue
         trajectory, report = _finish_nlp(problem, lay, result, attempts, notes)
         if not report.ok:
-            attempts.failures.append(f"{name}: verification failed: "
-                                     + "; ".join(report.failures))
+            attempts.failures.append(f"{name}: verification failed: " + "; ".join(report.failures))
             continue
-        if socp_traj is not None and (
-            trajectory.duration > socp_traj[0].duration * (1.0 + 1e-6)
-        ):
+        if socp_traj is not None and (trajectory.duration > socp_traj[0].duration * (1.0 + 1e-6)):
             attempts.failures.append(
                 f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's "
-                f"{socp_traj[0].duration:.3f} s")
+                f"{socp_traj[0].duration:.3f} s"
+            )
             continue
         notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
         if name == "nlp-ball":
@@ -291,21 +328,38 @@ def _sharpest_turn_deg(layout: LegLayout) -> float:
     return float(np.degrees(np.arccos(np.min(cos_turn))))
 
 
-def _refine(problem: PlanningProblem, layout: LegLayout, found: _Verified,
-            attempts: _Attempts, notes: list[str]) -> _Verified:
+def _refine(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    found: _Verified,
+    attempts: _Attempts,
+    notes: list[str],
+) -> _Verified:
     """``found`` with every piece split in two and re-optimised, if that verifies faster."""
-    if (layout.n_legs >= PROBING_MIN_LEGS or problem.drag_per_s > 0.0
-            or problem.tilt_max_deg is not None or attempts.out_of_time()
-            or _sharpest_turn_deg(layout) < REFINE_MIN_TURN_DEG):
+    if (
+        layout.n_legs >= PROBING_MIN_LEGS
+        or problem.drag_per_s > 0.0
+        or problem.tilt_max_deg is not None
+        or attempts.out_of_time()
+        or _sharpest_turn_deg(layout) < REFINE_MIN_TURN_DEG
+    ):
         return found
     trajectory = found[0]
     finer = make_layout(problem, 2 * layout.pieces_per_leg - 1)
     dt = np.repeat(trajectory.dt / 2.0, 2)
     thrust = np.repeat(trajectory.thrust, 2, axis=0)
-    _, velocities = propagate(problem.drag_per_s, dt, problem.r0, problem.v0,
-                              thrust + problem.gravity)
-    result = solve_nlp(problem, finer, dt=dt, thrust=thrust, knot_velocities=velocities,
-                       time_limit_s=attempts.remaining(), max_iterations=REFINE_MAX_ITERATIONS)
+    _, velocities = propagate(
+        problem.drag_per_s, dt, problem.r0, problem.v0, thrust + problem.gravity
+    )
+    result = solve_nlp(
+        problem,
+        finer,
+        dt=dt,
+        thrust=thrust,
+        knot_velocities=velocities,
+        time_limit_s=attempts.remaining(),
+        max_iterations=REFINE_MAX_ITERATIONS,
+    )
     attempts.iterations += result.iterations
     if not result.success:
         notes.append(f"refinement K{finer.pieces_per_leg - 1}: IPOPT {result.return_status}")
@@ -313,13 +367,16 @@ def _refine(problem: PlanningProblem, layout: LegLayout, found: _Verified,
     refined = _finish_nlp(problem, finer, result, attempts, notes)
     if not refined[1].ok or refined[0].duration >= trajectory.duration * (1.0 - 1e-6):
         return found
-    notes.append(f"refined to K = {finer.pieces_per_leg - 1}: {refined[0].duration:.3f} s "
-                 f"instead of {trajectory.duration:.3f} s ({result.iterations} iterations)")
+    notes.append(
+        f"refined to K = {finer.pieces_per_leg - 1}: {refined[0].duration:.3f} s "
+        f"instead of {trajectory.duration:.3f} s ({result.iterations} iterations)"
+    )
     return refined
 
 
-def _bangbang(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
-              ) -> tuple[str, _Verified, str, str]:
+def _bangbang(
+    problem: PlanningProblem, attempts: _Attempts, notes: list[str]
+) -> tuple[str, _Verified, str, str]:
     from onboard.planning.baselines import bang_singular_bang
 
     t0 = time.perf_counter()
@@ -327,23 +384,32 @@ def _bangbang(problem: PlanningProblem, attempts: _Attempts, notes: list[str]
     attempts.timings["bangbang"] = time.perf_counter() - t0
     report = verify(problem, trajectory)
     if report.ok:
-        return ("bangbang", (trajectory, report), "optimal",
-                "bang-singular-bang baseline (thrust box), as requested")
+        return (
+            "bangbang",
+            (trajectory, report),
+            "optimal",
+            "bang-singular-bang baseline (thrust box), as requested",
+        )
     attempts.failures.append("bangbang: " + "; ".join(report.failures))
     name, trajectory, report = _fallback(problem, attempts, None, notes)
     return name, (trajectory, report), "fallback", "; ".join(attempts.failures)
 
 
-def _attempt(problem: PlanningProblem, method: Method, attempts: _Attempts, notes: list[str]
-             ) -> tuple[str, _Verified, str, str]:
+def _attempt(
+    problem: PlanningProblem, method: Method, attempts: _Attempts, notes: list[str]
+) -> tuple[str, _Verified, str, str]:
     """(method reached, verified trajectory, status, reason) for :func:`plan`."""
     if method == "bangbang":
         return _bangbang(problem, attempts, notes)
     # 0. the NLP solver's build needs only the problem's shape: overlap it with the SOCP
     if method == "nlp":
         shape = make_layout(problem)
-        threading.Thread(target=prepare_solver, args=(shape, solver_features(problem, shape)),
-                         name="nlp-build", daemon=True).start()
+        threading.Thread(
+            target=prepare_solver,
+            args=(shape, solver_features(problem, shape)),
+            name="nlp-build",
+            daemon=True,
+        ).start()
     socp, socp_traj = _warm_start(problem, attempts, notes, for_nlp=method == "nlp")
     if method == "socp" and socp_traj is not None:
         return "socp", socp_traj, "optimal", "fixed-step SOCP, as requested"
@@ -352,14 +418,21 @@ def _attempt(problem: PlanningProblem, method: Method, attempts: _Attempts, note
         found = _nlp_chain(problem, socp, socp_traj, attempts, notes)
         attempts.timings["nlp"] = time.perf_counter() - t0
         if found is not None:
-            reason = "; ".join(attempts.failures) if attempts.failures else (
-                "free-step NLP solved from the SOCP warm start")
+            reason = (
+                "; ".join(attempts.failures)
+                if attempts.failures
+                else ("free-step NLP solved from the SOCP warm start")
+            )
             return found[0], found[1], "optimal", reason
     name, trajectory, report = _fallback(problem, attempts, socp_traj, notes)
     reason = "; ".join(attempts.failures) or "no NLP attempted"
     if attempts.timed_out:
-        return (name, (trajectory, report), "time_limit",
-                f"time limit {attempts.time_limit_s} s reached; {reason}")
+        return (
+            name,
+            (trajectory, report),
+            "time_limit",
+            f"time limit {attempts.time_limit_s} s reached; {reason}",
+        )
     return name, (trajectory, report), "fallback", reason
 
 
@@ -375,11 +448,20 @@ def plan(
     if time_limit_s is not None and not time_limit_s > 0.0:
         raise ValueError("time_limit_s must be > 0 (or None)")
     started = time.perf_counter()
-    attempts = _Attempts(started, None if time_limit_s is None else started + time_limit_s,
-                         time_limit_s)
+    attempts = _Attempts(
+        started, None if time_limit_s is None else started + time_limit_s, time_limit_s
+    )
     notes = list(problem.notes)
     name, (trajectory, report), status, reason = _attempt(problem, method, attempts, notes)
     attempts.timings["total"] = time.perf_counter() - started
-    return Plan(trajectory=trajectory, method=name, status=status, reason=reason,
-                notes=tuple(notes), timings_s=dict(attempts.timings),
-                ipopt_iterations=attempts.iterations, verification=report, problem=problem)
+    return Plan(
+        trajectory=trajectory,
+        method=name,
+        status=status,
+        reason=reason,
+        notes=tuple(notes),
+        timings_s=dict(attempts.timings),
+        ipopt_iterations=attempts.iterations,
+        verification=report,
+        problem=problem,
+    )

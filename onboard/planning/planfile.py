@@ -20,9 +20,22 @@ from onboard.planning.trajectory import PiecewiseThrustTrajectory
 if TYPE_CHECKING:
     from onboard.planning.pipeline import Plan
 
-PROBLEM_FIELDS = ("waypoints_ned", "u_max", "v_max", "v_blur", "switching_points", "start",
-                  "end_velocity_ned", "min_thrust_up", "gravity_ned", "v_max_up", "v_max_down",
-                  "drag_per_s", "tilt_max_deg", "v_max_horizontal")
+PROBLEM_FIELDS = (
+    "waypoints_ned",
+    "u_max",
+    "v_max",
+    "v_blur",
+    "switching_points",
+    "start",
+    "end_velocity_ned",
+    "min_thrust_up",
+    "gravity_ned",
+    "v_max_up",
+    "v_max_down",
+    "drag_per_s",
+    "tilt_max_deg",
+    "v_max_horizontal",
+)
 START_FIELDS = ("position_ned", "velocity_ned")
 
 
@@ -136,8 +149,9 @@ def problem_to_json(problem: PlanningProblem) -> dict[str, Any]:
         "waypoints_ned": problem.waypoints.tolist(),
         "u_max": problem.u_max,
         "v_max": problem.v_max,
-        "v_blur": (problem.v_blur.tolist() if isinstance(problem.v_blur, np.ndarray)
-                   else problem.v_blur),
+        "v_blur": (
+            problem.v_blur.tolist() if isinstance(problem.v_blur, np.ndarray) else problem.v_blur
+        ),
         "switching_points": problem.switching_points,
         "start": {"position_ned": problem.r0.tolist(), "velocity_ned": problem.v0.tolist()},
         "end_velocity_ned": problem.v_end.tolist(),
@@ -166,10 +180,14 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
         "notes": list(plan.notes),
         "gravity_ned": traj.gravity.tolist(),
         "drag_per_s": traj.drag_per_s,
-        "start": {"position_ned": traj.start_position.tolist(),
-                  "velocity_ned": traj.start_velocity.tolist()},
-        "pieces": [{"dt": float(h), "thrust_ned": u.tolist()}
-                   for h, u in zip(traj.dt, traj.thrust, strict=True)],
+        "start": {
+            "position_ned": traj.start_position.tolist(),
+            "velocity_ned": traj.start_velocity.tolist(),
+        },
+        "pieces": [
+            {"dt": float(h), "thrust_ned": u.tolist()}
+            for h, u in zip(traj.dt, traj.thrust, strict=True)
+        ],
         "waypoint_piece_index": list(traj.waypoint_piece_index),
         "waypoint_times_s": traj.waypoint_times.tolist(),
         "waypoints_ned": plan.problem.waypoints.tolist(),
@@ -210,5 +228,12 @@ def trajectory_from_plan_json(data: bytes | str | dict[str, Any]) -> PiecewiseTh
         isinstance(i, int) and not isinstance(i, bool) and -1 <= i < len(pieces) for i in index
     ):
         raise ProblemError("waypoint_piece_index", "must be a list of piece indices (>= -1)")
-    return PiecewiseThrustTrajectory(np.array(position), np.array(velocity), dt, thrust,
-                                     tuple(index), np.array(gravity), drag_per_s=float(drag))
+    return PiecewiseThrustTrajectory(
+        np.array(position),
+        np.array(velocity),
+        dt,
+        thrust,
+        tuple(index),
+        np.array(gravity),
+        drag_per_s=float(drag),
+    )

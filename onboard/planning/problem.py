@@ -132,8 +132,7 @@ def _given(value: FloatArray | None) -> FloatArray:
     return value
 
 
-def _vector(value: object, field_name: str, length: int = 3, *, finite: bool = True
-            ) -> FloatArray:
+def _vector(value: object, field_name: str, length: int = 3, *, finite: bool = True) -> FloatArray:
     kind = "finite numbers" if finite else "numbers"
     try:
         array = np.asarray(value, dtype=float)
@@ -211,8 +210,9 @@ def _v_blur(v_blur: object, n: int) -> float | FloatArray | None:
     return v_blur_each
 
 
-def _airframe(drag_per_s: float, tilt_max_deg: float | None, u_max: float, g: float
-              ) -> tuple[float, float | None]:
+def _airframe(
+    drag_per_s: float, tilt_max_deg: float | None, u_max: float, g: float
+) -> tuple[float, float | None]:
     drag = _scalar(drag_per_s, "drag_per_s")
     if not 0.0 <= drag <= MAX_DRAG_PER_S:
         raise ProblemError("drag_per_s", f"must be in [0, {MAX_DRAG_PER_S:g}] 1/s")
@@ -238,8 +238,9 @@ def _switching_points(switching_points: int) -> int:
     return int(switching_points)
 
 
-def _merge_duplicates(points: FloatArray, v_blur: float | FloatArray | None
-                      ) -> tuple[FloatArray, float | FloatArray | None, list[str], list[int]]:
+def _merge_duplicates(
+    points: FloatArray, v_blur: float | FloatArray | None
+) -> tuple[FloatArray, float | FloatArray | None, list[str], list[int]]:
     """Consecutive viewpoints closer than :data:`MERGE_TOLERANCE_M` become one, which keeps
     the tighter speed bound."""
     notes: list[str] = []
@@ -274,12 +275,17 @@ def _check_end_states(problem: PlanningProblem) -> None:
     if blur is None:
         return
     if _norm(problem.v_end) > float(blur[-1]) + 1e-9:
-        raise ProblemError("end_velocity_ned",
-                           f"speed exceeds v_blur = {float(blur[-1])} m/s at the last waypoint")
-    if (_norm(problem.r0 - problem.waypoints[0]) < MERGE_TOLERANCE_M
-            and _norm(problem.v0) > float(blur[0]) + 1e-9):
-        raise ProblemError("start.velocity_ned",
-                           f"speed exceeds v_blur = {float(blur[0])} m/s on the first waypoint")
+        raise ProblemError(
+            "end_velocity_ned", f"speed exceeds v_blur = {float(blur[-1])} m/s at the last waypoint"
+        )
+    if (
+        _norm(problem.r0 - problem.waypoints[0]) < MERGE_TOLERANCE_M
+        and _norm(problem.v0) > float(blur[0]) + 1e-9
+    ):
+        raise ProblemError(
+            "start.velocity_ned",
+            f"speed exceeds v_blur = {float(blur[0])} m/s on the first waypoint",
+        )
 
 
 def make_problem(
@@ -312,12 +318,15 @@ def make_problem(
     g = _norm(gravity_v)
     u_max_f = _above(u_max, "u_max", g, f"must be > {g:.2f} (the vehicle could not hover)")
     v_max_f = _above(v_max, "v_max", 0.0, "must be > 0")
-    up_bound, down_bound = (_optional_positive(bound, name, "must be > 0 m/s (or null for v_max)")
-                            for bound, name in ((v_max_up, "v_max_up"), (v_max_down, "v_max_down")))
+    up_bound, down_bound = (
+        _optional_positive(bound, name, "must be > 0 m/s (or null for v_max)")
+        for bound, name in ((v_max_up, "v_max_up"), (v_max_down, "v_max_down"))
+    )
     blur = _v_blur(v_blur, points.shape[0])
     drag, tilt = _airframe(drag_per_s, tilt_max_deg, u_max_f, g)
-    v_xy = _optional_positive(v_max_horizontal, "v_max_horizontal",
-                              "must be > 0 m/s (or null for none)")
+    v_xy = _optional_positive(
+        v_max_horizontal, "v_max_horizontal", "must be > 0 m/s (or null for none)"
+    )
     legs_xy = _leg_bounds(v_max_horizontal_legs, points.shape[0])
     legs_z = _leg_bounds(v_max_vertical_legs, points.shape[0], "v_max_vertical_legs", zero=True)
     k = _switching_points(switching_points)
@@ -325,17 +334,34 @@ def make_problem(
     n_given = points.shape[0]  # a merged viewpoint's zero-length legs: the tightest bound
     points, blur, notes, keep = _merge_duplicates(points, blur)
     legs_xy, legs_z = (_tightest(legs, n_given, keep) for legs in (legs_xy, legs_z))
-    r0 = points[0].copy() if start_position is None else _vector(start_position, "start.position_ned")
+    r0 = (
+        points[0].copy()
+        if start_position is None
+        else _vector(start_position, "start.position_ned")
+    )
     v0 = np.zeros(3) if start_velocity is None else _vector(start_velocity, "start.velocity_ned")
     v_end = np.zeros(3) if end_velocity is None else _vector(end_velocity, "end_velocity_ned")
     _within_reach(r0, "start.position_ned")
     _level_where_bound_zero(legs_z, np.vstack([r0, points]))
     problem = PlanningProblem(
-        waypoints=points, u_max=u_max_f, v_max=v_max_f, v_blur=blur, switching_points=k,
-        start_position=r0, start_velocity=v0, end_velocity=v_end, min_thrust_up=min_up,
-        gravity=gravity_v, notes=tuple(notes), v_max_up=up_bound, v_max_down=down_bound,
-        drag_per_s=drag, tilt_max_deg=tilt, v_max_horizontal=v_xy,
-        v_max_horizontal_legs=legs_xy, v_max_vertical_legs=legs_z,
+        waypoints=points,
+        u_max=u_max_f,
+        v_max=v_max_f,
+        v_blur=blur,
+        switching_points=k,
+        start_position=r0,
+        start_velocity=v0,
+        end_velocity=v_end,
+        min_thrust_up=min_up,
+        gravity=gravity_v,
+        notes=tuple(notes),
+        v_max_up=up_bound,
+        v_max_down=down_bound,
+        drag_per_s=drag,
+        tilt_max_deg=tilt,
+        v_max_horizontal=v_xy,
+        v_max_horizontal_legs=legs_xy,
+        v_max_vertical_legs=legs_z,
     )
     _check_end_states(problem)
     return problem

@@ -180,13 +180,15 @@ def refine_guess(warm: PiecewiseThrustTrajectory, pieces_per_leg: int) -> Shooti
     )
 
 
-def _rows(expr: ca.SX, lower: float | FloatArray, upper: float | FloatArray, n: int
-          ) -> tuple[ca.SX, FloatArray, FloatArray]:
+def _rows(
+    expr: ca.SX, lower: float | FloatArray, upper: float | FloatArray, n: int
+) -> tuple[ca.SX, FloatArray, FloatArray]:
     return expr, np.broadcast_to(lower, (1, n)), np.broadcast_to(upper, (1, n))
 
 
-def _constraints(problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet,
-                 x: ca.SX) -> tuple[ca.SX, FloatArray, FloatArray]:
+def _constraints(
+    problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet, x: ca.SX
+) -> tuple[ca.SX, FloatArray, FloatArray]:
     """Dynamics defects, the thrust ball and tilt cone, the horizontal speed norm (per piece,
     interleaved so the Jacobian is banded), then the waypoint speed cones."""
     m = x.shape[1]
@@ -194,10 +196,13 @@ def _constraints(problem: PlanningProblem, guess: ShootingGuess, thrust_set: Thr
     r_prev = ca.horzcat(ca.DM(problem.r0), r[:, : m - 1]) if m > 1 else ca.DM(problem.r0)
     v_prev = ca.horzcat(ca.DM(problem.v0), v[:, : m - 1]) if m > 1 else ca.DM(problem.v0)
     acc = u + ca.repmat(ca.DM(np.asarray(problem.gravity, dtype=float)), 1, m)
-    (p1, p2), (w1, w2) = piece_motion(problem.drag_per_s, dt, v_prev, acc,
-                                      drag=problem.drag_per_s > 0.0)
-    rows = [(r - r_prev - p1 - p2, np.zeros((3, m)), np.zeros((3, m))),
-            (v - w1 - w2, np.zeros((3, m)), np.zeros((3, m)))]
+    (p1, p2), (w1, w2) = piece_motion(
+        problem.drag_per_s, dt, v_prev, acc, drag=problem.drag_per_s > 0.0
+    )
+    rows = [
+        (r - r_prev - p1 - p2, np.zeros((3, m)), np.zeros((3, m))),
+        (v - w1 - w2, np.zeros((3, m)), np.zeros((3, m))),
+    ]
     if isinstance(thrust_set, ThrustBall):
         rows.append(_rows(ca.sum1(u * u), -np.inf, (thrust_set.u_max * (1.0 - _MARGIN)) ** 2, m))
         if thrust_set.tan_tilt is not None:
@@ -205,8 +210,10 @@ def _constraints(problem: PlanningProblem, guess: ShootingGuess, thrust_set: Thr
             # the difference-of-squares form is not convex and IPOPT wandered for thousands
             # of iterations on it (measured on the paper grid at 16 N/kg, 45 deg)
             smooth = (_TILT_SMOOTHING * thrust_set.u_max) ** 2
-            cone = (ca.sqrt(ca.sum1(u[:2, :] * u[:2, :]) + smooth)
-                    + thrust_set.tan_tilt * (1.0 - _MARGIN) * u[2, :])
+            cone = (
+                ca.sqrt(ca.sum1(u[:2, :] * u[:2, :]) + smooth)
+                + thrust_set.tan_tilt * (1.0 - _MARGIN) * u[2, :]
+            )
             rows.append(_rows(cone, -np.inf, 0.0, m))
     if problem.v_max_horizontal is not None:
         limit = (problem.v_max_horizontal * (1.0 - _MARGIN)) ** 2
@@ -225,8 +232,9 @@ def _constraints(problem: PlanningProblem, guess: ShootingGuess, thrust_set: Thr
     return g_expr, np.concatenate(lbg), np.concatenate(ubg)
 
 
-def _bounds(problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet
-            ) -> tuple[FloatArray, FloatArray]:
+def _bounds(
+    problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet
+) -> tuple[FloatArray, FloatArray]:
     """Variable bounds as (10, M) arrays: durations, the thrust box, the velocity box, and
     the waypoints and the end velocity pinned on their knots."""
     m = int(guess.dt.shape[0])
@@ -277,22 +285,28 @@ def _objective(guess: ShootingGuess, dt: ca.SX, split_regularisation: float) -> 
     return objective
 
 
-def _model(problem: PlanningProblem, guess: ShootingGuess, thrust_set: ThrustSet,
-           split_regularisation: float) -> _Model:
+def _model(
+    problem: PlanningProblem,
+    guess: ShootingGuess,
+    thrust_set: ThrustSet,
+    split_regularisation: float,
+) -> _Model:
     """Knot states are decision variables, interleaved per piece as ``[dt, u, r+, v+]`` so
     the KKT matrix is banded; waypoints, the end velocity and the boxes are variable bounds."""
     m = int(guess.dt.shape[0])
     x = ca.SX.sym("x", 10, m)
     g_expr, lbg, ubg = _constraints(problem, guess, thrust_set, x)
     lbx, ubx = _bounds(problem, guess, thrust_set)
-    x0 = np.vstack((guess.dt[None, :], guess.thrust.T, guess.knot_positions[1:].T,
-                    guess.knot_velocities[1:].T))
+    x0 = np.vstack(
+        (guess.dt[None, :], guess.thrust.T, guess.knot_positions[1:].T, guess.knot_velocities[1:].T)
+    )
     nlp = {"x": ca.vec(x), "f": _objective(guess, x[0, :], split_regularisation), "g": g_expr}
     return _Model(nlp, lbx, ubx, lbg, ubg, np.clip(x0, lbx, ubx))
 
 
-def _ipopt_options(tol: float, max_iter: int, overrides: dict[str, IpoptValue] | None
-                   ) -> dict[str, dict[str, IpoptValue] | bool]:
+def _ipopt_options(
+    tol: float, max_iter: int, overrides: dict[str, IpoptValue] | None
+) -> dict[str, dict[str, IpoptValue] | bool]:
     ipopt: dict[str, IpoptValue] = {
         "tol": tol,
         "constr_viol_tol": 1e-9,
@@ -340,12 +354,16 @@ def solve_shooting(
     t_build = time.perf_counter()
     m = int(guess.dt.shape[0])
     model = _model(problem, guess, thrust_set, split_regularisation)
-    solver = ca.nlpsol("shooting", "ipopt", model.nlp,
-                       _ipopt_options(tol, max_iter, ipopt_options))
+    solver = ca.nlpsol("shooting", "ipopt", model.nlp, _ipopt_options(tol, max_iter, ipopt_options))
     build_time = time.perf_counter() - t_build
     t_solve = time.perf_counter()
-    sol = solver(x0=model.x0.reshape(-1, order="F"), lbx=model.lbx.reshape(-1, order="F"),
-                 ubx=model.ubx.reshape(-1, order="F"), lbg=model.lbg, ubg=model.ubg)
+    sol = solver(
+        x0=model.x0.reshape(-1, order="F"),
+        lbx=model.lbx.reshape(-1, order="F"),
+        ubx=model.ubx.reshape(-1, order="F"),
+        lbg=model.lbg,
+        ubg=model.ubg,
+    )
     solve_time = time.perf_counter() - t_solve
     stats = solver.stats()
     status = str(stats.get("return_status", "unknown"))
@@ -357,10 +375,12 @@ def solve_shooting(
     # The thrust constraints were tightened by _MARGIN, so IPOPT's thrust needs no clipping
     # (clipping every piece would perturb them all and the errors would add up in flight);
     # the re-shoot lands each leg on its waypoint at the NLP's velocity.
-    leg_end_v = np.array([xs[7:10, stop - 1]
-                          for _, stop in leg_piece_ranges(guess.waypoint_piece_index)])
-    u_opt = reshoot(problem, dt_opt, xs[1:4].T.copy(), guess.waypoint_piece_index, leg_end_v,
-                    thrust_set)
+    leg_end_v = np.array(
+        [xs[7:10, stop - 1] for _, stop in leg_piece_ranges(guess.waypoint_piece_index)]
+    )
+    u_opt = reshoot(
+        problem, dt_opt, xs[1:4].T.copy(), guess.waypoint_piece_index, leg_end_v, thrust_set
+    )
     trajectory = PiecewiseThrustTrajectory(
         start_position=problem.r0.copy(),
         start_velocity=problem.v0.copy(),
@@ -412,8 +432,7 @@ def limit_result(
     raise failure
 
 
-def _independent_starts(problem: PlanningProblem
-                        ) -> list[tuple[str, PiecewiseThrustTrajectory]]:
+def _independent_starts(problem: PlanningProblem) -> list[tuple[str, PiecewiseThrustTrajectory]]:
     """Starts that owe nothing to the planner: stopping on every viewpoint, and the
     bang-singular-bang baseline's optimum (each axis bang-bang in its own box)."""
     from onboard.planning.baselines import bang_singular_bang  # baselines builds on this module

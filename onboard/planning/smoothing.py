@@ -18,9 +18,7 @@ from onboard.planning.trajectory import PiecewiseThrustTrajectory, TrajectorySam
 from onboard.planning.verify import VerificationReport, verify_sampled
 
 # rows: p(1) - c0 - c1, p'(1) - c1, p(1/2) - c0 - c1/2 in the unknowns c2, c3, c4
-_END_CONDITIONS = np.linalg.inv(np.array([[1.0, 1.0, 1.0],
-                                          [2.0, 3.0, 4.0],
-                                          [0.25, 0.125, 0.0625]]))
+_END_CONDITIONS = np.linalg.inv(np.array([[1.0, 1.0, 1.0], [2.0, 3.0, 4.0], [0.25, 0.125, 0.0625]]))
 
 
 @dataclass(frozen=True)
@@ -56,7 +54,7 @@ class PolynomialTrajectory:
         n_seg = self.coefficients.shape[0]
         j = np.clip(np.searchsorted(self.knot_times, times, side="right") - 1, 0, n_seg - 1)
         length = (self.knot_times[j + 1] - self.knot_times[j])[:, None]
-        s = ((times - self.knot_times[j])[:, None] / np.maximum(length, 1e-12))
+        s = (times - self.knot_times[j])[:, None] / np.maximum(length, 1e-12)
         c = self.coefficients[j]  # (n, 5, 3)
         position = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * c[:, 4])))
         velocity = (c[:, 1] + s * (2 * c[:, 2] + s * (3 * c[:, 3] + s * 4 * c[:, 4]))) / length
@@ -83,17 +81,22 @@ def smooth(trajectory: PiecewiseThrustTrajectory) -> PolynomialTrajectory:
     c1 = at.velocity[:-1] * length
     # velocity at the end of a segment from the left (sample() at a knot gives the next piece,
     # but velocity is continuous, so either side is the same)
-    rhs = np.stack([at.position[1:] - c0 - c1, at.velocity[1:] * length - c1,
-                    mid - c0 - 0.5 * c1], axis=1)  # (S, 3 conditions, 3 axes)
+    rhs = np.stack(
+        [at.position[1:] - c0 - c1, at.velocity[1:] * length - c1, mid - c0 - 0.5 * c1], axis=1
+    )  # (S, 3 conditions, 3 axes)
     c234 = np.einsum("ij,sjk->sik", _END_CONDITIONS, rhs)
     coefficients = np.concatenate([c0[:, None], c1[:, None], c234], axis=1)
-    return PolynomialTrajectory(knot_times=knots, coefficients=coefficients,
-                                waypoint_times_s=np.asarray(wp_times, dtype=float),
-                                drag_per_s=trajectory.drag_per_s)
+    return PolynomialTrajectory(
+        knot_times=knots,
+        coefficients=coefficients,
+        waypoint_times_s=np.asarray(wp_times, dtype=float),
+        drag_per_s=trajectory.drag_per_s,
+    )
 
 
-def smooth_and_verify(problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory, *,
-                      dt: float = 0.005) -> tuple[PolynomialTrajectory, VerificationReport]:
+def smooth_and_verify(
+    problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory, *, dt: float = 0.005
+) -> tuple[PolynomialTrajectory, VerificationReport]:
     """The smoothed trajectory and the verifier's report of the thrust it needs."""
     smoothed = smooth(trajectory)
     return smoothed, verify_sampled(problem, smoothed, dt=dt)

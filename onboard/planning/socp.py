@@ -45,8 +45,12 @@ DRAG_FIXED_POINT_RTOL = 5e-4
 # iterations, the 170 deg zigzag 0.34 % slower) and the solve is milliseconds, so only
 # programs of this many variables (~400 pieces) and more go without.
 REFINEMENT_MAX_VARS = 2400
-_INFEASIBLE = {"PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible",
-               "AlmostDualInfeasible"}
+_INFEASIBLE = {
+    "PrimalInfeasible",
+    "AlmostPrimalInfeasible",
+    "DualInfeasible",
+    "AlmostDualInfeasible",
+}
 
 
 class SocpFailed(RuntimeError):
@@ -77,8 +81,9 @@ class _Builder:
         self.b: list[np.ndarray] = []
         self.n_rows = 0
 
-    def add(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray,
-            n_new: int) -> None:
+    def add(
+        self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray, n_new: int
+    ) -> None:
         """Add ``n_new`` rows of the slack expression ``s = b + G x`` (so ``A = -G``).
 
         ``rows`` are local (0..n_new-1) and ``vals`` the entries of ``G``; an equality
@@ -108,8 +113,9 @@ class _Program:
     n_vars: int
 
 
-def _drag_terms(problem: PlanningProblem, tau: np.ndarray, scale: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _drag_terms(
+    problem: PlanningProblem, tau: np.ndarray, scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(e, phi1 / dt, phi2 / dt^2)`` of each piece at ``dt = scale tau``: the coefficients
     that keep the time-scaled knot equations linear (``(1, 1, 1/2)`` without drag)."""
     m = tau.shape[0]
@@ -118,12 +124,20 @@ def _drag_terms(problem: PlanningProblem, tau: np.ndarray, scale: float
     dt = scale * tau
     decay, phi1, phi2 = piece_factors(problem.drag_per_s, dt)
     safe = np.where(dt > 0.0, dt, 1.0)
-    return (decay, np.where(dt > 0.0, phi1 / safe, 1.0),
-            np.where(dt > 0.0, phi2 / (safe * safe), 0.5))
+    return (
+        decay,
+        np.where(dt > 0.0, phi1 / safe, 1.0),
+        np.where(dt > 0.0, phi2 / (safe * safe), 0.5),
+    )
 
 
-def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
-           fixed_scale: float | None, drag_scale: float = 1.0) -> _Program:
+def _build(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    tau: np.ndarray,
+    fixed_scale: float | None,
+    drag_scale: float = 1.0,
+) -> _Program:
     """The SOCP; with drag its knot coefficients are those of pieces ``drag_scale * tau``
     (exact when the solved scale equals it, see :func:`solve_socp`)."""
     m = layout.n_pieces
@@ -143,24 +157,40 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
     zero = _Builder()
     # velocity dynamics: v'_{k+1} - e_k v'_k - p1_k tau_k a'_k = 0
     rows = np.arange(3 * m).reshape(m, 3)
-    zero.add(np.concatenate([rows.ravel()] * 3),
-             np.concatenate([vcol[1:].ravel(), vcol[:-1].ravel(), acol.ravel()]),
-             np.concatenate([np.ones(3 * m), -np.repeat(decay, 3), -np.repeat(p1 * tau, 3)]),
-             np.zeros(3 * m), 3 * m)
+    zero.add(
+        np.concatenate([rows.ravel()] * 3),
+        np.concatenate([vcol[1:].ravel(), vcol[:-1].ravel(), acol.ravel()]),
+        np.concatenate([np.ones(3 * m), -np.repeat(decay, 3), -np.repeat(p1 * tau, 3)]),
+        np.zeros(3 * m),
+        3 * m,
+    )
     # leg displacement: sum_k p1_k tau_k v'_k + p2_k tau_k^2 a'_k = w_{l+1} - w_l
     leg = layout.leg_of_piece
     rows = 3 * leg[:, None] + axes  # (m, 3)
-    zero.add(np.concatenate([rows.ravel(), rows.ravel()]),
-             np.concatenate([vcol[:-1].ravel(), acol.ravel()]),
-             np.concatenate([np.repeat(p1 * tau, 3), np.repeat(p2 * tau * tau, 3)]),
-             -layout.leg_displacements.ravel(), 3 * layout.n_legs)
+    zero.add(
+        np.concatenate([rows.ravel(), rows.ravel()]),
+        np.concatenate([vcol[:-1].ravel(), acol.ravel()]),
+        np.concatenate([np.repeat(p1 * tau, 3), np.repeat(p2 * tau * tau, 3)]),
+        -layout.leg_displacements.ravel(),
+        3 * layout.n_legs,
+    )
     # start and end velocity: v'_0 = s v0, v'_M = s v_end
     s_fix = 0.0 if fixed_scale is None else fixed_scale
-    zero.add(np.arange(6), np.concatenate([vcol[0], vcol[-1]]), np.ones(6),
-             -s_fix * np.concatenate([problem.v0, problem.v_end]), 6)
+    zero.add(
+        np.arange(6),
+        np.concatenate([vcol[0], vcol[-1]]),
+        np.ones(6),
+        -s_fix * np.concatenate([problem.v0, problem.v_end]),
+        6,
+    )
     if fixed_scale is not None:
-        zero.add(np.arange(2), np.array([lam, sig]), np.ones(2),
-                 -np.array([fixed_scale**2, fixed_scale]), 2)
+        zero.add(
+            np.arange(2),
+            np.array([lam, sig]),
+            np.ones(2),
+            -np.array([fixed_scale**2, fixed_scale]),
+            2,
+        )
     cones.append(clarabel.ZeroConeT(zero.n_rows))
 
     nonneg = _Builder()
@@ -176,39 +206,83 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
         if knot_z is not None:  # a leg's own |v_d| bound (0: level) at its inner knots
             upper[2::3] = np.minimum(upper[2::3], knot_z[1:-1])
             lower[2::3] = np.minimum(lower[2::3], knot_z[1:-1])
-        nonneg.add(np.concatenate([r, r, r + n_in, r + n_in]),
-                   np.concatenate([np.full(n_in, sig), inner, np.full(n_in, sig), inner]),
-                   np.concatenate([upper, -np.ones(n_in), lower, np.ones(n_in)]),
-                   np.zeros(2 * n_in), 2 * n_in)
+        nonneg.add(
+            np.concatenate([r, r, r + n_in, r + n_in]),
+            np.concatenate([np.full(n_in, sig), inner, np.full(n_in, sig), inner]),
+            np.concatenate([upper, -np.ones(n_in), lower, np.ones(n_in)]),
+            np.zeros(2 * n_in),
+            2 * n_in,
+        )
     if problem.min_thrust_up > 0.0:
         # a'_z <= lambda (g_z - m):  lambda (g_z - m) - a'_z >= 0
-        nonneg.add(np.concatenate([k, k]), np.concatenate([np.full(m, lam), acol[:, 2]]),
-                   np.concatenate([np.full(m, g[2] - problem.min_thrust_up), -np.ones(m)]),
-                   np.zeros(m), m)
+        nonneg.add(
+            np.concatenate([k, k]),
+            np.concatenate([np.full(m, lam), acol[:, 2]]),
+            np.concatenate([np.full(m, g[2] - problem.min_thrust_up), -np.ones(m)]),
+            np.zeros(m),
+            m,
+        )
     if nonneg.n_rows:
         cones.append(clarabel.NonnegativeConeT(nonneg.n_rows))
 
     soc = _Builder()
     # thrust: (lambda u_max, a' - lambda g) in SOC(4), one per piece
     base = 4 * k
-    soc.add(np.concatenate([base, base + 1, base + 2, base + 3, base + 1, base + 2, base + 3]),
-            np.concatenate([np.full(m, lam), acol[:, 0], acol[:, 1], acol[:, 2],
-                            np.full(m, lam), np.full(m, lam), np.full(m, lam)]),
-            np.concatenate([np.full(m, problem.u_max), np.ones(3 * m),
-                            np.full(m, -g[0]), np.full(m, -g[1]), np.full(m, -g[2])]),
-            np.zeros(4 * m), 4 * m)
+    soc.add(
+        np.concatenate([base, base + 1, base + 2, base + 3, base + 1, base + 2, base + 3]),
+        np.concatenate(
+            [
+                np.full(m, lam),
+                acol[:, 0],
+                acol[:, 1],
+                acol[:, 2],
+                np.full(m, lam),
+                np.full(m, lam),
+                np.full(m, lam),
+            ]
+        ),
+        np.concatenate(
+            [
+                np.full(m, problem.u_max),
+                np.ones(3 * m),
+                np.full(m, -g[0]),
+                np.full(m, -g[1]),
+                np.full(m, -g[2]),
+            ]
+        ),
+        np.zeros(4 * m),
+        4 * m,
+    )
     cones.extend(clarabel.SecondOrderConeT(4) for _ in range(m))
     tan_tilt = tilt_tangent(problem)
     if tan_tilt is not None:
         # tilt: (tan (lambda g_z - a'_z), a'_x - lambda g_x, a'_y - lambda g_y) in SOC(3)
         base = 3 * k
-        soc.add(np.concatenate([base, base, base + 1, base + 1, base + 2, base + 2]),
-                np.concatenate([np.full(m, lam), acol[:, 2], acol[:, 0], np.full(m, lam),
-                                acol[:, 1], np.full(m, lam)]),
-                np.concatenate([np.full(m, tan_tilt * g[2]), np.full(m, -tan_tilt),
-                                np.ones(m), np.full(m, -g[0]), np.ones(m),
-                                np.full(m, -g[1])]),
-                np.zeros(3 * m), 3 * m)
+        soc.add(
+            np.concatenate([base, base, base + 1, base + 1, base + 2, base + 2]),
+            np.concatenate(
+                [
+                    np.full(m, lam),
+                    acol[:, 2],
+                    acol[:, 0],
+                    np.full(m, lam),
+                    acol[:, 1],
+                    np.full(m, lam),
+                ]
+            ),
+            np.concatenate(
+                [
+                    np.full(m, tan_tilt * g[2]),
+                    np.full(m, -tan_tilt),
+                    np.ones(m),
+                    np.full(m, -g[0]),
+                    np.ones(m),
+                    np.full(m, -g[1]),
+                ]
+            ),
+            np.zeros(3 * m),
+            3 * m,
+        )
         cones.extend(clarabel.SecondOrderConeT(3) for _ in range(m))
     knot_xy = knot_horizontal_bounds(problem, layout)
     if knot_xy is not None and n_knots > 2:
@@ -218,10 +292,13 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
         inner_knots = inner_knots[np.isfinite(knot_xy[inner_knots])]
         n_k = inner_knots.size
         base = 3 * np.arange(n_k)
-        soc.add(np.concatenate([base, base + 1, base + 2]),
-                np.concatenate([np.full(n_k, sig), vcol[inner_knots, 0], vcol[inner_knots, 1]]),
-                np.concatenate([knot_xy[inner_knots], np.ones(2 * n_k)]),
-                np.zeros(3 * n_k), 3 * n_k)
+        soc.add(
+            np.concatenate([base, base + 1, base + 2]),
+            np.concatenate([np.full(n_k, sig), vcol[inner_knots, 0], vcol[inner_knots, 1]]),
+            np.concatenate([knot_xy[inner_knots], np.ones(2 * n_k)]),
+            np.zeros(3 * n_k),
+            3 * n_k,
+        )
         cones.extend(clarabel.SecondOrderConeT(3) for _ in range(n_k))
     wp_knots = np.asarray(layout.speed_bounded_knots, dtype=np.int64)
     blur = problem.waypoint_v_blur
@@ -229,16 +306,25 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
         n_wp = wp_knots.size
         bounds = blur[np.asarray(layout.speed_bounded_waypoints, dtype=np.int64)]
         base = 4 * np.arange(n_wp)
-        soc.add(np.concatenate([base, base + 1, base + 2, base + 3]),
-                np.concatenate([np.full(n_wp, sig), vcol[wp_knots, 0], vcol[wp_knots, 1],
-                                vcol[wp_knots, 2]]),
-                np.concatenate([bounds, np.ones(3 * n_wp)]),
-                np.zeros(4 * n_wp), 4 * n_wp)
+        soc.add(
+            np.concatenate([base, base + 1, base + 2, base + 3]),
+            np.concatenate(
+                [np.full(n_wp, sig), vcol[wp_knots, 0], vcol[wp_knots, 1], vcol[wp_knots, 2]]
+            ),
+            np.concatenate([bounds, np.ones(3 * n_wp)]),
+            np.zeros(4 * n_wp),
+            4 * n_wp,
+        )
         cones.extend(clarabel.SecondOrderConeT(4) for _ in range(n_wp))
     if fixed_scale is None:
         # sigma^2 <= lambda  <=>  ||(2 sigma, lambda - 1)|| <= lambda + 1
-        soc.add(np.array([0, 1, 2]), np.array([lam, sig, lam]), np.array([1.0, 2.0, 1.0]),
-                np.array([1.0, 0.0, -1.0]), 3)
+        soc.add(
+            np.array([0, 1, 2]),
+            np.array([lam, sig, lam]),
+            np.array([1.0, 2.0, 1.0]),
+            np.array([1.0, 0.0, -1.0]),
+            3,
+        )
         cones.append(clarabel.SecondOrderConeT(3))
 
     parts = [zero.matrix(n_vars)]
@@ -250,8 +336,7 @@ def _build(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray,
     q = np.zeros(n_vars)
     if fixed_scale is None:
         q[lam] = 1.0
-    return _Program(p=sp.csc_matrix((n_vars, n_vars)), q=q, a=a, b=b, cones=cones,
-                    n_vars=n_vars)
+    return _Program(p=sp.csc_matrix((n_vars, n_vars)), q=q, a=a, b=b, cones=cones, n_vars=n_vars)
 
 
 def _solve(program: _Program, time_limit_s: float | None) -> tuple[str, np.ndarray]:
@@ -261,17 +346,24 @@ def _solve(program: _Program, time_limit_s: float | None) -> tuple[str, np.ndarr
     settings.iterative_refinement_enable = program.n_vars < REFINEMENT_MAX_VARS
     if time_limit_s is not None:
         settings.time_limit = max(time_limit_s, 1e-3)
-    solver = clarabel.DefaultSolver(program.p, program.q, program.a, program.b, program.cones,
-                                    settings)
+    solver = clarabel.DefaultSolver(
+        program.p, program.q, program.a, program.b, program.cones, settings
+    )
     solution = solver.solve()
     return str(solution.status), np.asarray(solution.x, dtype=float)
 
 
-def _decode(problem: PlanningProblem, layout: LegLayout, tau: np.ndarray, x: np.ndarray,
-            scale: float, lam: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _decode(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    tau: np.ndarray,
+    x: np.ndarray,
+    scale: float,
+    lam: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     m = layout.n_pieces
-    v_scaled = x[2:2 + 3 * (m + 1)].reshape(m + 1, 3)
-    a_scaled = x[2 + 3 * (m + 1):].reshape(m, 3)
+    v_scaled = x[2 : 2 + 3 * (m + 1)].reshape(m + 1, 3)
+    a_scaled = x[2 + 3 * (m + 1) :].reshape(m, 3)
     dt = scale * tau
     thrust = a_scaled / lam - problem.gravity
     velocities = v_scaled / scale
@@ -292,8 +384,14 @@ def polish(
     not chase the last digits of feasibility through its slow tail.
     """
     tau = np.maximum(np.asarray(dt, dtype=float), 0.0)
-    return solve_socp(problem, layout=layout, tau=tau, time_limit_s=time_limit_s,
-                      bisection_rtol=2e-3, first_scale=1.0 + 1e-6)
+    return solve_socp(
+        problem,
+        layout=layout,
+        tau=tau,
+        time_limit_s=time_limit_s,
+        bisection_rtol=2e-3,
+        first_scale=1.0 + 1e-6,
+    )
 
 
 _RETRY = {"MaxIterations", "InsufficientProgress", "NumericalError"}
@@ -318,20 +416,31 @@ class _Search:
             raise SocpFailed("time limit reached in the SOCP")
         return left
 
-    def solve(self, fixed_scale: float | None, coefficient_scale: float = 1.0
-              ) -> tuple[str, np.ndarray]:
+    def solve(
+        self, fixed_scale: float | None, coefficient_scale: float = 1.0
+    ) -> tuple[str, np.ndarray]:
         """One Clarabel solve: at a fixed scale, or the time-scaled program (``None``) with
         the drag coefficients taken at ``coefficient_scale``."""
         self.solves += 1
         if fixed_scale is None:
-            return _solve(_build(self.problem, self.layout, self.tau, None, coefficient_scale),
-                          self.remaining())
+            return _solve(
+                _build(self.problem, self.layout, self.tau, None, coefficient_scale),
+                self.remaining(),
+            )
         return _solve(_build(self.problem, self.layout, self.tau, fixed_scale), self.remaining())
 
     def result(self, x: np.ndarray, scale: float, lam: float, mode: str) -> SocpResult:
         dt, thrust, vel = _decode(self.problem, self.layout, self.tau, x, scale, lam)
-        return SocpResult(self.layout, dt, thrust, vel, scale, self.solves, mode,
-                          time.perf_counter() - self.started)
+        return SocpResult(
+            self.layout,
+            dt,
+            thrust,
+            vel,
+            scale,
+            self.solves,
+            mode,
+            time.perf_counter() - self.started,
+        )
 
     def feasible(self, scale: float) -> np.ndarray | None:
         status, x = self.solve(scale)

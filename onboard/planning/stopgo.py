@@ -18,8 +18,9 @@ from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 
 
-def _rest_to_rest(problem: PlanningProblem, start: FloatArray, end: FloatArray
-                  ) -> list[tuple[float, FloatArray]]:
+def _rest_to_rest(
+    problem: PlanningProblem, start: FloatArray, end: FloatArray
+) -> list[tuple[float, FloatArray]]:
     g = problem.gravity
     delta = end - start
     length = float(np.linalg.norm(delta))
@@ -28,8 +29,9 @@ def _rest_to_rest(problem: PlanningProblem, start: FloatArray, end: FloatArray
     unit = delta / length
     a = axis_acceleration(problem, unit)
     cap = cruise_speed_cap(problem, unit, a)
-    return [(t, along * unit - g) for t, along, _ in
-            rest_to_rest(length, cap, a, problem.drag_per_s)]
+    return [
+        (t, along * unit - g) for t, along, _ in rest_to_rest(length, cap, a, problem.drag_per_s)
+    ]
 
 
 def stop_and_go(problem: PlanningProblem) -> PiecewiseThrustTrajectory:
@@ -58,8 +60,11 @@ def stop_and_go(problem: PlanningProblem) -> PiecewiseThrustTrajectory:
         leg_problem = replace(problem, v_max_horizontal=leg_bound(problem, first + leg))
         if problem.v_max_vertical_legs is not None:
             vertical = float(problem.v_max_vertical_legs[first + leg])
-            leg_problem = replace(leg_problem, v_max_up=min(problem.v_up, vertical),
-                                  v_max_down=min(problem.v_down, vertical))
+            leg_problem = replace(
+                leg_problem,
+                v_max_up=min(problem.v_up, vertical),
+                v_max_down=min(problem.v_down, vertical),
+            )
         target = points[leg + 1]
         last = leg == layout.n_legs - 1
         before = len(pieces)
@@ -80,5 +85,6 @@ def stop_and_go(problem: PlanningProblem) -> PiecewiseThrustTrajectory:
         index.append(len(pieces) - 1)
     dt = np.array([p[0] for p in pieces])
     thrust = np.array([p[1] for p in pieces]).reshape(-1, 3)
-    return PiecewiseThrustTrajectory(problem.r0, problem.v0, dt, thrust, tuple(index), g,
-                                     drag_per_s=k)
+    return PiecewiseThrustTrajectory(
+        problem.r0, problem.v0, dt, thrust, tuple(index), g, drag_per_s=k
+    )

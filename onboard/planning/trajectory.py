@@ -81,8 +81,9 @@ class PiecewiseThrustTrajectory:
             raise ValueError("drag_per_s must be finite and >= 0")
         object.__setattr__(self, "drag_per_s", float(self.drag_per_s))
         knot_t = np.concatenate(([0.0], np.cumsum(dt)))
-        knot_r, knot_v = propagate(self.drag_per_s, dt, self.start_position,
-                                   self.start_velocity, thrust + self.gravity)
+        knot_r, knot_v = propagate(
+            self.drag_per_s, dt, self.start_position, self.start_velocity, thrust + self.gravity
+        )
         object.__setattr__(self, "knot_times", knot_t)
         object.__setattr__(self, "knot_velocities", knot_v)
         object.__setattr__(self, "knot_positions", knot_r)
@@ -134,7 +135,9 @@ class PiecewiseThrustTrajectory:
             velocity = decay * self.knot_velocities[k] + phi1 * acceleration
             position = self.knot_positions[k] + phi1 * self.knot_velocities[k] + phi2 * acceleration
             at_end = np.asarray(t, dtype=float).reshape(-1) >= self.duration
-            acceleration = np.where(at_end[:, None], 0.0, acceleration) if np.any(at_end) else acceleration
+            acceleration = (
+                np.where(at_end[:, None], 0.0, acceleration) if np.any(at_end) else acceleration
+            )
         if scalar:
             return TrajectorySample(position[0], velocity[0], acceleration[0])
         return TrajectorySample(position, velocity, acceleration)

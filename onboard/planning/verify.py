@@ -55,8 +55,10 @@ class VerificationReport:
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
         data["failures"] = list(self.failures)
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                for k, v in data.items()}
+        return {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in data.items()
+        }
 
 
 def _speed_extremes(velocities: np.ndarray) -> tuple[float, float, float]:
@@ -113,13 +115,17 @@ def _limits_failures(
     failures: list[str] = []
     # checked in the cone's own form, |u_xy| <= tan (-u_z), to THRUST_RTOL of u_max
     if problem.tilt_max_deg is not None and not tilt_excess <= THRUST_RTOL:
-        failures.append(f"tilt {tilt_deg:.6g} deg exceeds tilt_max_deg = {problem.tilt_max_deg}"
-                        f" (|u_xy| over the cone by {tilt_excess * problem.u_max:.3g} N/kg)")
+        failures.append(
+            f"tilt {tilt_deg:.6g} deg exceeds tilt_max_deg = {problem.tilt_max_deg}"
+            f" (|u_xy| over the cone by {tilt_excess * problem.u_max:.3g} N/kg)"
+        )
     if problem.v_max_horizontal is not None:
         horizontal_norm = _horizontal_speed(velocities)
         if not horizontal_norm <= problem.v_max_horizontal * (1.0 + SPEED_RTOL):
-            failures.append(f"horizontal speed {horizontal_norm:.7g} m/s exceeds "
-                            f"v_max_horizontal = {problem.v_max_horizontal}")
+            failures.append(
+                f"horizontal speed {horizontal_norm:.7g} m/s exceeds "
+                f"v_max_horizontal = {problem.v_max_horizontal}"
+            )
     if not wp_error <= position_tol_m:
         failures.append(f"waypoint missed by {wp_error:.4g} m (tolerance {position_tol_m} m)")
     if not thrust_ratio <= 1.0 + THRUST_RTOL:
@@ -139,9 +145,10 @@ def _limits_failures(
         over = ~(speeds <= bounds * (1.0 + SPEED_RTOL))
         if np.any(over):
             i = int(np.flatnonzero(over)[0])
-            failures.append(f"waypoint {i} speed {speeds[i]:.7g} m/s exceeds v_blur = "
-                            f"{bounds[i]:g}" + (f" ({int(np.sum(over))} waypoints)"
-                                               if np.sum(over) > 1 else ""))
+            failures.append(
+                f"waypoint {i} speed {speeds[i]:.7g} m/s exceeds v_blur = "
+                f"{bounds[i]:g}" + (f" ({int(np.sum(over))} waypoints)" if np.sum(over) > 1 else "")
+            )
     if not end_error <= END_VELOCITY_TOL:
         failures.append(f"end velocity off by {end_error:.4g} m/s")
     if problem.min_thrust_up > 0.0 and not min_up >= problem.min_thrust_up * (1.0 - THRUST_RTOL):
@@ -151,8 +158,9 @@ def _limits_failures(
     return failures
 
 
-def _shape_failures(problem: PlanningProblem, dt: np.ndarray, thrust: np.ndarray,
-                    index: tuple[int, ...]) -> list[str]:
+def _shape_failures(
+    problem: PlanningProblem, dt: np.ndarray, thrust: np.ndarray, index: tuple[int, ...]
+) -> list[str]:
     """What makes the pieces impossible to integrate at all."""
     failures: list[str] = []
     n = int(dt.shape[0])
@@ -171,8 +179,7 @@ def _shape_failures(problem: PlanningProblem, dt: np.ndarray, thrust: np.ndarray
     return failures
 
 
-def _model_failures(problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory
-                    ) -> list[str]:
+def _model_failures(problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory) -> list[str]:
     """The trajectory must start in the problem's state and integrate the problem's model."""
     failures: list[str] = []
     if np.linalg.norm(np.asarray(trajectory.start_position) - problem.r0) > START_TOL:
@@ -182,13 +189,16 @@ def _model_failures(problem: PlanningProblem, trajectory: PiecewiseThrustTraject
     if np.linalg.norm(np.asarray(trajectory.gravity) - problem.gravity) > 1e-9:
         failures.append("trajectory integrates a different gravity than the problem")
     if abs(float(getattr(trajectory, "drag_per_s", 0.0)) - problem.drag_per_s) > 1e-12:
-        failures.append(f"trajectory integrates drag {trajectory.drag_per_s} 1/s, the problem "
-                        f"has drag_per_s = {problem.drag_per_s}")
+        failures.append(
+            f"trajectory integrates drag {trajectory.drag_per_s} 1/s, the problem "
+            f"has drag_per_s = {problem.drag_per_s}"
+        )
     return failures
 
 
-def _integrate(problem: PlanningProblem, dt: np.ndarray, thrust: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
+def _integrate(
+    problem: PlanningProblem, dt: np.ndarray, thrust: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Knot positions and velocities (n + 1, 3), one piece at a time from the problem's start
     state, by the RK4 maps of [r, v, a] per axis (the same map for the three axes)."""
     n = int(dt.shape[0])
@@ -228,10 +238,21 @@ def verify(
     if failures:
         nan = float("nan")
         return VerificationReport(
-            ok=False, failures=tuple(failures), n_pieces=n, position_tol_m=position_tol_m,
-            max_waypoint_error_m=nan, max_thrust_ratio=nan, max_axis_speed=nan,
-            max_horizontal_axis_speed=nan, max_climb_speed=nan, max_descent_speed=nan,
-            max_waypoint_speed=nan, end_velocity_error=nan, min_thrust_up=nan, duration_s=nan)
+            ok=False,
+            failures=tuple(failures),
+            n_pieces=n,
+            position_tol_m=position_tol_m,
+            max_waypoint_error_m=nan,
+            max_thrust_ratio=nan,
+            max_axis_speed=nan,
+            max_horizontal_axis_speed=nan,
+            max_climb_speed=nan,
+            max_descent_speed=nan,
+            max_waypoint_speed=nan,
+            end_velocity_error=nan,
+            min_thrust_up=nan,
+            duration_s=nan,
+        )
     failures = _model_failures(problem, trajectory)
     knot_r, knot_v = _integrate(problem, dt, thrust)
     wp_knots = np.asarray(index) + 1
@@ -242,21 +263,40 @@ def verify(
     min_up = float(np.min(-thrust[:, 2])) if n else float("inf")
     tilt = _tilt_deg(thrust, problem.u_max)
     failures.extend(
-        _limits_failures(problem, wp_error=wp_error, thrust_ratio=thrust_ratio,
-                         velocities=knot_v, wp_speeds=wp_speeds,
-                         end_error=end_error, min_up=min_up, position_tol_m=position_tol_m,
-                         tilt_deg=tilt, tilt_excess=_tilt_excess(problem, thrust))
+        _limits_failures(
+            problem,
+            wp_error=wp_error,
+            thrust_ratio=thrust_ratio,
+            velocities=knot_v,
+            wp_speeds=wp_speeds,
+            end_error=end_error,
+            min_up=min_up,
+            position_tol_m=position_tol_m,
+            tilt_deg=tilt,
+            tilt_excess=_tilt_excess(problem, thrust),
+        )
     )
     failures.extend(leg_speed_failures(problem, knot_v, index))
     horizontal, climb, descent = _speed_extremes(knot_v)
     return VerificationReport(
-        ok=not failures, failures=tuple(failures), n_pieces=n, position_tol_m=position_tol_m,
-        max_waypoint_error_m=wp_error, max_thrust_ratio=thrust_ratio,
-        max_axis_speed=float(np.max(np.abs(knot_v))), max_horizontal_axis_speed=horizontal,
-        max_climb_speed=climb, max_descent_speed=descent,
-        max_waypoint_speed=float(np.max(wp_speeds)), end_velocity_error=end_error,
-        min_thrust_up=min_up, duration_s=float(np.sum(dt)), max_tilt_deg=tilt,
-        max_horizontal_speed=_horizontal_speed(knot_v), drag_per_s=problem.drag_per_s)
+        ok=not failures,
+        failures=tuple(failures),
+        n_pieces=n,
+        position_tol_m=position_tol_m,
+        max_waypoint_error_m=wp_error,
+        max_thrust_ratio=thrust_ratio,
+        max_axis_speed=float(np.max(np.abs(knot_v))),
+        max_horizontal_axis_speed=horizontal,
+        max_climb_speed=climb,
+        max_descent_speed=descent,
+        max_waypoint_speed=float(np.max(wp_speeds)),
+        end_velocity_error=end_error,
+        min_thrust_up=min_up,
+        duration_s=float(np.sum(dt)),
+        max_tilt_deg=tilt,
+        max_horizontal_speed=_horizontal_speed(knot_v),
+        drag_per_s=problem.drag_per_s,
+    )
 
 
 def _sample_times(trajectory: SampledTrajectory, dt: float) -> np.ndarray:
@@ -310,19 +350,36 @@ def verify_sampled(
     min_up = float(np.min(-needed_thrust[:, 2]))
     tilt = _tilt_deg(needed_thrust, problem.u_max)
     failures.extend(
-        _limits_failures(problem, wp_error=wp_error, thrust_ratio=thrust_ratio,
-                         velocities=sample.velocity, wp_speeds=wp_speeds, end_error=end_error,
-                         min_up=min_up, position_tol_m=position_tol_m, tilt_deg=tilt,
-                         tilt_excess=_tilt_excess(problem, needed_thrust))
+        _limits_failures(
+            problem,
+            wp_error=wp_error,
+            thrust_ratio=thrust_ratio,
+            velocities=sample.velocity,
+            wp_speeds=wp_speeds,
+            end_error=end_error,
+            min_up=min_up,
+            position_tol_m=position_tol_m,
+            tilt_deg=tilt,
+            tilt_excess=_tilt_excess(problem, needed_thrust),
+        )
     )
     failures.extend(sampled_leg_speed_failures(problem, times, sample.velocity, wp_times))
     return VerificationReport(
-        ok=not failures, failures=tuple(failures), max_waypoint_error_m=wp_error,
-        max_thrust_ratio=thrust_ratio, max_axis_speed=float(np.max(np.abs(sample.velocity))),
-        max_horizontal_axis_speed=horizontal, max_climb_speed=climb, max_descent_speed=descent,
+        ok=not failures,
+        failures=tuple(failures),
+        max_waypoint_error_m=wp_error,
+        max_thrust_ratio=thrust_ratio,
+        max_axis_speed=float(np.max(np.abs(sample.velocity))),
+        max_horizontal_axis_speed=horizontal,
+        max_climb_speed=climb,
+        max_descent_speed=descent,
         max_waypoint_speed=wp_speed,
-        end_velocity_error=end_error, min_thrust_up=min_up, duration_s=duration,
-        n_pieces=int(times.size), position_tol_m=position_tol_m, max_tilt_deg=tilt,
+        end_velocity_error=end_error,
+        min_thrust_up=min_up,
+        duration_s=duration,
+        n_pieces=int(times.size),
+        position_tol_m=position_tol_m,
+        max_tilt_deg=tilt,
         max_horizontal_speed=_horizontal_speed(sample.velocity),
         drag_per_s=problem.drag_per_s,
     )
