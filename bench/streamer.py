@@ -380,7 +380,7 @@ async def live_view_row(
     process: the ground station's laptop) or, for the baseline, none. One row: period and
     lateness (send time after its deadline) p99/max, gaps, received."""
     from onboard.comms.messages import AttitudeRecord, PositionVelocityNedRecord
-    from onboard.comms.messages import StreamedSetpoint as SetpointMessage
+    from onboard.mission.records import setpoint_record
     from onboard.record import foxglove
     from onboard.record.channels import CHANNELS
     from onboard.record.live import LiveView
@@ -406,17 +406,7 @@ async def live_view_row(
 
         def on_setpoint(record: StreamedSetpoint) -> None:
             records.append(record)
-            live.write(
-                "/setpoint",
-                SetpointMessage(
-                    t=record.t_traj,
-                    position_ned=record.position,
-                    velocity_ned=record.velocity,
-                    acceleration_ned=record.acceleration,
-                    send_time=record.sent_utc_s,
-                    late_s=record.sent_monotonic_s - record.deadline_s,
-                ),
-            )
+            live.write("/setpoint", setpoint_record(record))
 
         async def telemetry() -> None:
             async for snap in vehicle.positions():
