@@ -21,12 +21,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from onboard.cameras import load_camera_library
 from onboard.comms.messages import Event
 from onboard.config import Config, load_config
 from onboard.mission.daemon import Daemon
 from onboard.mission.states import MissionState
-from onboard.service.serve import mcap_recorder_factory
+from onboard.service.serve import build_daemon
 from onboard.sim import SimParams, SimulatedAutopilot
 from onboard.testing.bus import CollectingBus
 from onboard.testing.ports import free_port as _free_udp_port
@@ -133,21 +132,12 @@ async def fly_survey(directory: Path, *, gust: bool = True, timeout_s: float = 9
     bus = CollectingBus()
     loop = asyncio.get_running_loop()
     daemon: Daemon | None = None
-
-    recorder = mcap_recorder_factory(config, loop)
-
     connect = asyncio.ensure_future(vehicle.connect())
     sim.start()
     pump: asyncio.Future[None] | None = None
     try:
         await connect
-        daemon = Daemon(
-            config,
-            vehicle=vehicle,
-            bus=bus,
-            recorder_factory=recorder,
-            cameras=load_camera_library(),
-        )
+        daemon = build_daemon(config, vehicle, bus, None, loop)
         pump = asyncio.ensure_future(daemon.pump_telemetry())
         await vehicle.wait_healthy()
         reply = await daemon.on_survey(json.dumps(REQUEST).encode())

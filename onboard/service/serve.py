@@ -22,8 +22,8 @@ from onboard.service.watchdog import watchdog
 from onboard.vehicle.protocol import VehicleError
 
 if TYPE_CHECKING:
-    from onboard.comms.server import ZenohBus
     from onboard.mission.daemon import Daemon
+    from onboard.mission.ports import Bus
     from onboard.record.live import LiveView
     from onboard.record.writer import McapRecorder, RecordingError
     from onboard.vehicle.link import MavsdkVehicle
@@ -147,11 +147,14 @@ def mcap_recorder_factory(
 def build_daemon(
     config: Config,
     vehicle: MavsdkVehicle,
-    bus: ZenohBus,
+    bus: Bus,
     live: LiveView | None,
     loop: asyncio.AbstractEventLoop,
 ) -> Daemon:
-    """The mission daemon on the real parts; its recordings report their failures to it."""
+    """The mission daemon on the real parts; its recordings report their failures to it.
+
+    ``bus`` is the daemon's port, not necessarily Zenoh, so test harnesses build the
+    daemon exactly as the service does."""
     from onboard.cameras import load_camera_library
     from onboard.mission.daemon import Daemon
 
