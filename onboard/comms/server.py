@@ -188,9 +188,10 @@ class _ReliableSender:
                 log.warning("publish queue full: %d message(s) not published", self.dropped)
 
     def close(self, flush_s: float = 1.0) -> None:
+        deadline = time.monotonic() + flush_s
         with contextlib.suppress(queue.Full):
             self._queue.put(None, timeout=flush_s)
-        self._thread.join(timeout=flush_s)
+        self._thread.join(timeout=max(0.0, deadline - time.monotonic()))
 
     def _run(self) -> None:
         while (item := self._queue.get()) is not None:
