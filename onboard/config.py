@@ -21,6 +21,7 @@ import msgspec
 from onboard.constants import GRAVITY as G
 from onboard.decoding import field_problem, join_path
 from onboard.resources import Traversable, resource
+from onboard.vehicle.trigger_rules import TriggerRules
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -96,10 +97,15 @@ class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=
 
 
 class Limits(_Section, frozen=True):
+    #: Specific thrust the planner may use, N/kg (capped by the vehicle profile).
     u_max: float = 16.0
+    #: Per-axis bound on the horizontal velocity (north, east), m/s.
     v_max: float = 10.0
+    #: Climb speed bound, m/s (PX4's MPC_Z_VEL_MAX_UP).
     v_max_up: float = 3.0
+    #: Descent speed bound, m/s (PX4's MPC_Z_VEL_MAX_DN).
     v_max_down: float = 1.5
+    #: Lower bound on the upward thrust, N/kg, so the rotors never idle; 0 disables.
     min_thrust_up: float = 0.0
 
     def __post_init__(self) -> None:
@@ -247,33 +253,16 @@ class Vehicle(_Section, frozen=True):
         )
 
 
-class Camera(_Section, frozen=True):
+class Camera(TriggerRules, _Section, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """``[camera]``: the backend, and the trigger's settings (:class:`TriggerRules`, whose
+    names, defaults and ranges are this section's too)."""
+
     backend: Literal["mavlink-autopilot", "mavlink-camera", "none"] = "mavlink-autopilot"
     component_id: int = 100
-    latency_s: float = 0.05
-    tracking_lag_s: float = 0.25
-    link_latency_s: float = 0.01
-    crossing_window_s: float = 1.5
-    miss_tolerance_m: float = 0.5
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         _require(1 <= self.component_id <= 255, "component_id", "must be in [1, 255]")
-        _finite(
-            ("latency_s", self.latency_s),
-            ("tracking_lag_s", self.tracking_lag_s),
-            ("link_latency_s", self.link_latency_s),
-            ("crossing_window_s", self.crossing_window_s),
-            ("miss_tolerance_m", self.miss_tolerance_m),
-        )
-        _require(0.0 <= self.latency_s <= 2.0, "latency_s", "must be in [0, 2] s")
-        _require(0.0 <= self.tracking_lag_s <= 2.0, "tracking_lag_s", "must be in [0, 2] s")
-        _require(0.0 <= self.link_latency_s <= 0.5, "link_latency_s", "must be in [0, 0.5] s")
-        _require(
-            0.2 <= self.crossing_window_s <= 10.0, "crossing_window_s", "must be in [0.2, 10] s"
-        )
-        _require(
-            0.01 <= self.miss_tolerance_m <= 10.0, "miss_tolerance_m", "must be in [0.01, 10] m"
-        )
 
 
 class Battery(_Section, frozen=True):

@@ -243,9 +243,12 @@ def settle_time(
 class BatteryUse:
     start_percent: float
     end_percent: float
-    used_percent: float
     start_voltage_v: float
     end_voltage_v: float
+
+    @property
+    def used_percent(self) -> float:
+        return self.start_percent - self.end_percent
 
 
 def battery_use(percent: ArrayLike, voltage_v: ArrayLike | None = None) -> BatteryUse:
@@ -257,7 +260,6 @@ def battery_use(percent: ArrayLike, voltage_v: ArrayLike | None = None) -> Batte
     return BatteryUse(
         start_percent=start,
         end_percent=end,
-        used_percent=start - end,
         start_voltage_v=float(volts[0]) if volts.size else math.nan,
         end_voltage_v=float(volts[-1]) if volts.size else math.nan,
     )

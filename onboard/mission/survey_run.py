@@ -10,7 +10,6 @@ end action.
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import logging
 import math
 from collections.abc import Sequence
@@ -26,7 +25,6 @@ from onboard.vehicle.camera import (
     PlannedViewpoint,
     TriggerEvent,
     TriggerFeedback,
-    TriggerRules,
     make_backend,
 )
 from onboard.vehicle.protocol import VehicleError
@@ -39,7 +37,6 @@ from onboard.vehicle.streamer import (
 )
 
 if TYPE_CHECKING:
-    from onboard.config import Camera as CameraSection
     from onboard.mission.daemon import Daemon
 
 log = logging.getLogger("onboard.daemon")
@@ -47,13 +44,6 @@ log = logging.getLogger("onboard.daemon")
 WATCH_PERIOD_S = 0.1
 #: how long the streamer waits for PX4 to acknowledge its HOLD, in command timeouts
 HOLD_TIMEOUT_COMMANDS = 6
-
-
-def trigger_rules(section: CameraSection) -> TriggerRules:
-    """The trigger's rules are the ``[camera]`` settings of the same names: read them by
-    name, so that a rule added to both is carried over without a list to keep in step."""
-    fields = dataclasses.fields(TriggerRules)
-    return TriggerRules(**{field.name: getattr(section, field.name) for field in fields})
 
 
 class SurveyRun:
@@ -72,7 +62,7 @@ class SurveyRun:
         self.trigger = CameraTrigger(
             daemon.vehicle,
             make_backend(camera.backend, daemon.vehicle, camera.component_id),
-            rules=trigger_rules(camera),
+            rules=camera,
             clock=daemon.clock,
             on_trigger=self._on_trigger,
             on_feedback=self._on_camera_feedback,

@@ -257,8 +257,9 @@ def _merge_duplicates(
     return points[keep], v_blur, notes, keep
 
 
-def _check_end_states(problem: PlanningProblem) -> None:
-    """The start and end velocities inside the speed bounds (each named by its own field)."""
+def _checked_end_states(problem: PlanningProblem) -> PlanningProblem:
+    """``problem``, once its start and end velocities are inside the speed bounds (each
+    refused by its own field otherwise)."""
     v_xy = problem.v_max_horizontal
     up_name = "v_max" if problem.v_max_up is None else "v_max_up"
     down_name = "v_max" if problem.v_max_down is None else "v_max_down"
@@ -273,7 +274,7 @@ def _check_end_states(problem: PlanningProblem) -> None:
             raise ProblemError(name, f"horizontal speed exceeds v_max_horizontal = {v_xy} m/s")
     blur = problem.waypoint_v_blur
     if blur is None:
-        return
+        return problem
     if _norm(problem.v_end) > float(blur[-1]) + 1e-9:
         raise ProblemError(
             "end_velocity_ned", f"speed exceeds v_blur = {float(blur[-1])} m/s at the last waypoint"
@@ -286,6 +287,7 @@ def _check_end_states(problem: PlanningProblem) -> None:
             "start.velocity_ned",
             f"speed exceeds v_blur = {float(blur[0])} m/s on the first waypoint",
         )
+    return problem
 
 
 def make_problem(
@@ -318,53 +320,80 @@ def make_problem(
     g = _norm(gravity_v)
     u_max_f = _above(u_max, "u_max", g, f"must be > {g:.2f} (the vehicle could not hover)")
     v_max_f = _above(v_max, "v_max", 0.0, "must be > 0")
-    up_bound, down_bound = (
+    up_bound, down_bound, v_xy = _speed_bounds(v_max_up, v_max_down, v_max_horizontal)
+    blur = _v_blur(v_blur, points.shape[0])
+    drag, tilt = _airframe(drag_per_s, tilt_max_deg, u_max_f, g)
+    n_given = points.shape[0]
+    points, blur, notes, keep = _merge_duplicates(points, blur)
+    legs_xy, legs_z = _per_leg_bounds(v_max_horizontal_legs, v_max_vertical_legs, n_given, keep)
+    r0, v0, v_end = _boundary_states(points[0], start_position, start_velocity, end_velocity)
+    _level_where_bound_zero(legs_z, np.vstack([r0, points]))
+    return _checked_end_states(
+        PlanningProblem(
+            waypoints=points,
+            u_max=u_max_f,
+            v_max=v_max_f,
+            v_blur=blur,
+            switching_points=_switching_points(switching_points),
+            start_position=r0,
+            start_velocity=v0,
+            end_velocity=v_end,
+            min_thrust_up=_min_thrust_up(min_thrust_up, g),
+            gravity=gravity_v,
+            notes=tuple(notes),
+            v_max_up=up_bound,
+            v_max_down=down_bound,
+            drag_per_s=drag,
+            tilt_max_deg=tilt,
+            v_max_horizontal=v_xy,
+            v_max_horizontal_legs=legs_xy,
+            v_max_vertical_legs=legs_z,
+        )
+    )
+
+
+def _per_leg_bounds(
+    horizontal: object | None, vertical: object | None, n_given: int, keep: list[int]
+) -> tuple[FloatArray | None, FloatArray | None]:
+    """The per-leg speed bounds, validated against the ``n_given`` waypoints as given; where
+    duplicates were merged (``keep``), a merged viewpoint's zero-length legs give way to the
+    tightest bound among them."""
+    legs_xy = _leg_bounds(horizontal, n_given)
+    legs_z = _leg_bounds(vertical, n_given, "v_max_vertical_legs", zero=True)
+    return _tightest(legs_xy, n_given, keep), _tightest(legs_z, n_given, keep)
+
+
+def _speed_bounds(
+    v_max_up: float | None, v_max_down: float | None, v_max_horizontal: float | None
+) -> tuple[float | None, float | None, float | None]:
+    """PX4's climb and descent rates and horizontal speed norm, each optional."""
+    up, down = (
         _optional_positive(bound, name, "must be > 0 m/s (or null for v_max)")
         for bound, name in ((v_max_up, "v_max_up"), (v_max_down, "v_max_down"))
     )
-    blur = _v_blur(v_blur, points.shape[0])
-    drag, tilt = _airframe(drag_per_s, tilt_max_deg, u_max_f, g)
-    v_xy = _optional_positive(
+    horizontal = _optional_positive(
         v_max_horizontal, "v_max_horizontal", "must be > 0 m/s (or null for none)"
     )
-    legs_xy = _leg_bounds(v_max_horizontal_legs, points.shape[0])
-    legs_z = _leg_bounds(v_max_vertical_legs, points.shape[0], "v_max_vertical_legs", zero=True)
-    k = _switching_points(switching_points)
-    min_up = _min_thrust_up(min_thrust_up, g)
-    n_given = points.shape[0]  # a merged viewpoint's zero-length legs: the tightest bound
-    points, blur, notes, keep = _merge_duplicates(points, blur)
-    legs_xy, legs_z = (_tightest(legs, n_given, keep) for legs in (legs_xy, legs_z))
+    return up, down, horizontal
+
+
+def _boundary_states(
+    first_waypoint: FloatArray,
+    start_position: object | None,
+    start_velocity: object | None,
+    end_velocity: object | None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Start position (default: the first waypoint, within reach), start and end velocity
+    (default: at rest)."""
     r0 = (
-        points[0].copy()
+        first_waypoint.copy()
         if start_position is None
         else _vector(start_position, "start.position_ned")
     )
+    _within_reach(r0, "start.position_ned")
     v0 = np.zeros(3) if start_velocity is None else _vector(start_velocity, "start.velocity_ned")
     v_end = np.zeros(3) if end_velocity is None else _vector(end_velocity, "end_velocity_ned")
-    _within_reach(r0, "start.position_ned")
-    _level_where_bound_zero(legs_z, np.vstack([r0, points]))
-    problem = PlanningProblem(
-        waypoints=points,
-        u_max=u_max_f,
-        v_max=v_max_f,
-        v_blur=blur,
-        switching_points=k,
-        start_position=r0,
-        start_velocity=v0,
-        end_velocity=v_end,
-        min_thrust_up=min_up,
-        gravity=gravity_v,
-        notes=tuple(notes),
-        v_max_up=up_bound,
-        v_max_down=down_bound,
-        drag_per_s=drag,
-        tilt_max_deg=tilt,
-        v_max_horizontal=v_xy,
-        v_max_horizontal_legs=legs_xy,
-        v_max_vertical_legs=legs_z,
-    )
-    _check_end_states(problem)
-    return problem
+    return r0, v0, v_end
 
 
 def _min_thrust_up(value: float, g: float) -> float:

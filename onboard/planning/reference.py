@@ -329,6 +329,38 @@ def _ipopt_options(
     return {"ipopt": ipopt, "print_time": False}
 
 
+def _reshot_solution(
+    problem: PlanningProblem,
+    guess: ShootingGuess,
+    thrust_set: ThrustSet,
+    x: FloatArray,
+    m: int,
+) -> PiecewiseThrustTrajectory:
+    """IPOPT's ``[dt, u, r, v]`` columns of ``m`` pieces as a trajectory.
+
+    The thrust constraints were tightened by _MARGIN, so IPOPT's thrust needs no clipping
+    (clipping every piece would perturb them all and the errors would add up in flight);
+    the re-shoot lands each leg on its waypoint at the NLP's velocity.
+    """
+    xs = x.reshape(10, m, order="F")
+    dt_opt = np.maximum(xs[0], 0.0)
+    leg_end_v = np.array(
+        [xs[7:10, stop - 1] for _, stop in leg_piece_ranges(guess.waypoint_piece_index)]
+    )
+    u_opt = reshoot(
+        problem, dt_opt, xs[1:4].T.copy(), guess.waypoint_piece_index, leg_end_v, thrust_set
+    )
+    return PiecewiseThrustTrajectory(
+        start_position=problem.r0.copy(),
+        start_velocity=problem.v0.copy(),
+        dt=dt_opt,
+        thrust=u_opt,
+        waypoint_piece_index=guess.waypoint_piece_index,
+        gravity=np.asarray(problem.gravity, dtype=float).copy(),
+        drag_per_s=problem.drag_per_s,
+    )
+
+
 def solve_shooting(
     problem: PlanningProblem,
     guess: ShootingGuess,
@@ -370,26 +402,7 @@ def solve_shooting(
     iterations = int(stats.get("iter_count", -1))
     if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         raise ReferenceSolveError(what, status, iterations)
-    xs = np.asarray(sol["x"]).reshape(10, m, order="F")
-    dt_opt = np.maximum(xs[0], 0.0)
-    # The thrust constraints were tightened by _MARGIN, so IPOPT's thrust needs no clipping
-    # (clipping every piece would perturb them all and the errors would add up in flight);
-    # the re-shoot lands each leg on its waypoint at the NLP's velocity.
-    leg_end_v = np.array(
-        [xs[7:10, stop - 1] for _, stop in leg_piece_ranges(guess.waypoint_piece_index)]
-    )
-    u_opt = reshoot(
-        problem, dt_opt, xs[1:4].T.copy(), guess.waypoint_piece_index, leg_end_v, thrust_set
-    )
-    trajectory = PiecewiseThrustTrajectory(
-        start_position=problem.r0.copy(),
-        start_velocity=problem.v0.copy(),
-        dt=dt_opt,
-        thrust=u_opt,
-        waypoint_piece_index=guess.waypoint_piece_index,
-        gravity=np.asarray(problem.gravity, dtype=float).copy(),
-        drag_per_s=problem.drag_per_s,
-    )
+    trajectory = _reshot_solution(problem, guess, thrust_set, np.asarray(sol["x"]), m)
     return ShootingResult(trajectory, status, iterations, solve_time, build_time)
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -223,6 +223,87 @@ def _integrate(
     return knot_r, knot_v
 
 
+@dataclass(frozen=True)
+class _Measured:
+    """What a check measured of one trajectory, before it is judged against the limits."""
+
+    thrust: np.ndarray  # (m, 3) thrust |u| the flight needs, N/kg
+    velocities: np.ndarray  # (m, 3) the velocities the bounds are checked on
+    wp_error: float  # m, worst waypoint miss
+    wp_speeds: np.ndarray  # (n_waypoints,) speed at each waypoint
+    end_error: float  # m/s, end velocity off the problem's
+    duration_s: float
+    n_pieces: int
+
+
+def _judge(
+    problem: PlanningProblem,
+    measured: _Measured,
+    position_tol_m: float,
+    before: list[str],
+    after: list[str],
+) -> VerificationReport:
+    """The limits checked on ``measured``, and the report of them with the failures found
+    ``before`` and ``after`` them (in that order)."""
+    thrust, velocities = measured.thrust, measured.velocities
+    empty = thrust.shape[0] == 0
+    thrust_ratio = 0.0 if empty else float(np.max(np.linalg.norm(thrust, axis=1)) / problem.u_max)
+    min_up = float("inf") if empty else float(np.min(-thrust[:, 2]))
+    tilt = _tilt_deg(thrust, problem.u_max)
+    failures = (
+        before
+        + _limits_failures(
+            problem,
+            wp_error=measured.wp_error,
+            thrust_ratio=thrust_ratio,
+            velocities=velocities,
+            wp_speeds=measured.wp_speeds,
+            end_error=measured.end_error,
+            min_up=min_up,
+            position_tol_m=position_tol_m,
+            tilt_deg=tilt,
+            tilt_excess=_tilt_excess(problem, thrust),
+        )
+        + after
+    )
+    horizontal, climb, descent = _speed_extremes(velocities)
+    return VerificationReport(
+        ok=not failures,
+        failures=tuple(failures),
+        n_pieces=measured.n_pieces,
+        position_tol_m=position_tol_m,
+        max_waypoint_error_m=measured.wp_error,
+        max_thrust_ratio=thrust_ratio,
+        max_axis_speed=float(np.max(np.abs(velocities))),
+        max_horizontal_axis_speed=horizontal,
+        max_climb_speed=climb,
+        max_descent_speed=descent,
+        max_waypoint_speed=float(np.max(measured.wp_speeds)),
+        end_velocity_error=measured.end_error,
+        min_thrust_up=min_up,
+        duration_s=measured.duration_s,
+        max_tilt_deg=tilt,
+        max_horizontal_speed=_horizontal_speed(velocities),
+        drag_per_s=problem.drag_per_s,
+    )
+
+
+def _unusable(failures: list[str], n_pieces: int, position_tol_m: float) -> VerificationReport:
+    """The report of pieces that cannot be integrated at all: every measure NaN."""
+    measures = {
+        f.name: float("nan")
+        for f in fields(VerificationReport)
+        if f.name not in ("ok", "failures", "n_pieces", "position_tol_m", "drag_per_s")
+    }
+    return VerificationReport(
+        ok=False,
+        failures=tuple(failures),
+        n_pieces=n_pieces,
+        position_tol_m=position_tol_m,
+        **measures,
+    )
+
+
 def verify(
     problem: PlanningProblem,
     trajectory: PiecewiseThrustTrajectory,
@@ -236,67 +317,21 @@ def verify(
     index = tuple(int(i) for i in trajectory.waypoint_piece_index)
     failures = _shape_failures(problem, dt, thrust, index)
     if failures:
-        nan = float("nan")
-        return VerificationReport(
-            ok=False,
-            failures=tuple(failures),
-            n_pieces=n,
-            position_tol_m=position_tol_m,
-            max_waypoint_error_m=nan,
-            max_thrust_ratio=nan,
-            max_axis_speed=nan,
-            max_horizontal_axis_speed=nan,
-            max_climb_speed=nan,
-            max_descent_speed=nan,
-            max_waypoint_speed=nan,
-            end_velocity_error=nan,
-            min_thrust_up=nan,
-            duration_s=nan,
-        )
+        return _unusable(failures, n, position_tol_m)
     failures = _model_failures(problem, trajectory)
     knot_r, knot_v = _integrate(problem, dt, thrust)
     wp_knots = np.asarray(index) + 1
-    wp_error = float(np.max(np.linalg.norm(knot_r[wp_knots] - problem.waypoints, axis=1)))
-    wp_speeds = np.linalg.norm(knot_v[wp_knots], axis=1)
-    thrust_ratio = float(np.max(np.linalg.norm(thrust, axis=1)) / problem.u_max) if n else 0.0
-    end_error = float(np.linalg.norm(knot_v[-1] - problem.v_end))
-    min_up = float(np.min(-thrust[:, 2])) if n else float("inf")
-    tilt = _tilt_deg(thrust, problem.u_max)
-    failures.extend(
-        _limits_failures(
-            problem,
-            wp_error=wp_error,
-            thrust_ratio=thrust_ratio,
-            velocities=knot_v,
-            wp_speeds=wp_speeds,
-            end_error=end_error,
-            min_up=min_up,
-            position_tol_m=position_tol_m,
-            tilt_deg=tilt,
-            tilt_excess=_tilt_excess(problem, thrust),
-        )
-    )
-    failures.extend(leg_speed_failures(problem, knot_v, index))
-    horizontal, climb, descent = _speed_extremes(knot_v)
-    return VerificationReport(
-        ok=not failures,
-        failures=tuple(failures),
-        n_pieces=n,
-        position_tol_m=position_tol_m,
-        max_waypoint_error_m=wp_error,
-        max_thrust_ratio=thrust_ratio,
-        max_axis_speed=float(np.max(np.abs(knot_v))),
-        max_horizontal_axis_speed=horizontal,
-        max_climb_speed=climb,
-        max_descent_speed=descent,
-        max_waypoint_speed=float(np.max(wp_speeds)),
-        end_velocity_error=end_error,
-        min_thrust_up=min_up,
+    measured = _Measured(
+        thrust=thrust,
+        velocities=knot_v,
+        wp_error=float(np.max(np.linalg.norm(knot_r[wp_knots] - problem.waypoints, axis=1))),
+        wp_speeds=np.linalg.norm(knot_v[wp_knots], axis=1),
+        end_error=float(np.linalg.norm(knot_v[-1] - problem.v_end)),
         duration_s=float(np.sum(dt)),
-        max_tilt_deg=tilt,
-        max_horizontal_speed=_horizontal_speed(knot_v),
-        drag_per_s=problem.drag_per_s,
+        n_pieces=n,
     )
+    legs = leg_speed_failures(problem, knot_v, index)
+    return _judge(problem, measured, position_tol_m, failures, legs)
 
 
 def _sample_times(trajectory: SampledTrajectory, dt: float) -> np.ndarray:
@@ -341,45 +376,15 @@ def verify_sampled(
         at_wp = trajectory.sample(np.minimum(wp_times, max(duration - 1e-12, 0.0)))
         wp_error = float(np.max(np.linalg.norm(at_wp.position - problem.waypoints, axis=1)))
         wp_speeds = np.linalg.norm(at_wp.velocity, axis=1)
-    wp_speed = float(np.max(wp_speeds))
-    # sample()'s acceleration is the thrust acceleration u + g (drag included)
-    needed_thrust = sample.acceleration - problem.gravity
-    thrust_ratio = float(np.max(np.linalg.norm(needed_thrust, axis=1)) / problem.u_max)
-    horizontal, climb, descent = _speed_extremes(sample.velocity)
-    end_error = float(np.linalg.norm(trajectory.sample(duration).velocity - problem.v_end))
-    min_up = float(np.min(-needed_thrust[:, 2]))
-    tilt = _tilt_deg(needed_thrust, problem.u_max)
-    failures.extend(
-        _limits_failures(
-            problem,
-            wp_error=wp_error,
-            thrust_ratio=thrust_ratio,
-            velocities=sample.velocity,
-            wp_speeds=wp_speeds,
-            end_error=end_error,
-            min_up=min_up,
-            position_tol_m=position_tol_m,
-            tilt_deg=tilt,
-            tilt_excess=_tilt_excess(problem, needed_thrust),
-        )
-    )
-    failures.extend(sampled_leg_speed_failures(problem, times, sample.velocity, wp_times))
-    return VerificationReport(
-        ok=not failures,
-        failures=tuple(failures),
-        max_waypoint_error_m=wp_error,
-        max_thrust_ratio=thrust_ratio,
-        max_axis_speed=float(np.max(np.abs(sample.velocity))),
-        max_horizontal_axis_speed=horizontal,
-        max_climb_speed=climb,
-        max_descent_speed=descent,
-        max_waypoint_speed=wp_speed,
-        end_velocity_error=end_error,
-        min_thrust_up=min_up,
+    measured = _Measured(
+        # sample()'s acceleration is the thrust acceleration u + g (drag included)
+        thrust=sample.acceleration - problem.gravity,
+        velocities=sample.velocity,
+        wp_error=wp_error,
+        wp_speeds=wp_speeds,
+        end_error=float(np.linalg.norm(trajectory.sample(duration).velocity - problem.v_end)),
         duration_s=duration,
         n_pieces=int(times.size),
-        position_tol_m=position_tol_m,
-        max_tilt_deg=tilt,
-        max_horizontal_speed=_horizontal_speed(sample.velocity),
-        drag_per_s=problem.drag_per_s,
     )
+    legs = sampled_leg_speed_failures(problem, times, sample.velocity, wp_times)
+    return _judge(problem, measured, position_tol_m, failures, legs)

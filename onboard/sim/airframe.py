@@ -21,10 +21,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
 
 from onboard.constants import GRAVITY as G
 from onboard.rotation import Quat, Vec3, quat_integrate, rotate
+
+
+def _sih(default: float, unit: str, *, may_be_zero: bool = False) -> Any:
+    """An SIH_* parameter's field: PX4's default, its unit, and whether 0 is allowed
+    (drag and lag may vanish; a mass, an inertia or a rotor may not)."""
+    return field(default=default, metadata={"unit": unit, "may_be_zero": may_be_zero})
 
 
 @dataclass(frozen=True)
@@ -32,27 +39,28 @@ class Airframe:
     """SIH's airframe constants: each field is the SIH_* parameter of its name in capitals
     (``t_max``: ``SIH_T_MAX``), its default PX4 v1.16's (sih_params.c), SI units."""
 
-    mass: float = 1.0
-    ixx: float = 0.025
-    iyy: float = 0.025
-    izz: float = 0.030
-    t_max: float = 5.0
-    q_max: float = 0.1
-    l_roll: float = 0.2
-    l_pitch: float = 0.2
-    kdv: float = 1.0
-    kdw: float = 0.025
-    t_tau: float = 0.05
+    mass: float = _sih(1.0, "kg")
+    ixx: float = _sih(0.025, "kg m^2")  # roll inertia
+    iyy: float = _sih(0.025, "kg m^2")  # pitch inertia
+    izz: float = _sih(0.030, "kg m^2")  # yaw inertia
+    t_max: float = _sih(5.0, "N")  # one rotor's thrust at full command
+    q_max: float = _sih(0.1, "N m")  # one rotor's yaw torque at full command
+    l_roll: float = _sih(0.2, "m")  # the rotor arm for roll
+    l_pitch: float = _sih(0.2, "m")  # the rotor arm for pitch
+    kdv: float = _sih(1.0, "N s/m", may_be_zero=True)  # linear drag through the air
+    kdw: float = _sih(0.025, "N m s/rad", may_be_zero=True)  # angular damping
+    t_tau: float = _sih(0.05, "s", may_be_zero=True)  # the motors' time constant
 
     def __post_init__(self) -> None:
-        for name in ("mass", "ixx", "iyy", "izz", "t_max", "q_max", "l_roll", "l_pitch"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"Airframe.{name} must be a finite number > 0, got {value}")
-        for name in ("kdv", "kdw", "t_tau"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"Airframe.{name} must be a finite number >= 0, got {value}")
+        for spec in fields(self):
+            value = getattr(self, spec.name)
+            zero_ok = spec.metadata["may_be_zero"]
+            if not (math.isfinite(value) and (value >= 0.0 if zero_ok else value > 0.0)):
+                bound = ">= 0" if zero_ok else "> 0"
+                raise ValueError(
+                    f"Airframe.{spec.name} must be a finite number {bound} "
+                    f"{spec.metadata['unit']}, got {value}"
+                )
         if 4.0 * self.t_max <= self.mass * G:
             raise ValueError(
                 f"Airframe: 4 x SIH_T_MAX = {4 * self.t_max} N cannot lift SIH_MASS {self.mass} kg"

@@ -215,24 +215,24 @@ class SimulatedAutopilot:
             ctx, f, st = self._ctx, self._ctx.flight, self._ctx.vehicle
             return SimSnapshot(
                 time_s=ctx.t,
+                wind_ned=ctx.faults.wind.at(ctx.t),
                 position_ned=st.position,
                 velocity_ned=st.velocity,
                 acceleration_ned=st.acceleration,
                 attitude_rpy=st.attitude_rpy,
-                mode=f.mode,
-                armed=f.armed,
-                landed=f.landed,
                 armable=ctx.armable(),
                 local_position_ok=ctx.local_ok(),
                 global_position_ok=ctx.global_ok(),
+                mode=f.mode,
+                armed=f.armed,
+                landed=f.landed,
                 offboard_failsafe=f.offboard_failsafe,
+                rc_present=f.rc_present,
                 link_up=self._link.up(),
+                battery_percent=ctx.battery,
                 setpoints_received=len(self.setpoint_log),
                 last_setpoint=self.setpoint_log[-1] if self.setpoint_log else None,
                 triggers=len(self.trigger_log),
-                battery_percent=ctx.battery,
-                wind_ned=ctx.faults.wind.at(ctx.t),
-                rc_present=f.rc_present,
             )
 
     def param(self, name: str) -> float:

@@ -49,10 +49,10 @@ from dataclasses import dataclass
 from typing import Any, Literal, Protocol, SupportsFloat
 
 from onboard.vehicle import trigger_geometry as geo
-from onboard.vehicle.checks import require_range
 from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.listeners import notify
 from onboard.vehicle.protocol import Clock, TelemetrySnapshot, Vector3, Vehicle, VehicleError
+from onboard.vehicle.trigger_rules import TriggerRules
 
 log = logging.getLogger(__name__)
 
@@ -175,29 +175,6 @@ def planned_viewpoints(
                 direction = (1.0, 0.0, 0.0)
         out.append(PlannedViewpoint(i, t, p, v, geo.lane_frame(p, direction)))
     return out
-
-
-@dataclass(frozen=True)
-class TriggerRules:
-    """The trigger's settings (``[camera]`` in the config), validated once."""
-
-    #: command to exposure
-    latency_s: float = 0.05
-    #: a telemetry sample's age on arrival
-    link_latency_s: float = 0.01
-    #: setpoint to vehicle, until this flight's crossings have measured it
-    tracking_lag_s: float = 0.25
-    #: how far either side of its expected time a viewpoint's crossing counts
-    crossing_window_s: float = 1.5
-    #: how far past the plane a picture may still be taken
-    miss_tolerance_m: float = 0.5
-
-    def __post_init__(self) -> None:
-        require_range("latency_s", self.latency_s, 0.0, 2.0, "s")
-        require_range("link_latency_s", self.link_latency_s, 0.0, 0.5, "s")
-        require_range("tracking_lag_s", self.tracking_lag_s, 0.0, 2.0, "s")
-        require_range("crossing_window_s", self.crossing_window_s, 0.2, 10.0, "s")
-        require_range("miss_tolerance_m", self.miss_tolerance_m, 0.01, 10.0, "m")
 
 
 @dataclass(frozen=True)
@@ -340,13 +317,13 @@ def _decide_stop(
     exposure: Vector3,
 ) -> Decision:
     """A stop: the picture at the vehicle's closest approach to the viewpoint."""
+    speed = math.sqrt(sum(v * v for v in sample.velocity_ned))
     target = viewpoint.position_ned
     tolerance = rules.miss_tolerance_m
     away = geo.distance(exposure, target)
     t_near = geo.closest_approach_time(target, exposure, sample.velocity_ned, now + rules.latency_s)
     approaching = t_near > now + rules.latency_s + _NOW_S
     if approaching:
-        speed = math.sqrt(sum(v * v for v in sample.velocity_ned))
         closing_fast = speed >= geo.MIN_CLOSING_SPEED_M_S
         fire_at = t_near - rules.latency_s
         if closing_fast and fire_at <= window.close_at:
@@ -354,7 +331,6 @@ def _decide_stop(
     # Nearest now (hovering, slowing to a halt, or moving away).
     if away <= tolerance:
         return _fire("closest_approach", f"{away:.2f} m from the viewpoint")
-    speed = math.sqrt(sum(v * v for v in sample.velocity_ned))
     if speed >= geo.MIN_CLOSING_SPEED_M_S and away <= PASSED_STOP_FACTOR * tolerance:
         # Just past it and moving away: a vehicle overshooting the stop (PX4 braking late
         # at the survey's last viewpoint) is no nearer later, and the planned-time fallback
