@@ -31,7 +31,7 @@ def _hover(seed: int, seconds: float = 30.0) -> list[tuple[tuple[float, ...], ..
     out = []
     for _ in range(round(seconds / DT)):
         mc.step(HOLD, 0.0, DT, True)
-        out.append((mc.position, mc.velocity, mc.true_position, mc.body.velocity))
+        out.append((mc.position, mc.velocity, mc.body.position, mc.body.velocity))
     return out
 
 
@@ -60,7 +60,7 @@ def test_no_estimator_flies_the_truth() -> None:
     mc = hovering((0.0, 0.0, -10.0))
     for _ in range(250):
         mc.step(HOLD, 0.0, DT, True)
-    assert mc.position == mc.true_position
+    assert mc.position == mc.body.position
 
 
 def test_gps_fusion_pulls_a_wrong_estimate_back() -> None:

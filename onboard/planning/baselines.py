@@ -321,36 +321,30 @@ class _Flight:
         self.position = end
         return ends
 
-
-def _fly_lanes(
-    flight: _Flight,
-    problem: PlanningProblem,
-    lane_at: dict[int, int],
-    cruise: float,
-    turnaround_m: float,
-) -> list[int]:
-    """Every lane at ``cruise`` between its turnarounds, every viewpoint on no lane
-    stop-to-stop; the piece each viewpoint ends (-1: the start, on the first viewpoint)."""
-    wp_index: list[int] = [-2] * problem.n_waypoints
-    i = 0
-    if problem.starts_on_first_waypoint and 0 not in lane_at:
-        wp_index[0] = -1
-        i = 1
-    while i < problem.n_waypoints:
-        if i not in lane_at:
-            (wp_index[i],) = flight.fly([flight.position, problem.waypoints[i]], problem.v_max)
-            i += 1
-            continue
-        last = lane_at[i]
-        lane_dir = problem.waypoints[last] - problem.waypoints[i]
-        lane_dir = lane_dir / np.linalg.norm(lane_dir)
-        entry = problem.waypoints[i] - turnaround_m * lane_dir
-        exit_point = problem.waypoints[last] + turnaround_m * lane_dir
-        flight.fly([flight.position, entry], problem.v_max)
-        ends = flight.fly([entry, *problem.waypoints[i : last + 1], exit_point], cruise)
-        wp_index[i : last + 1] = ends[:-1]
-        i = last + 1
-    return wp_index
+    def survey(self, lane_at: dict[int, int], cruise: float, turnaround_m: float) -> list[int]:
+        """Every lane at ``cruise`` between its turnarounds, every viewpoint on no lane
+        stop-to-stop; the piece each viewpoint ends (-1: the start, on the first viewpoint)."""
+        problem = self.problem
+        wp_index: list[int] = [-2] * problem.n_waypoints
+        i = 0
+        if problem.starts_on_first_waypoint and 0 not in lane_at:
+            wp_index[0] = -1
+            i = 1
+        while i < problem.n_waypoints:
+            if i not in lane_at:
+                (wp_index[i],) = self.fly([self.position, problem.waypoints[i]], problem.v_max)
+                i += 1
+                continue
+            last = lane_at[i]
+            lane_dir = problem.waypoints[last] - problem.waypoints[i]
+            lane_dir = lane_dir / np.linalg.norm(lane_dir)
+            entry = problem.waypoints[i] - turnaround_m * lane_dir
+            exit_point = problem.waypoints[last] + turnaround_m * lane_dir
+            self.fly([self.position, entry], problem.v_max)
+            ends = self.fly([entry, *problem.waypoints[i : last + 1], exit_point], cruise)
+            wp_index[i : last + 1] = ends[:-1]
+            i = last + 1
+        return wp_index
 
 
 def conventional_survey(
@@ -383,7 +377,7 @@ def conventional_survey(
         raise ValueError("end_velocity_ned: the conventional survey ends at rest")
     flight = _Flight(problem, a_nominal, problem.r0.astype(float))
     flight.brake(problem.v0)
-    wp_index = _fly_lanes(flight, problem, lane_at, cruise, turnaround_m)
+    wp_index = flight.survey(lane_at, cruise, turnaround_m)
     trajectory = PiecewiseThrustTrajectory(
         start_position=problem.r0.copy(),
         start_velocity=problem.v0.copy(),

@@ -39,7 +39,7 @@ class SimCamera:
             int(lon * 1e7),
             int(alt * 1000),
             int(-st.position[2] * 1000),
-            list(st.q),
+            list(st.body.q),
             self._seq - 1,
             1,
             b"",

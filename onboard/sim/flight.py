@@ -134,7 +134,7 @@ class FlightLogic:
         if f.landed:
             self._on_ground_armed(t)
             return
-        if st.on_ground:
+        if st.body.on_ground:
             if f.ground_contact_since_s is None:
                 f.ground_contact_since_s = t
             elif t - f.ground_contact_since_s >= ctx.params.land_detect_s:
@@ -146,7 +146,7 @@ class FlightLogic:
     def _on_ground_armed(self, t: float) -> None:
         """Lift-off, PX4's auto-disarm when armed but never took off, or after landing."""
         ctx, f, st = self._ctx, self._ctx.flight, self._ctx.vehicle
-        if not st.on_ground and -st.position[2] > 0.05:
+        if not st.body.on_ground and -st.position[2] > 0.05:
             f.landed = False
             f.took_off = True
             f.ground_contact_since_s = None

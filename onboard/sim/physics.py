@@ -16,7 +16,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from onboard.rotation import Quat, to_euler
+from onboard.rotation import to_euler
 from onboard.sim.airframe import Airframe, RigidBody, step_airframe
 from onboard.sim.att_rate_control import RateControl, allocate, attitude_control
 from onboard.sim.estimator import GnssInsEstimator
@@ -90,28 +90,12 @@ class Multicopter:
         return est if est is not None and est.ready and not self.body.on_ground else None
 
     @property
-    def true_position(self) -> Vec3:
-        return self.body.position
-
-    @property
     def acceleration(self) -> Vec3:
         return self.body.acceleration
 
     @property
-    def on_ground(self) -> bool:
-        return self.body.on_ground
-
-    @property
-    def q(self) -> Quat:
-        return self.body.q
-
-    @property
     def attitude_rpy(self) -> Vec3:
         return to_euler(self.body.q)
-
-    @property
-    def rates(self) -> Vec3:
-        return self.body.rates
 
     # -- stepping -------------------------------------------------------------------------
 

@@ -92,9 +92,9 @@ def send_odometry(ctx: SimContext) -> None:
     if not ctx.local_ok():
         return
     st = ctx.vehicle
-    q = st.q
+    q = st.body.q
     vb = rotate(conj(q), st.velocity)  # body-frame velocity
-    wb = st.rates
+    wb = st.body.rates
     nan_cov = [math.nan] + [0.0] * 20
     ctx.tx.odometry_send(
         int(ctx.t * 1e6),
@@ -120,12 +120,12 @@ def send_odometry(ctx: SimContext) -> None:
 
 def send_attitude(ctx: SimContext) -> None:
     roll, pitch, yaw = ctx.vehicle.attitude_rpy
-    w = ctx.vehicle.rates
+    w = ctx.vehicle.body.rates
     ctx.tx.attitude_send(ctx.boot_ms(), roll, pitch, yaw, w[0], w[1], w[2])
 
 
 def send_attitude_quaternion(ctx: SimContext) -> None:
-    q, w = ctx.vehicle.q, ctx.vehicle.rates
+    q, w = ctx.vehicle.body.q, ctx.vehicle.body.rates
     ctx.tx.attitude_quaternion_send(ctx.boot_ms(), q[0], q[1], q[2], q[3], w[0], w[1], w[2])
 
 

@@ -17,6 +17,7 @@ import contextlib
 import logging
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
@@ -123,6 +124,19 @@ async def _open(mavsdk: Mavsdk, url: str, timeout_s: float) -> Any:
     return system
 
 
+@dataclass(frozen=True)
+class _LinkTiming:
+    """The link's own timeouts (s) and the stream rates it asks PX4 for (Hz; ``None``:
+    PX4's default), checked by the constructor."""
+
+    connect_s: float
+    health_s: float
+    takeoff_s: float
+    land_s: float
+    heartbeat_hz: float | None
+    position_hz: float | None
+
+
 class MavsdkVehicle:
     """:class:`~onboard.vehicle.protocol.Vehicle` over MAVSDK; see the module docstring."""
 
@@ -151,13 +165,15 @@ class MavsdkVehicle:
         require_range("heartbeat_rate_hz", heartbeat_rate_hz, 1.0, 50.0, "Hz")
         require_range("position_rate_hz", position_rate_hz, 1.0, 100.0, "Hz")
         self.connection_url = connection_url
-        self.connect_timeout_s = connect_timeout_s
-        self.health_timeout_s = health_timeout_s
-        self.command_timeout_s = command_timeout_s
-        self.takeoff_timeout_s = takeoff_timeout_s
-        self.land_timeout_s = land_timeout_s
-        self.heartbeat_rate_hz = heartbeat_rate_hz
-        self.position_rate_hz = position_rate_hz
+        self.command_timeout_s = command_timeout_s  # the Vehicle protocol's
+        self._timing = _LinkTiming(
+            connect_timeout_s,
+            health_timeout_s,
+            takeoff_timeout_s,
+            land_timeout_s,
+            heartbeat_rate_hz,
+            position_rate_hz,
+        )
         self._component_type = component_type
         self._clock: Clock = clock if clock is not None else MonotonicClock()
         self._mavsdk: Mavsdk | None = None
@@ -191,7 +207,7 @@ class MavsdkVehicle:
             return
         mavsdk = Mavsdk(Configuration.create_with_component_type(self._component_type))
         try:
-            system = await _open(mavsdk, self.connection_url, self.connect_timeout_s)
+            system = await _open(mavsdk, self.connection_url, self._timing.connect_s)
         except VehicleError:
             mavsdk.destroy()
             raise
@@ -218,9 +234,9 @@ class MavsdkVehicle:
     async def _request_heartbeat_rate(self) -> None:
         """PX4 reports the flight mode only in HEARTBEAT, 1 Hz by default: a pilot's take-over
         would go unseen for up to a second. MAV_CMD_SET_MESSAGE_INTERVAL raises the rate."""
-        if self.heartbeat_rate_hz is None:
+        if self._timing.heartbeat_hz is None:
             return
-        interval_us = 1e6 / self.heartbeat_rate_hz
+        interval_us = 1e6 / self._timing.heartbeat_hz
         try:
             ack = await self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, (0.0, interval_us))
         except VehicleError as error:
@@ -236,10 +252,10 @@ class MavsdkVehicle:
         is then predicted from a sample up to 33 ms old (0.17 m of travel at 5 m/s); at
         50 Hz, 20 ms and 0.1 m. MAVSDK asks with MAV_CMD_SET_MESSAGE_INTERVAL; a refusal
         leaves the default rate, which still works, less precisely."""
-        if self.position_rate_hz is None:
+        if self._timing.position_hz is None:
             return
         telemetry = need(self._telemetry)
-        rate = self.position_rate_hz
+        rate = self._timing.position_hz
         try:
             await self._call(
                 "LOCAL_POSITION_NED rate", lambda: telemetry.set_rate_position_velocity_ned(rate)
@@ -302,13 +318,13 @@ class MavsdkVehicle:
         need(self._telemetry)
         pumps = self._pumps
         try:
-            return await asyncio.wait_for(_healthy(pumps), timeout=self.health_timeout_s)
+            return await asyncio.wait_for(_healthy(pumps), timeout=self._timing.health_s)
         except asyncio.TimeoutError:
             missing = pumps.health.missing if pumps.health else ("any health report",)
             if pumps.home_lla is None:
                 missing = (*missing, "HOME_POSITION coordinates")
             raise HealthTimeout(
-                f"not healthy after {self.health_timeout_s:g} s: missing {', '.join(missing)}",
+                f"not healthy after {self._timing.health_s:g} s: missing {', '.join(missing)}",
                 missing,
             ) from None
 
@@ -330,12 +346,12 @@ class MavsdkVehicle:
         try:
             await asyncio.wait_for(
                 _reached(lambda: self.telemetry, self._clock, altitude_m),
-                timeout=self.takeoff_timeout_s,
+                timeout=self._timing.takeoff_s,
             )
         except asyncio.TimeoutError:
             snap = self.telemetry
             raise TakeoffTimeout(
-                f"takeoff to {altitude_m:g} m not finished within {self.takeoff_timeout_s:g} s "
+                f"takeoff to {altitude_m:g} m not finished within {self._timing.takeoff_s:g} s "
                 f"(altitude {snap.relative_altitude_m:.1f} m, mode {snap.flight_mode.value})"
             ) from None
 
@@ -349,10 +365,10 @@ class MavsdkVehicle:
             return
         try:
             await asyncio.wait_for(
-                _landed(lambda: self.telemetry, self._clock), timeout=self.land_timeout_s
+                _landed(lambda: self.telemetry, self._clock), timeout=self._timing.land_s
             )
         except asyncio.TimeoutError:
-            raise LandTimeout(f"not landed and disarmed within {self.land_timeout_s:g} s") from None
+            raise LandTimeout(f"not landed and disarmed within {self._timing.land_s:g} s") from None
 
     async def rtl(self) -> None:
         await self._call("return to launch", need(self._action).return_to_launch)

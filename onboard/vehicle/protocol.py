@@ -138,8 +138,7 @@ class ParamError(VehicleError):
 
     def __init__(self, name: str, result: str) -> None:
         super().__init__(f"parameter {name}: {result}")
-        self.name = name
-        self.result = result
+        self.name, self.result = name, result  # which parameter, and MAVSDK's answer
 
 
 # --------------------------------------------------------------------------------------
