@@ -265,9 +265,11 @@ class GnssInsEstimator:
             error = random.Random(self.seed + self._alignments).gauss(0.0, YAW_ERROR_ALIGNED_RAD)
             self._alignments += 1
             self.align_heading(error, YAW_SIGMA_ALIGNED_RAD)
-        acc_noise = rotate(q, tuple(gauss(0.0, s) for s in SIH_ACCEL_NOISE_ARMED))  # type: ignore[arg-type]
+        ax, ay, az = SIH_ACCEL_NOISE_ARMED
+        acc_noise = rotate(q, (gauss(0.0, ax), gauss(0.0, ay), gauss(0.0, az)))
         # Gyro noise integrates into the attitude error (body rates turned into NED).
-        w = rotate(q, tuple(gauss(0.0, s) * dt for s in SIH_GYRO_NOISE_ARMED))  # type: ignore[arg-type]
+        gx, gy, gz = SIH_GYRO_NOISE_ARMED
+        w = rotate(q, (gauss(0.0, gx) * dt, gauss(0.0, gy) * dt, gauss(0.0, gz) * dt))
         for i in range(3):
             ins.x[ATTITUDE[i]] += w[i]
         bx = rotate(q, (1.0, 0.0, 0.0))

@@ -7,12 +7,16 @@ trajectory_setpoint; the samples are taken at ``sample_hz`` like telemetry would
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Protocol
 
 from onboard.sim.estimator import GnssInsEstimator
 from onboard.sim.physics import Multicopter, Setpoint, Vec3
 from onboard.sim.px4_control import CONTROL_DEFAULTS
+
+
+def _vec3(values: Sequence[float]) -> Vec3:
+    return (float(values[0]), float(values[1]), float(values[2]))
 
 
 class _SampleLike(Protocol):
@@ -66,7 +70,7 @@ def fly_profile(
         t = k * dt
         if sp is None or (k - n0) % per_sp == 0:
             s = profile.sample(max(t, 0.0))
-            sp = Setpoint(tuple(s.position), tuple(s.velocity), tuple(s.acceleration))  # type: ignore[arg-type]
+            sp = Setpoint(_vec3(s.position), _vec3(s.velocity), _vec3(s.acceleration))
         mc.step(sp, 0.0, dt, True)
         if (k - n0) % per_sample == 0:
             pos.append((t + dt, mc.position))

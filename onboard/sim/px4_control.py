@@ -141,7 +141,8 @@ class PositionControl:
         if self._vel_prev is not None and dt > 0.0:
             a = _lp_alpha(dt, self._p("MPC_VELD_LP"))
             raw = [(vel[i] - self._vel_prev[i]) / dt for i in range(3)]
-            self.vel_dot = tuple(self.vel_dot[i] + a * (raw[i] - self.vel_dot[i]) for i in range(3))  # type: ignore[assignment]
+            vx, vy, vz = self.vel_dot
+            self.vel_dot = (vx + a * (raw[0] - vx), vy + a * (raw[1] - vy), vz + a * (raw[2] - vz))
         self._vel_prev = vel
 
     def _velocity_setpoint(self, pos_sp: OptVec3, vel_ff: OptVec3, pos: Vec3) -> list[float | None]:
@@ -149,8 +150,9 @@ class PositionControl:
         vp = [0.0, 0.0, 0.0]
         vsp: list[float | None] = list(vel_ff)
         for i in range(3):
-            if pos_sp[i] is not None:
-                vp[i] = kp[i] * (pos_sp[i] - pos[i])  # type: ignore[operator]
+            target = pos_sp[i]
+            if target is not None:
+                vp[i] = kp[i] * (target - pos[i])
                 vsp[i] = vp[i] + (vsp[i] or 0.0)
         if vsp[0] is not None and vsp[1] is not None:
             ff = (vsp[0] - vp[0], vsp[1] - vp[1])
@@ -183,8 +185,9 @@ class PositionControl:
         err = [0.0, 0.0, 0.0]
         acc = [a if a is not None else 0.0 for a in acc_ff]
         for i in range(3):
-            if vsp[i] is not None:
-                err[i] = vsp[i] - vel[i]  # type: ignore[operator]
+            wanted = vsp[i]
+            if wanted is not None:
+                err[i] = wanted - vel[i]
                 acc[i] += kvp[i] * err[i] + self.vel_int[i] - kvd[i] * self.vel_dot[i]
         thr = self._thrust_from_acc(acc)
         self._saturate_and_integrate(thr, acc, err, kvi, kvp[0], dt)
