@@ -172,6 +172,10 @@ async def test_status_is_published_on_every_transition_and_plan_is_recorded(tmp_
     assert prediction is not None and prediction.blur_ok
     assert len(prediction.viewpoints) == len(plan.waypoint_times)
     assert all(p.speed_m_s <= plan.v_blur for p in prediction.viewpoints)
+    # the lanes' own speed bound (under v_blur) reaches the recording with each passage
+    lane_bounds = [p.leg_speed_bound_m_s for p in prediction.viewpoints]
+    assert any(b is not None for b in lane_bounds)
+    assert all(b is None or 0.0 < b <= plan.v_blur for b in lane_bounds)
     msgspec.json.encode(plan)  # serialisable as it goes on Zenoh and into MCAP
     daemon.abort("test over")
     await _run_to_end(daemon)

@@ -232,6 +232,55 @@ def test_airframe_fields_round_trip_and_plan_json_echoes_the_model(tmp_path):
     assert trajectory_from_plan_json(data).drag_per_s == 0.0
 
 
+def test_per_leg_bounds_are_planned_and_echoed(tmp_path):
+    """A lane leg bounded at 2 m/s horizontally and held level: the plan keeps both, and the
+    echoed problem decodes back to the same per-leg bounds (null: a leg's own bound absent)."""
+    n = len(GRID["waypoints_ned"])
+    horizontal = [None] * n
+    horizontal[4] = 2.0
+    vertical = [None] * n
+    vertical[4] = 0.0
+    problem = {**GRID, "v_max_horizontal_legs": horizontal, "v_max_vertical_legs": vertical}
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["verification"]["ok"] is True
+    echo = data["problem"]
+    assert echo["v_max_horizontal_legs"] == horizontal
+    assert echo["v_max_vertical_legs"] == vertical
+    again = problem_from_json(echo)
+    assert again.v_max_horizontal_legs[4] == 2.0 and math.isinf(again.v_max_horizontal_legs[3])
+    traj = trajectory_from_plan_json(out.read_bytes())
+    t_in, t_out = data["waypoint_times_s"][3], data["waypoint_times_s"][4]
+    leg = traj.sample(np.linspace(t_in, t_out, 200))
+    assert np.max(np.hypot(leg.velocity[:, 0], leg.velocity[:, 1])) <= 2.0 * (1 + 1e-6)
+    assert np.max(np.abs(leg.velocity[:, 2])) <= 1e-6
+    # without them the same leg is flown faster: the bound is what slowed it
+    free = tmp_path / "free.json"
+    assert main(["plan", str(_write(tmp_path, GRID, "free_problem.json")), "--out", str(free)]) == 0
+    free_times = json.loads(free.read_text())["waypoint_times_s"]
+    assert free_times[4] - free_times[3] < t_out - t_in
+    assert json.loads(free.read_text())["problem"]["v_max_horizontal_legs"] is None
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ([2.0, 2.0], "v_max_horizontal_legs: must be a list of 12 numbers or nulls"),
+        ("fast", "v_max_horizontal_legs: must be a list of 12 numbers or nulls"),
+        ([None] * 11 + ["x"], "v_max_horizontal_legs[11]: must be a number or null"),
+        ([None] * 11 + [-1.0], "v_max_horizontal_legs[11]: must be > 0 m/s"),
+    ],
+)
+def test_cli_refuses_bad_leg_bounds(tmp_path, capsys, value, message):
+    out = tmp_path / "plan.json"
+    path = _write(tmp_path, {**GRID, "v_max_horizontal_legs": value})
+    assert main(["plan", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"error: {message}" in err[0]
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     ("field", "value", "message"),
     [

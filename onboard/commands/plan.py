@@ -35,6 +35,10 @@ PROBLEM.json fields (SI units, PX4 local NED: north, east, down):
                       null or absent: none (PX4 MPC_TILTMAX_AIR, 45 by default)
   v_max_horizontal    bound on the horizontal speed |(v_n, v_e)|, m/s; null or absent: none
                       (PX4 MPC_XY_VEL_MAX, 12 by default)
+  v_max_horizontal_legs
+                      one |(v_n, v_e)| bound per leg, m/s (entry i: the leg into waypoint i,
+                      entry 0 from the start; null: none of its own); absent: none
+  v_max_vertical_legs likewise |v_d| per leg, m/s (0: a level leg)
   switching_points    constant-thrust pieces per leg minus one (default 3)
   start               {"position_ned", "velocity_ned"} (default: at rest on waypoint 0)
   end_velocity_ned    (default [0, 0, 0])

@@ -202,6 +202,7 @@ class PassagePredictionRecord(_Outbound, kw_only=True):
     time_s: float
     fired_by: str
     v_blur_bound: float | None = None
+    leg_speed_bound_m_s: float | None = None
 
 
 class PlanPredictionRecord(_Outbound, kw_only=True):

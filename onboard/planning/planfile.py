@@ -35,7 +35,10 @@ PROBLEM_FIELDS = (
     "drag_per_s",
     "tilt_max_deg",
     "v_max_horizontal",
+    "v_max_horizontal_legs",
+    "v_max_vertical_legs",
 )
+LEG_BOUND_FIELDS = ("v_max_horizontal_legs", "v_max_vertical_legs")
 START_FIELDS = ("position_ned", "velocity_ned")
 
 
@@ -86,6 +89,23 @@ def _require(obj: dict[str, Any], keys: tuple[str, ...]) -> None:
             raise ProblemError(key, "is required")
 
 
+def _leg_bounds(value: object, field: str, n: int) -> list[float]:
+    """One bound per leg (entry i: the leg into waypoint i), ``null`` where a leg has none
+    of its own (JSON has no inf)."""
+    if not isinstance(value, list) or len(value) != n:
+        raise ProblemError(field, f"must be a list of {n} numbers or nulls, one per waypoint")
+    bounds = []
+    for i, entry in enumerate(value):
+        if entry is not None and not _is_number(entry):
+            raise ProblemError(f"{field}[{i}]", "must be a number or null")
+        bounds.append(math.inf if entry is None else _float(entry, f"{field}[{i}]"))
+    return bounds
+
+
+def _leg_bounds_json(bounds: np.ndarray | None) -> list[float | None] | None:
+    return None if bounds is None else [None if math.isinf(b) else float(b) for b in bounds]
+
+
 def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
     """Decode and validate PROBLEM.json."""
     obj = _load(data, "problem")
@@ -116,6 +136,9 @@ def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
     for key in ("v_max_up", "v_max_down", "tilt_max_deg", "v_max_horizontal"):
         if obj.get(key) is not None:
             kwargs[key] = _number(obj, key)
+    for key in LEG_BOUND_FIELDS:
+        if obj.get(key) is not None:
+            kwargs[key] = _leg_bounds(obj[key], key, len(points))
     if obj.get("drag_per_s") is not None:
         kwargs["drag_per_s"] = _number(obj, "drag_per_s")
     if "switching_points" in obj:
@@ -162,6 +185,8 @@ def problem_to_json(problem: PlanningProblem) -> dict[str, Any]:
         "drag_per_s": problem.drag_per_s,
         "tilt_max_deg": problem.tilt_max_deg,
         "v_max_horizontal": problem.v_max_horizontal,
+        "v_max_horizontal_legs": _leg_bounds_json(problem.v_max_horizontal_legs),
+        "v_max_vertical_legs": _leg_bounds_json(problem.v_max_vertical_legs),
     }
 
 
