@@ -519,45 +519,116 @@ def prediction_line(recording: Path) -> str:
     )
 
 
+class _PictureLog:
+    """PX4's own log of one run (its ulog) read at the pictures it triggered."""
+
+    TOPICS = (
+        "vehicle_local_position",
+        "vehicle_local_position_groundtruth",
+        "vehicle_local_position_setpoint",
+        "trajectory_setpoint",
+        "camera_trigger",
+    )
+
+    def __init__(self, data: dict[str, Any], name: str) -> None:
+        self.data, self.name = data, name
+        t = data["camera_trigger"]["timestamp"] * 1e-6
+        self.t = t[-self.at("vehicle_local_position", "z", t) > 2.0]  # airborne (not seq 0)
+
+    def at(self, topic: str, key: str, t: np.ndarray | None = None) -> np.ndarray:
+        when = self.t if t is None else t
+        return np.interp(when, self.data[topic]["timestamp"] * 1e-6, self.data[topic][key])
+
+    def xy(self, topic: str, x: str, y: str) -> np.ndarray:
+        return np.column_stack([self.at(topic, x), self.at(topic, y)])
+
+
+def _picture_log(px4_workdir: Path) -> _PictureLog | str:
+    logs = sorted(px4_workdir.glob("log/**/*.ulg"), key=lambda p: p.stat().st_mtime)
+    if not logs:
+        return f"no ulog under {px4_workdir}"
+    try:
+        from pyulog import ULog  # type: ignore[import-not-found]  # optional, bench only
+    except ImportError:
+        return f"pip install pyulog to read {logs[-1]}"
+    data = {d.name: d.data for d in ULog(str(logs[-1]), list(_PictureLog.TOPICS)).data_list}
+    missing = [name for name in _PictureLog.TOPICS if name not in data]
+    if missing:
+        return f"{logs[-1]} lacks {missing}"
+    log = _PictureLog(data, logs[-1].name)
+    return log if log.t.size else "no picture in the air"
+
+
 def truth_line(px4_workdir: Path) -> str:
     """PX4's velocity estimate against the simulator's ground truth at the pictures, from
     the run's ulog (PX4 SITL logs vehicle_local_position_groundtruth): what a real camera
     would have blurred with, beside the figure above (which, like any flight log, is the
     estimate)."""
-    logs = sorted(px4_workdir.glob("log/**/*.ulg"), key=lambda p: p.stat().st_mtime)
-    if not logs:
-        return f"ground truth: no ulog under {px4_workdir}"
-    try:
-        from pyulog import ULog  # type: ignore[import-not-found]  # optional, bench only
-    except ImportError:
-        return f"ground truth: pip install pyulog to read {logs[-1]}"
-    topics = ["vehicle_local_position", "vehicle_local_position_groundtruth", "camera_trigger"]
-    data = {d.name: d.data for d in ULog(str(logs[-1]), topics).data_list}
-    if any(name not in data for name in topics):
-        return f"ground truth: {logs[-1]} lacks one of {topics}"
-
-    def at(topic: str, key: str, t: np.ndarray) -> np.ndarray:
-        return np.interp(t, data[topic]["timestamp"] * 1e-6, data[topic][key])
-
-    t = data["camera_trigger"]["timestamp"] * 1e-6
-    t = t[-at("vehicle_local_position", "z", t) > 2.0]  # airborne (not PX4's seq-0 publish)
-    if t.size == 0:
-        return "ground truth: no picture in the air"
-    estimate = np.hypot(
-        at("vehicle_local_position", "vx", t), at("vehicle_local_position", "vy", t)
-    )
-    truth_topic = "vehicle_local_position_groundtruth"
-    truth = np.hypot(at(truth_topic, "vx", t), at(truth_topic, "vy", t))
+    log = _picture_log(px4_workdir)
+    if isinstance(log, str):
+        return f"ground truth: {log}"
+    estimate = np.linalg.norm(log.xy("vehicle_local_position", "vx", "vy"), axis=1)
+    truth = np.linalg.norm(log.xy("vehicle_local_position_groundtruth", "vx", "vy"), axis=1)
     error = estimate - truth
     spread = " ".join(
         f"{name} {value:+.2f}"
         for name, value in (("mean", error.mean()), ("max", error.max()), ("min", error.min()))
     )
-    head = f"ground truth at the {t.size} pictures: fastest {truth.max():.2f} m/s"
+    head = f"ground truth at the {log.t.size} pictures: fastest {truth.max():.2f} m/s"
     return (
         f"{head} (estimate {estimate.max():.2f}); estimate - truth {spread} "
-        f"sd {error.std():.2f} m/s ({logs[-1].name})"
+        f"sd {error.std():.2f} m/s ({log.name})"
     )
+
+
+def _stats(values: np.ndarray) -> str:
+    return f"mean {values.mean():+.2f} sd {values.std():.2f} max {values.max():+.2f}"
+
+
+def scatter_lines(px4_workdir: Path, per_picture: bool = False) -> list[str]:
+    """Where the speed at the pictures comes from, along the streamed setpoint's velocity:
+    the setpoint's own speed at the exposure, what PX4's position loop made of it (its
+    velocity setpoint: feed-forward + MPC_XY_P x the position error), the estimate it
+    flew that to, and the ground truth. Lane pictures (streamed within 5 % of the run's
+    median speed there) apart from the rest (lane ends and starts, turns)."""
+    log = _picture_log(px4_workdir)
+    if isinstance(log, str):
+        return [f"scatter: {log}"]
+    streamed = log.xy("trajectory_setpoint", "velocity[0]", "velocity[1]")
+    speed = np.linalg.norm(streamed, axis=1)
+    along = streamed / np.maximum(speed, 1e-6)[:, None]
+
+    def component(topic: str, x: str, y: str) -> np.ndarray:
+        return np.asarray(np.sum(log.xy(topic, x, y) * along, axis=1))
+
+    pushed = component("vehicle_local_position_setpoint", "vx", "vy") - speed
+    estimate = component("vehicle_local_position", "vx", "vy") - speed
+    truth = component("vehicle_local_position_groundtruth", "vx", "vy") - speed
+    behind = component("trajectory_setpoint", "position[0]", "position[1]") - component(
+        "vehicle_local_position", "x", "y"
+    )
+    lane = np.abs(speed - np.median(speed)) <= 0.05 * np.median(speed)
+    lines = [
+        f"  lane pictures ({int(lane.sum())}), along the setpoint, m/s over its speed: "
+        f"PX4 velocity setpoint {_stats(pushed[lane])}; estimate {_stats(estimate[lane])}; "
+        f"truth {_stats(truth[lane])}; setpoint ahead of the estimate {_stats(behind[lane])} m"
+    ]
+    if (~lane).any():  # the setpoint is in the turn by then: its speed is no yardstick
+        fastest = np.linalg.norm(log.xy("vehicle_local_position", "vx", "vy"), axis=1)
+        true = np.linalg.norm(log.xy("vehicle_local_position_groundtruth", "vx", "vy"), axis=1)
+        lines.append(
+            f"  the other {int((~lane).sum())} (lane ends and starts): fastest estimate "
+            f"{fastest[~lane].max():.2f}, truth {true[~lane].max():.2f} m/s; setpoint ahead "
+            f"of the estimate {_stats(behind[~lane])} m"
+        )
+    if per_picture:
+        lines.append("   #  setpoint  PX4 vsp  estimate  truth  (m/s along)  ahead (m)")
+        lines += [
+            f"  {i:2d}  {speed[i]:8.2f}  {speed[i] + pushed[i]:7.2f}  {speed[i] + estimate[i]:8.2f}"
+            f"  {speed[i] + truth[i]:5.2f}  {behind[i]:+20.2f}"
+            for i in range(speed.size)
+        ]
+    return ["scatter at the pictures (PX4's log):", *lines]
 
 
 def stream_line(recording: Path) -> str:
@@ -607,6 +678,7 @@ def _fly_and_report_daemon(
     print(estimate_line(seen))
     if work is not None:
         print(truth_line(work))
+        print("\n".join(scatter_lines(work, args.per_picture)))
     if recording is not None:
         print(stream_line(recording))
         print(prediction_line(recording))
@@ -660,6 +732,11 @@ def main(argv: list[str] | None = None) -> int:
         "--px4-log",
         action="store_true",
         help="keep PX4's work dir in OUT/px4-<run> and compare its estimate with ground truth",
+    )
+    parser.add_argument(
+        "--per-picture",
+        action="store_true",
+        help="with --px4-log: each picture's setpoint, PX4 velocity setpoint, estimate, truth",
     )
     args = parser.parse_args(argv)
     try:
