@@ -594,6 +594,10 @@ def scatter_lines(px4_workdir: Path, per_picture: bool = False) -> list[str]:
     log = _picture_log(px4_workdir)
     if isinstance(log, str):
         return [f"scatter: {log}"]
+    return scatter_from_log(log, per_picture)
+
+
+def scatter_from_log(log: _PictureLog, per_picture: bool = False) -> list[str]:
     streamed = log.xy("trajectory_setpoint", "velocity[0]", "velocity[1]")
     speed = np.linalg.norm(streamed, axis=1)
     along = streamed / np.maximum(speed, 1e-6)[:, None]

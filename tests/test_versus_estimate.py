@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+import numpy as np
 import pytest
 
 BENCH = Path(__file__).resolve().parent.parent / "bench" / "versus_px4_mission.py"
@@ -62,3 +63,56 @@ def test_ground_truth_without_a_ulog_says_where_it_looked(
 ) -> None:
     (tmp_path / "log").mkdir()
     assert versus.truth_line(tmp_path) == f"ground truth: no ulog under {tmp_path}"
+
+
+def _lane_log(versus: ModuleType) -> object:
+    """PX4's log of a lane north at 4.3 m/s, the vehicle 0.5 m behind its setpoint, PX4's
+    velocity setpoint the feed-forward + 0.95 x that, the estimate 0.1 m/s and the truth
+    0.05 m/s over the setpoint's speed; a picture every second, the last one in the turn."""
+    t = np.arange(0.0, 12.0, 0.02)
+    north = 4.3 * t
+    zeros = np.zeros_like(t)
+    stamp = t * 1e6
+    lane = t < 10.5
+
+    def rows(**columns: np.ndarray) -> dict[str, np.ndarray]:
+        return {"timestamp": stamp, **columns}
+
+    setpoint_speed = np.where(lane, 4.3, 2.0)
+    data = {
+        "trajectory_setpoint": rows(
+            **{
+                "position[0]": north,
+                "position[1]": zeros,
+                "velocity[0]": setpoint_speed,
+                "velocity[1]": zeros,
+            }
+        ),
+        "vehicle_local_position_setpoint": rows(vx=setpoint_speed + 0.95 * 0.5, vy=zeros),
+        "vehicle_local_position": rows(
+            x=north - 0.5, y=zeros, z=zeros - 30.0, vx=setpoint_speed + 0.1, vy=zeros
+        ),
+        "vehicle_local_position_groundtruth": rows(vx=setpoint_speed + 0.05, vy=zeros),
+        "camera_trigger": {"timestamp": np.arange(1.0, 12.0, 1.0) * 1e6},
+    }
+    return versus._PictureLog(data, "synthetic.ulg")
+
+
+def test_the_scatter_at_the_pictures_is_split_into_its_sources(versus: ModuleType) -> None:
+    head, lane, other = versus.scatter_from_log(_lane_log(versus))
+    assert head.startswith("scatter at the pictures")
+    assert "lane pictures (10)" in lane
+    assert "PX4 velocity setpoint mean +0.47 sd 0.00 max +0.47" in lane  # MPC_XY_P x 0.5 m
+    assert "estimate mean +0.10 sd 0.00 max +0.10" in lane
+    assert "truth mean +0.05" in lane
+    assert "setpoint ahead of the estimate mean +0.50 sd 0.00 max +0.50 m" in lane
+    assert "the other 1 (lane ends and starts): fastest estimate 2.10, truth 2.05" in other
+
+
+def test_the_scatter_lists_each_picture_when_asked(versus: ModuleType) -> None:
+    lines = versus.scatter_from_log(_lane_log(versus), per_picture=True)
+    table = lines[lines.index(next(x for x in lines if "setpoint  PX4 vsp" in x)) + 1 :]
+    assert len(table) == 11
+    index, *speeds = (float(x) for x in table[0].split())
+    assert index == 0
+    assert speeds == pytest.approx([4.30, 4.775, 4.40, 4.35, 0.50], abs=0.006)
