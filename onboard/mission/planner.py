@@ -53,7 +53,7 @@ class PlanningJob:
     # no prediction. With them, viewpoints whose predicted passage is faster than
     # ``passage_speed_target`` x v_blur are re-planned slower, at most ``max_replans`` times.
     predictor_params: dict[str, float] | None = None
-    passage_speed_target: float = 0.86
+    passage_speed_target: float = 0.84
     max_replans: int = 6
     speed_cap: bool = True
     # planner.smoothing: the worker also fits the paper's 4th-order polynomials to the plan
