@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from onboard.planning.blas import single_threaded_blas
 from onboard.planning.dynamics import ThrustBall, piece_factors
 from onboard.planning.leg_speed import knot_horizontal_bounds, knot_vertical_bounds
 from onboard.planning.legs import LegLayout
@@ -73,6 +74,19 @@ LONG_SURVEY_ACCEPTABLE: dict[str, bool | int | float | str] = {
     "ipopt.acceptable_constr_viol_tol": 1e-3,
     "ipopt.acceptable_iter": 5,
     "ipopt.acceptable_obj_change_tol": 1e-6,
+}
+# The linear algebra of an iteration (measured at 800 viewpoints, same iterates to the last
+# digit, CPU s of IPOPT for km2-80m / daemon-800 / km2-80m-noblur: 0.93 / 1.89 / 2.33 before,
+# 0.70 / 1.45 / 1.97 with both): IPOPT's default of at least one iterative refinement step per
+# KKT solve is a back-solve and a residual that the banded system does not need (IPOPT still
+# refines when the residual ratio exceeds its residual_ratio_max); MUMPS's workspace of
+# 1000 % over its estimate is allocated and touched on every factorisation, 20 % is enough
+# (IPOPT grows it and refactorises if MUMPS ever asks for more). Only from PROBING_MIN_LEGS
+# legs on: a dozen legs factorise in microseconds, and there the missing refinement step
+# changed IPOPT's path (the paper's flight: its K = 7 refinement ran out of iterations).
+LONG_SURVEY_MUMPS: dict[str, bool | int | float | str] = {
+    "ipopt.min_refinement_steps": 0,
+    "ipopt.mumps_mem_percent": 20,
 }
 # What CasADi's and IPOPT's options take (CasADi's own stubs name no public alias).
 IpoptValue = bool | int | float | str
@@ -294,9 +308,12 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
     if layout.n_legs >= PROBING_MIN_LEGS:
         options["ipopt.mu_oracle"] = "probing"
         options.update(LONG_SURVEY_ACCEPTABLE)
+        options.update(LONG_SURVEY_MUMPS)
     options.update(derivatives)
     options.update(IPOPT_OVERRIDES)
-    return ca.nlpsol("minimum_time", "ipopt", nlp, options), deadline
+    solver = ca.nlpsol("minimum_time", "ipopt", nlp, options)
+    single_threaded_blas()  # after nlpsol: the IPOPT plugin has loaded CasADi's OpenBLAS
+    return solver, deadline
 
 
 def _assembled_derivatives(
@@ -507,20 +524,15 @@ def solve_nlp(
         features,
         len(layout.speed_bounded_knots) if features.blur else 0,
     )
-    u0 = np.asarray(thrust, dtype=float).reshape(m, 3)
-    if thrust_set.sphere:
-        norm = np.linalg.norm(u0, axis=1, keepdims=True)
-        u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * params[0], u0)
-    if features.tilt:  # start inside the cone: IPOPT's feasibility phase is slower
-        u0 = thrust_set.clip(u0, problem.gravity)
-    v_init = np.clip(
-        np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3),
-        problem.velocity_lower * (1.0 - MARGIN),
-        problem.velocity_upper * (1.0 - MARGIN),
+    x0 = _initial_point(
+        problem,
+        layout,
+        thrust_set,
+        features,
+        float(params[0]),
+        bounds,
+        (dt, thrust, knot_velocities),
     )
-    x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
-    x0 = np.clip(x0, bounds.lbx, bounds.ubx)
-
     started = time.perf_counter()
     deadline.set(None if time_limit_s is None else started + time_limit_s, max_iterations)
     try:
@@ -530,21 +542,69 @@ def solve_nlp(
     finally:
         deadline.set(None)
     elapsed = time.perf_counter() - started
-    stats = solver.stats()
-    x = np.asarray(sol["x"], dtype=float).ravel()
+    return _result(
+        m,
+        np.asarray(sol["x"], dtype=float).ravel(),
+        solver.stats(),
+        spent=max_iterations is not None and deadline.iterations > max_iterations,
+        solve_time_s=elapsed,
+        build_time_s=build_time,
+    )
+
+
+def _initial_point(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    thrust_set: ThrustBall,
+    features: Features,
+    u_max: float,
+    bounds: _Bounds,
+    warm: tuple[FloatArray, FloatArray, FloatArray],
+) -> FloatArray:
+    """IPOPT's ``x0`` from the warm start ``(dt, thrust, knot velocities)``: thrusts on the
+    sphere when it is the set, inside the tilt cone, everything within the bounds."""
+    m = layout.n_pieces
+    dt, thrust, knot_velocities = warm
+    u0 = np.asarray(thrust, dtype=float).reshape(m, 3)
+    if thrust_set.sphere:
+        norm = np.linalg.norm(u0, axis=1, keepdims=True)
+        u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * u_max, u0)
+    if features.tilt:  # start inside the cone: IPOPT's feasibility phase is slower
+        u0 = thrust_set.clip(u0, problem.gravity)
+    v_init = np.clip(
+        np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3),
+        problem.velocity_lower * (1.0 - MARGIN),
+        problem.velocity_upper * (1.0 - MARGIN),
+    )
+    x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
+    clipped: FloatArray = np.clip(x0, bounds.lbx, bounds.ubx)
+    return clipped
+
+
+def _result(
+    m: int,
+    x: FloatArray,
+    stats: dict[str, object],
+    *,
+    spent: bool,
+    solve_time_s: float,
+    build_time_s: float,
+) -> NlpResult:
+    """IPOPT's answer as an :class:`NlpResult`; a stop by the iteration callback is named
+    after its cause (``spent``: the caller's iteration limit, otherwise the deadline)."""
     out_dt = np.maximum(x[:m], 0.0)
     status = str(stats.get("return_status", "unknown"))
     if status == "User_Requested_Stop":
-        spent = max_iterations is not None and deadline.iterations > max_iterations
         status = "Maximum_Iterations_Exceeded" if spent else "Maximum_WallTime_Exceeded"
+    iterations = stats.get("iter_count", 0)
     return NlpResult(
         dt=out_dt,
         thrust=x[m : 4 * m].reshape(m, 3),
         knot_velocities=x[4 * m :].reshape(m + 1, 3),
         success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},
         return_status=status,
-        iterations=int(stats.get("iter_count", 0)),
-        solve_time_s=elapsed,
-        build_time_s=build_time,
+        iterations=int(iterations) if isinstance(iterations, (int, float)) else 0,
+        solve_time_s=solve_time_s,
+        build_time_s=build_time_s,
         duration_s=float(np.sum(out_dt)),
     )
