@@ -87,6 +87,13 @@ LONG_SURVEY_ACCEPTABLE: dict[str, bool | int | float | str] = {
 LONG_SURVEY_MUMPS: dict[str, bool | int | float | str] = {
     "ipopt.min_refinement_steps": 0,
     "ipopt.mumps_mem_percent": 20,
+    # Where the Hessian is not convex on the constraints' null space (the daemon's job under
+    # PX4's vertical bounds: nearly every iteration), IPOPT raises its regularisation by 8x
+    # until the inertia is right; by 3x it stops at a smaller one, the step stays closer to
+    # Newton's and each retry is one factorisation. Measured: daemon-800 47 -> 37
+    # iterations, sih-km2-80m 52 -> 45, km2-80m 21 -> 21, km2-80m-noblur 42 -> 44, the
+    # same survey times (to 1e-7).
+    "ipopt.perturb_inc_fact": 3.0,
 }
 # What CasADi's and IPOPT's options take (CasADi's own stubs name no public alias).
 IpoptValue = bool | int | float | str
