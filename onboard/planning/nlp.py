@@ -318,9 +318,24 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
         options.update(LONG_SURVEY_MUMPS)
     options.update(derivatives)
     options.update(IPOPT_OVERRIDES)
-    solver = ca.nlpsol("minimum_time", "ipopt", nlp, options)
+    solver = ca.nlpsol("minimum_time", "ipopt", _mx_oracle(nlp), options)
     single_threaded_blas()  # after nlpsol: the IPOPT plugin has loaded CasADi's OpenBLAS
     return solver, deadline
+
+
+def _mx_oracle(nlp: dict[str, ca.SX]) -> dict[str, ca.MX]:
+    """The NLP as one call of an SX function in MX symbols, for :func:`casadi.nlpsol`.
+
+    Handed the SX expressions, nlpsol copies the whole graph into each function it derives
+    from them (objective, constraints, ...): 0.37 s of the build at 800 viewpoints, most of
+    it creating and freeing SX nodes. An MX call of one SX function is copied as one node:
+    measured 0.75 -> 0.50 s of build, the same iterates and the same IPOPT time.
+    """
+    function = ca.Function("nlp_fg", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
+    x = ca.MX.sym("x", nlp["x"].numel())
+    p = ca.MX.sym("p", nlp["p"].numel())
+    f, g = function(x, p)
+    return {"x": x, "p": p, "f": f, "g": g}
 
 
 def _assembled_derivatives(

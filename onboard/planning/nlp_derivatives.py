@@ -127,14 +127,31 @@ def derivative_functions(
         n_g,
         n_x,
     )
-    hess = lam_f * ca.hessian(symbols.f, x)[0]
+    f_grad, hess = _objective_terms(symbols, lam_f)
     for r, c, values in [*piece_hessian, *knot_hess]:
         hess = hess + _sparse(r, c, values, n_x, n_x)
     return {
-        "grad_f": ca.Function("nlp_grad_f", [x, p], [symbols.f, ca.gradient(symbols.f, x)]),
+        "grad_f": ca.Function("nlp_grad_f", [x, p], [symbols.f, f_grad]),
         "jac_g": ca.Function("nlp_jac_g", [x, p], [symbols.g, jac]),
         "hess_lag": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(hess)]),
     }
+
+
+def _objective_terms(symbols: NlpSymbols, lam_f: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """The objective's gradient and its (weighted) Hessian in all variables.
+
+    The objective of :func:`nlp._build` depends on the piece lengths only, the first ``m``
+    variables: differentiating it by those alone spares CasADi a pass over the whole graph
+    (~0.06 s at 800 viewpoints). An objective that reaches the thrusts or velocities gets
+    the full derivatives.
+    """
+    x, dt = symbols.x, symbols.dt
+    rest = x.numel() - dt.numel()
+    if ca.depends_on(symbols.f, x[dt.numel() :]):
+        return ca.gradient(symbols.f, x), lam_f * ca.hessian(symbols.f, x)[0]
+    hess, grad = ca.hessian(symbols.f, dt)
+    # IPOPT reads the gradient as a dense vector: its zeros must be stored ones
+    return ca.densify(ca.vertcat(grad, ca.SX(rest, 1))), lam_f * ca.diagcat(hess, ca.SX(rest, rest))
 
 
 def _piece_terms(
