@@ -29,6 +29,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import casadi as ca
 import numpy as np
@@ -47,7 +48,6 @@ UNBOUNDED_XY_M_S = 1.0e3  # an inner knot without a horizontal bound of its own
 
 _CACHE_SIZE = 8
 REGULARISATION = 0.0
-THRUST_REGULARISATION = 0.0
 # Within a leg, two pieces of equal thrust may trade duration freely: the optimum is a flat
 # valley and IPOPT wandered along it for 100+ iterations on an 800-viewpoint survey (the
 # objective had converged to 1e-7 by iteration 26 of 168). A penalty on the squared
@@ -176,9 +176,13 @@ class Features:
     horizontal_legs: bool = False
 
 
+# CasADi's two symbol types: the solver's graph is MX, the reference's and the limit solver's SX
+S = TypeVar("S", ca.SX, ca.MX)
+
+
 def piece_motion(
-    k: float | ca.SX, dt: ca.SX, v_start: ca.SX | ca.DM, acc: ca.SX, *, drag: bool
-) -> tuple[tuple[ca.SX, ca.SX], tuple[ca.SX | ca.DM, ca.SX]]:
+    k: float | S, dt: S, v_start: S | ca.DM, acc: S, *, drag: bool
+) -> tuple[tuple[S, S], tuple[S | ca.DM, S]]:
     """The knot update of constant-thrust pieces (one per column) as CasADi expressions: the
     one place both shooting NLPs (this planner's and the limit solver's,
     :mod:`onboard.planning.reference`) write it.
@@ -207,85 +211,39 @@ def _key(layout: LegLayout, features: Features) -> _Key:
 
 
 def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadline]:
-    m = layout.n_pieces
-    n_legs = layout.n_legs
-    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
-    dt = ca.SX.sym("dt", m)
-    u = ca.SX.sym("u", 3, m)
-    v = ca.SX.sym("v", 3, m + 1)
-    # p = [u_max, g (3), time scale, drag k, tan(tilt), v_max_horizontal, v_blur (n_wp)]
-    # ... + [v_xy per inner knot (m - 1)] with horizontal_legs
-    n_xy_p = m - 1 if features.horizontal_legs else 0
-    p = ca.SX.sym("p", 8 + n_wp + n_xy_p)
-    u_max, g, t_ref = p[0], p[1:4], p[4]
-    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8 : 8 + n_wp]
-    acc = u + ca.repmat(g, 1, m)
-    (p1, p2), (w1, w2) = piece_motion(drag, dt.T, v[:, :-1], acc, drag=features.drag)
-    defect = v[:, 1:] - w1 - w2
-    step = p1 + p2
-    # leg sums as one sparse matrix product: piece k belongs to leg k // pieces_per_leg
-    leg_sum = ca.DM(
-        ca.Sparsity.triplet(m, n_legs, list(range(m)), [int(x) for x in layout.leg_of_piece]), 1.0
-    )
-    displacement = ca.mtimes(step, leg_sum)
-    thrust = (ca.sum1(u * u) / (u_max * u_max) - 1.0).T
-    constraints = [ca.vec(defect), ca.vec(displacement), thrust]
-    if features.blur:
-        knots = list(layout.speed_bounded_knots)
-        vw = v[:, knots]
-        constraints.append(ca.sum1(vw * vw).T / (v_blur * v_blur) - 1.0)
-    if features.tilt:
-        # |u_xy|^2 <= tan^2 u_z^2 with u_z <= 0 (a bound): the upper nappe of PX4's tilt cone
-        constraints.append(
-            ((ca.sum1(u[:2, :] * u[:2, :]) - tan_tilt**2 * u[2, :] ** 2) / (u_max * u_max)).T
+    # MX with the assembled derivatives: every family of rows is one vectorised node and each
+    # derivative one mapped call of a piece's function, so nothing is expanded per piece
+    # (measured at 800 viewpoints: 0.75 s of build in SX, 0.15 s in MX, the same iterates).
+    # CasADi's own derivatives (the tests' reference) need the SX graph.
+    n_x, n_p = 7 * layout.n_pieces + 3, _n_parameters(layout, features)
+    derivatives: dict[str, ca.Function] = {}
+    if ASSEMBLED_DERIVATIVES:
+        x, p = ca.MX.sym("x", n_x), ca.MX.sym("p", n_p)
+        f, f_grad, f_hess, g_all, dt, u, v = _graph(x, p, layout, features)
+        symbols = NlpSymbols(
+            x=x,
+            p=p,
+            f=f,
+            g=g_all,
+            dt=dt,
+            u=u,
+            v=v,
+            u_max=p[0],
+            gravity=p[1:4],
+            drag=p[5],
+            tan_tilt=p[6],
+            objective_gradient=f_grad,
+            objective_hessian=f_hess,
         )
-    if features.horizontal or features.horizontal_legs:
-        inner = v[:2, 1:m]
-        limit = p[8 + n_wp :].T if features.horizontal_legs else v_xy
-        constraints.append((ca.sum1(inner * inner) / (limit * limit) - 1.0).T)
-    x = ca.vertcat(dt, ca.vec(u), ca.vec(v))
-    g_all = ca.vertcat(*constraints)
-    # A tiny penalty on uneven piece lengths removes the flat directions (two pieces with equal
-    # thrust can trade time freely) that otherwise leave IPOPT wandering near the optimum.
-    spread = ca.sumsqr(dt * (m / t_ref)) / m
-    effort = ca.sumsqr(u / u_max) / m
-    per = layout.pieces_per_leg
-    within_leg = np.ones(max(m - 1, 0))
-    within_leg[per - 1 :: per] = 0.0  # no penalty across a waypoint
-    split = (
-        ca.dot(ca.DM(within_leg), ((dt[1:] - dt[:-1]) * (m / t_ref)) ** 2) / m
-        if m > 1
-        else ca.SX(0.0)
-    )
-    f = (
-        ca.sum1(dt) / t_ref
-        + REGULARISATION * spread
-        + THRUST_REGULARISATION * effort
-        + SPLIT_REGULARISATION * split
-    )
-    nlp = {"x": x, "p": p, "f": f, "g": g_all}
-    deadline = _Deadline(x.numel(), g_all.numel(), p.numel())
-    derivatives = (
-        _assembled_derivatives(
-            layout,
-            features,
-            NlpSymbols(
-                x=x,
-                p=p,
-                f=f,
-                g=g_all,
-                dt=dt,
-                u=u,
-                v=v,
-                u_max=u_max,
-                gravity=g,
-                drag=drag,
-                tan_tilt=tan_tilt,
-            ),
-        )
-        if ASSEMBLED_DERIVATIVES
-        else {}
-    )
+        derivatives = _assembled_derivatives(layout, features, symbols)
+        nlp: dict[str, ca.MX] | dict[str, ca.SX] = {"x": x, "p": p, "f": f, "g": g_all}
+        n_g = g_all.numel()
+    else:
+        x_sx, p_sx = ca.SX.sym("x", n_x), ca.SX.sym("p", n_p)
+        f_sx, _, _, g_sx, *_ = _graph(x_sx, p_sx, layout, features)
+        nlp = {"x": x_sx, "p": p_sx, "f": f_sx, "g": g_sx}
+        n_g = g_sx.numel()
+    deadline = _Deadline(n_x, n_g, n_p)
     options: dict[str, IpoptValue | ca.Function] = {
         "print_time": False,
         # nothing reads the parameters' multipliers; their gradient costs ~0.15 s to build
@@ -318,24 +276,77 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
         options.update(LONG_SURVEY_MUMPS)
     options.update(derivatives)
     options.update(IPOPT_OVERRIDES)
-    solver = ca.nlpsol("minimum_time", "ipopt", _mx_oracle(nlp), options)
+    solver = ca.nlpsol("minimum_time", "ipopt", nlp, options)
     single_threaded_blas()  # after nlpsol: the IPOPT plugin has loaded CasADi's OpenBLAS
     return solver, deadline
 
 
-def _mx_oracle(nlp: dict[str, ca.SX]) -> dict[str, ca.MX]:
-    """The NLP as one call of an SX function in MX symbols, for :func:`casadi.nlpsol`.
+def _n_parameters(layout: LegLayout, features: Features) -> int:
+    """``p = [u_max, g (3), time scale, drag k, tan(tilt), v_max_horizontal, v_blur (n_wp)]``
+    and with ``horizontal_legs`` a horizontal bound per inner knot (m - 1)."""
+    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
+    return 8 + n_wp + (layout.n_pieces - 1 if features.horizontal_legs else 0)
 
-    Handed the SX expressions, nlpsol copies the whole graph into each function it derives
-    from them (objective, constraints, ...): 0.37 s of the build at 800 viewpoints, most of
-    it creating and freeing SX nodes. An MX call of one SX function is copied as one node:
-    measured 0.75 -> 0.50 s of build, the same iterates and the same IPOPT time.
+
+def _graph(x: S, p: S, layout: LegLayout, features: Features) -> tuple[S, S, S, S, S, S, S]:
+    """The NLP's objective and constraint rows in ``x = [dt, vec(u), vec(v)]`` and ``p``:
+    ``[f, objective gradient, objective Hessian, *constraint families, dt, u, v]``."""
+    m = layout.n_pieces
+    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
+    dt = x[:m]
+    u = ca.reshape(x[m : 4 * m], 3, m)
+    v = ca.reshape(x[4 * m :], 3, m + 1)
+    u_max, g, t_ref = p[0], p[1:4], p[4]
+    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8 : 8 + n_wp]
+    acc = u + ca.repmat(g, 1, m)
+    (p1, p2), (w1, w2) = piece_motion(drag, dt.T, v[:, :-1], acc, drag=features.drag)
+    defect = v[:, 1:] - w1 - w2
+    step = p1 + p2
+    # leg sums as one sparse matrix product: piece k belongs to leg k // pieces_per_leg
+    leg_of_piece = [int(leg) for leg in layout.leg_of_piece]
+    leg_sum = ca.DM(ca.Sparsity.triplet(m, layout.n_legs, list(range(m)), leg_of_piece), 1.0)
+    displacement = ca.mtimes(step, leg_sum)
+    thrust = (ca.sum1(u * u) / (u_max * u_max) - 1.0).T
+    constraints = [ca.vec(defect), ca.vec(displacement), thrust]
+    if features.blur:
+        vw = v[:, list(layout.speed_bounded_knots)]
+        constraints.append(ca.sum1(vw * vw).T / (v_blur * v_blur) - 1.0)
+    if features.tilt:
+        # |u_xy|^2 <= tan^2 u_z^2 with u_z <= 0 (a bound): the upper nappe of PX4's tilt cone
+        constraints.append(
+            ((ca.sum1(u[:2, :] * u[:2, :]) - tan_tilt**2 * u[2, :] ** 2) / (u_max * u_max)).T
+        )
+    if features.horizontal or features.horizontal_legs:
+        inner = v[:2, 1:m]
+        limit = p[8 + n_wp :].T if features.horizontal_legs else v_xy
+        constraints.append((ca.sum1(inner * inner) / (limit * limit) - 1.0).T)
+    f, f_grad, f_hess = _objective(layout)(dt, t_ref)
+    return f, f_grad, f_hess, ca.vertcat(*constraints), dt, u, v
+
+
+def _objective(layout: LegLayout) -> ca.Function:
+    """``(dt, time scale) -> (f, its gradient, the upper triangle of its Hessian)`` in SX.
+
+    The objective depends on the piece lengths only, so its derivatives come from this small
+    graph, not from the whole NLP's.
     """
-    function = ca.Function("nlp_fg", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
-    x = ca.MX.sym("x", nlp["x"].numel())
-    p = ca.MX.sym("p", nlp["p"].numel())
-    f, g = function(x, p)
-    return {"x": x, "p": p, "f": f, "g": g}
+    m = layout.n_pieces
+    dt = ca.SX.sym("dt", m)
+    t_ref = ca.SX.sym("t_ref")
+    # A tiny penalty on uneven piece lengths removes the flat directions (two pieces with equal
+    # thrust can trade time freely) that otherwise leave IPOPT wandering near the optimum.
+    spread = ca.sumsqr(dt * (m / t_ref)) / m
+    per = layout.pieces_per_leg
+    within_leg = np.ones(max(m - 1, 0))
+    within_leg[per - 1 :: per] = 0.0  # no penalty across a waypoint
+    split = (
+        ca.dot(ca.DM(within_leg), ((dt[1:] - dt[:-1]) * (m / t_ref)) ** 2) / m
+        if m > 1
+        else ca.SX(0.0)
+    )
+    f = ca.sum1(dt) / t_ref + REGULARISATION * spread + SPLIT_REGULARISATION * split
+    hessian, gradient = ca.hessian(f, dt)
+    return ca.Function("objective", [dt, t_ref], [f, gradient, ca.triu(hessian)])
 
 
 def _assembled_derivatives(

@@ -30,19 +30,21 @@ PieceRows = Callable[[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX], list[ca.SX]]
 
 @dataclass(frozen=True)
 class NlpSymbols:
-    """The SX symbols and expressions of one built NLP, as :func:`nlp._build` made them."""
+    """The MX symbols and expressions of one built NLP, as :func:`nlp._build` made them."""
 
-    x: ca.SX
-    p: ca.SX
-    f: ca.SX
-    g: ca.SX
-    dt: ca.SX
-    u: ca.SX
-    v: ca.SX
-    u_max: ca.SX
-    gravity: ca.SX
-    drag: ca.SX
-    tan_tilt: ca.SX
+    x: ca.MX
+    p: ca.MX
+    f: ca.MX
+    g: ca.MX
+    dt: ca.MX
+    u: ca.MX
+    v: ca.MX
+    u_max: ca.MX
+    gravity: ca.MX
+    drag: ca.MX
+    tan_tilt: ca.MX
+    objective_gradient: ca.MX  # by the piece lengths (m)
+    objective_hessian: ca.MX  # by the piece lengths, upper triangle (m x m)
 
 
 @dataclass(frozen=True)
@@ -53,9 +55,9 @@ class ConstraintLayout:
     n_legs: int
     leg_of_piece: IntArray
     blur_knots: IntArray  # knots with a blur row, in row order
-    blur_bound: ca.SX | None  # their bounds (row vector), or None
+    blur_bound: ca.MX | None  # their bounds (row vector), or None
     tilt: bool
-    xy_bound: ca.SX | None  # the inner knots' horizontal bound (scalar or row), or None
+    xy_bound: ca.MX | None  # the inner knots' horizontal bound (scalar or row), or None
 
     @property
     def defect_row(self) -> int:
@@ -115,8 +117,7 @@ def derivative_functions(
     """
     x, p = symbols.x, symbols.p
     n_x, n_g = x.numel(), symbols.g.numel()
-    lam_g = ca.SX.sym("lam_g", n_g)
-    lam_f = ca.SX.sym("lam_f")
+    lam_g, lam_f = ca.MX.sym("lam_g", n_g), ca.MX.sym("lam_f")
     entries, piece_hessian = _piece_terms(symbols, constraints, piece_rows, lam_g)
     knot_jac, knot_hess = _knot_terms(symbols, constraints, lam_g)
     entries += knot_jac
@@ -127,7 +128,10 @@ def derivative_functions(
         n_g,
         n_x,
     )
-    f_grad, hess = _objective_terms(symbols, lam_f)
+    # the objective depends on the piece lengths only, the first m variables
+    rest = n_x - constraints.n_pieces
+    f_grad = ca.densify(ca.vertcat(symbols.objective_gradient, ca.MX(rest, 1)))
+    hess = lam_f * ca.diagcat(symbols.objective_hessian, ca.MX(rest, rest))
     for r, c, values in [*piece_hessian, *knot_hess]:
         hess = hess + _sparse(r, c, values, n_x, n_x)
     return {
@@ -137,25 +141,8 @@ def derivative_functions(
     }
 
 
-def _objective_terms(symbols: NlpSymbols, lam_f: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """The objective's gradient and its (weighted) Hessian in all variables.
-
-    The objective of :func:`nlp._build` depends on the piece lengths only, the first ``m``
-    variables: differentiating it by those alone spares CasADi a pass over the whole graph
-    (~0.06 s at 800 viewpoints). An objective that reaches the thrusts or velocities gets
-    the full derivatives.
-    """
-    x, dt = symbols.x, symbols.dt
-    rest = x.numel() - dt.numel()
-    if ca.depends_on(symbols.f, x[dt.numel() :]):
-        return ca.gradient(symbols.f, x), lam_f * ca.hessian(symbols.f, x)[0]
-    hess, grad = ca.hessian(symbols.f, dt)
-    # IPOPT reads the gradient as a dense vector: its zeros must be stored ones
-    return ca.densify(ca.vertcat(grad, ca.SX(rest, 1))), lam_f * ca.diagcat(hess, ca.SX(rest, rest))
-
-
 def _piece_terms(
-    symbols: NlpSymbols, constraints: ConstraintLayout, piece_rows: PieceRows, lam_g: ca.SX
+    symbols: NlpSymbols, constraints: ConstraintLayout, piece_rows: PieceRows, lam_g: ca.MX
 ) -> tuple[list[Entry], list[Entry]]:
     """Every piece's Jacobian entries and upper-triangle Hessian entries, from one piece's
     derivative functions mapped over all pieces."""
@@ -194,23 +181,26 @@ def _piece_terms(
     return jac, [(cols[hr].T.ravel(), cols[hc].T.ravel(), values)]
 
 
-def _sparse(rows: IntArray, cols: IntArray, values: ca.SX, n_rows: int, n_cols: int) -> ca.SX:
-    """A sparse SX matrix from entries that never repeat a (row, column)."""
-    return ca.SX.triplet([int(r) for r in rows], [int(c) for c in cols], values, n_rows, n_cols)
+def _sparse(rows: IntArray, cols: IntArray, values: ca.MX, n_rows: int, n_cols: int) -> ca.MX:
+    """A sparse matrix from entries that never repeat a (row, column): the values are put in
+    the sparsity's column-major order."""
+    order = np.lexsort((rows, cols)).tolist()
+    sparsity = ca.Sparsity.triplet(n_rows, n_cols, [int(r) for r in rows], [int(c) for c in cols])
+    return ca.MX(sparsity, values[order])
 
 
-Entry = tuple[IntArray, IntArray, ca.SX]
+Entry = tuple[IntArray, IntArray, ca.MX]
 
 
 def _knot_terms(
-    symbols: NlpSymbols, constraints: ConstraintLayout, lam_g: ca.SX
+    symbols: NlpSymbols, constraints: ConstraintLayout, lam_g: ca.MX
 ) -> tuple[list[Entry], list[Entry]]:
     """Jacobian entries and Hessian diagonals of the knot rows ``|v_j|^2 / b^2 - 1``."""
     m = constraints.n_pieces
     jac: list[Entry] = []
     hess: list[Entry] = []
     v = symbols.v
-    families: list[tuple[IntArray, int, ca.SX, int]] = []
+    families: list[tuple[IntArray, int, ca.MX, int]] = []
     if constraints.blur_bound is not None and constraints.blur_knots.size:
         families.append((constraints.blur_knots, 3, constraints.blur_bound, constraints.blur_row))
     if constraints.xy_bound is not None and m > 1:

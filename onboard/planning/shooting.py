@@ -7,11 +7,10 @@ clipped back into the thrust set. The leg's correction only has to absorb one le
 so nothing accumulates. The planner and the limit solver (:mod:`onboard.planning.reference`)
 share this one correction.
 
-Every leg's end map and its pseudo-inverse (the least-norm solve) are computed for all legs
-at once, and a correction that lands inside the thrust ball skips the clip; only the walk
-from leg to leg, which must start each leg from the state the previous one really reached,
-is a loop, of small products (at 800 viewpoints 80 -> 30 ms a re-shoot, which the pipeline
-runs twice; the thrusts agree with the former leg-by-leg ``lstsq`` to rounding).
+Every leg's end map is computed for all legs at once, and a correction that lands inside
+the thrust ball skips the clip; the walk from leg to leg, which must start each leg from
+the state the previous one really reached, keeps the leg-by-leg least-squares solve and
+its arithmetic, so the thrusts are the same to the last bit.
 """
 
 from __future__ import annotations
@@ -54,21 +53,28 @@ def reshoot(
     if not ranges:
         return u
     legs = _LegMaps(k, dt, ranges)
-    targets = np.stack((targets_r, targets_v), axis=1)  # (L, 2, 3): end (r, v) per leg
-    state = np.stack((problem.r0, problem.v0)).astype(float)  # (2, 3): where the leg starts
+    r = problem.r0.astype(float).copy()
+    v = problem.v0.astype(float).copy()
     for leg, (first, stop) in enumerate(ranges):
+        pos, vel = legs.coeff[leg, 0, : stop - first], legs.coeff[leg, 1, : stop - first]
         c = legs.coeff[leg, :, : stop - first]  # 2 x pieces
-        inverse = legs.inverse[leg, : stop - first]  # pieces x 2
-        coast = np.array([state[0] + legs.rho[leg] * state[1], legs.decay[leg] * state[1]])
+        rho, decay = legs.rho[leg], legs.decay[leg]
         for _ in range(2):
-            # the least-norm correction (pieces x 3); one that needs no clip lands exactly,
-            # so the second pass is only for what a clip undid
-            corrected = u[first:stop] + inverse @ (targets[leg] - coast - c @ (u[first:stop] + g))
-            if _inside(thrust_set, corrected):
-                u[first:stop] = corrected
-                break
-            u[first:stop] = thrust_set.clip(corrected, g)
-        state = coast + c @ (u[first:stop] + g)
+            acc = u[first:stop] + g
+            rhs = np.array(
+                [
+                    targets_r[leg] - (r + rho * v + pos @ acc),
+                    targets_v[leg] - (decay * v + vel @ acc),
+                ]
+            )
+            delta, *_ = np.linalg.lstsq(c, rhs, rcond=None)  # least-norm: pieces x 3
+            corrected = u[first:stop] + delta
+            u[first:stop] = (
+                corrected if _inside(thrust_set, corrected) else thrust_set.clip(corrected, g)
+            )
+        acc = u[first:stop] + g
+        r = r + rho * v + pos @ acc
+        v = decay * v + vel @ acc
     return u
 
 
@@ -108,6 +114,3 @@ class _LegMaps:
             to_v = to_v * e[:, j]
         self.rho, self.decay = to_r, to_v  # a leg's end (r, v) per unit start velocity
         self.coeff = np.stack((pos, vel), axis=1)  # (L, 2, width)
-        # least-norm solves of every leg at once (a padding piece's column is zero, so its
-        # row of the pseudo-inverse is zero too and the padding never moves)
-        self.inverse = np.linalg.pinv(self.coeff)  # (L, width, 2)
