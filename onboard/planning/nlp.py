@@ -3,13 +3,14 @@
 Decision variables are the piece durations ``dt_k``, thrusts ``u_k`` and the knot
 velocities ``v_k``; positions are not variables because a leg's end position is a sum over
 its own pieces. Piece ``k`` couples only to its neighbours, so the KKT matrix is banded and
-an IPOPT iteration costs O(N). The expressions are built as whole-matrix SX operations and
+an IPOPT iteration costs O(N). The expressions are built as whole-matrix MX operations and
 everything that varies between problems of one shape (waypoints, start and end state,
 limits) enters through bounds and parameters, so a compiled solver is reused for every
 problem with the same number of legs and pieces. Building one cost ~1.4-1.6 s of CPU at 800
 viewpoints while CasADi derived the Jacobian and Hessian of the whole graph; assembled from
-one piece's derivatives (:mod:`onboard.planning.nlp_derivatives`) it costs ~0.8 s, and the
-pipeline builds it in a thread while Clarabel solves the warm start (:func:`prepare_solver`).
+one piece's derivatives (:mod:`onboard.planning.nlp_derivatives`) ~0.8 s in SX and ~0.15 s
+in MX (nothing expanded per piece), and the pipeline builds it in a thread while Clarabel
+solves the warm start (:func:`prepare_solver`).
 
 Measured on the 800-viewpoint survey (1 km x 1 km, K = 3, 22 369 variables): an IPOPT
 iteration costs ~45 ms, almost all of it MUMPS factorising the banded KKT matrix (about two
@@ -436,7 +437,7 @@ def solver_features(problem: PlanningProblem, layout: LegLayout) -> Features:
 def prepare_solver(layout: LegLayout, features: Features) -> float:
     """Build (or find) the solver for this shape; returns the seconds it took.
 
-    Building costs about 0.8 s of CPU at 800 viewpoints and needs only the shape, not the SOCP's
+    Building costs about 0.15 s of CPU at 800 viewpoints and needs only the shape, not the SOCP's
     answer, so :func:`onboard.planning.pipeline.plan` runs it in a thread while Clarabel
     solves the warm start (both release the GIL: measured 1.3 s for the pair instead of 1.65).
     A solver instance is not re-entrant: two threads must not solve the same shape at once.

@@ -1,6 +1,6 @@
 """The free-step NLP's Jacobian and Hessian, assembled from one piece's derivatives.
 
-CasADi derives ``jac_g`` and ``hess_lag`` of :mod:`onboard.planning.nlp`'s flat SX graph by
+CasADi derives ``jac_g`` and ``hess_lag`` of :mod:`onboard.planning.nlp`'s flat graph by
 colouring the whole problem: ~1.4 s of CPU at 800 viewpoints, paid for every new survey
 shape. The problem is a chain of identical pieces, so this module differentiates ONE piece
 (its knot defect, its step, its thrust and tilt rows in 10 local variables ``dt, u, v_a,
@@ -8,8 +8,9 @@ v_b``), evaluates those small derivative functions on every piece's symbols at o
 places the entries at their global rows and columns. The knot constraints (blur, horizontal
 speed) are quadratic in one knot's velocity, and the objective touches only the piece
 lengths, so their derivatives are written out (the objective's by CasADi on its small
-graph). The result is the same SX Jacobian and Hessian, evaluated by the same virtual
-machine, built in a fraction of the time (tests compare them with CasADi's own).
+graph). The result is the same Jacobian and Hessian, as MX: every piece's derivatives are
+one mapped call of the piece's SX function, so nothing is expanded per piece and the build
+takes a fraction of the time (tests compare them with CasADi's own from the SX graph).
 
 Variable order is :func:`onboard.planning.nlp._build`'s: ``[dt (m), vec(u) (3m), vec(v)
 (3m + 3)]``; constraint order: defects (3m), leg displacements (3L), thrust (m), blur (n_wp),
