@@ -192,9 +192,10 @@ def _split(
 def _fallback(
     problem: PlanningProblem,
     attempts: _Attempts,
-    socp_traj: tuple[PiecewiseThrustTrajectory, VerificationReport] | None,
+    socp: _SocpFallback | None,
     notes: list[str],
 ) -> tuple[str, PiecewiseThrustTrajectory, VerificationReport]:
+    socp_traj = None if socp is None else socp.get()
     if socp_traj is not None:
         return "socp", socp_traj[0], socp_traj[1]
     try:
@@ -232,38 +233,67 @@ def warm_start_problem(problem: PlanningProblem) -> PlanningProblem:
     )
 
 
+@dataclass
+class _SocpFallback:
+    """The SOCP's trajectory, re-shot and verified when first asked for.
+
+    It is the first fallback and the yardstick an NLP answer must not be slower than, but a
+    verified NLP answer no slower than the SOCP's own duration (its piece lengths, which the
+    re-shoot keeps) needs neither: at 800 viewpoints the re-shoot and verification cost
+    ~0.05-0.09 s that most plans never use.
+    """
+
+    problem: PlanningProblem
+    socp: SocpResult | None
+    attempts: _Attempts
+    _checked: bool = False
+    _verified: _Verified | None = None
+
+    def get(self) -> _Verified | None:
+        if self._checked or self.socp is None:
+            return self._verified
+        self._checked = True
+        t0 = time.perf_counter()
+        socp = self.socp
+        trajectory = _trajectory(
+            self.problem, socp.layout, socp.dt, socp.thrust, socp.knot_velocities
+        )
+        report = verify(self.problem, trajectory)
+        if report.ok:
+            self._verified = (trajectory, report)
+        else:
+            self.attempts.failures.append(
+                "socp: verification failed: " + "; ".join(report.failures)
+            )
+        self.attempts.timings["socp"] += time.perf_counter() - t0
+        return self._verified
+
+
 def _warm_start(
     problem: PlanningProblem, attempts: _Attempts, notes: list[str], *, for_nlp: bool
-) -> tuple[SocpResult | None, _Verified | None]:
-    """The SOCP, re-shot and verified (a verified SOCP is the first fallback). Only a warm
+) -> tuple[SocpResult | None, _SocpFallback]:
+    """The SOCP and its trajectory as a fallback (verified when first used). Only a warm
     start for the NLP keeps a vertical reserve (:func:`warm_start_problem`); the SOCP as a
     method of its own flies the problem's full box."""
     socp: SocpResult | None = None
-    socp_traj: _Verified | None = None
     t0 = time.perf_counter()
     try:
         socp = solve_socp(
             warm_start_problem(problem) if for_nlp else problem, time_limit_s=attempts.remaining()
         )
-        trajectory = _trajectory(problem, socp.layout, socp.dt, socp.thrust, socp.knot_velocities)
-        report = verify(problem, trajectory)
-        if report.ok:
-            socp_traj = (trajectory, report)
-        else:
-            attempts.failures.append("socp: verification failed: " + "; ".join(report.failures))
     except SocpFailed as exc:
         attempts.failures.append(f"socp: {exc}")
         attempts.timed_out = attempts.out_of_time()
     attempts.timings["socp"] = time.perf_counter() - t0
     if socp is not None:
         notes.append(f"socp: {socp.mode}, {socp.solves} Clarabel solve(s), scale {socp.scale:.4g}")
-    return socp, socp_traj
+    return socp, _SocpFallback(problem, socp, attempts)
 
 
 def _nlp_chain(
     problem: PlanningProblem,
     socp: SocpResult,
-    socp_traj: _Verified | None,
+    fallback: _SocpFallback,
     attempts: _Attempts,
     notes: list[str],
 ) -> tuple[str, _Verified] | None:
@@ -305,10 +335,10 @@ def _nlp_chain(
         if not report.ok:
             attempts.failures.append(f"{name}: verification failed: " + "; ".join(report.failures))
             continue
-        if socp_traj is not None and (trajectory.duration > socp_traj[0].duration * (1.0 + 1e-6)):
+        socp_s = float(np.sum(socp.dt))
+        if trajectory.duration > socp_s * (1.0 + 1e-6) and fallback.get() is not None:
             attempts.failures.append(
-                f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's "
-                f"{socp_traj[0].duration:.3f} s"
+                f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's {socp_s:.3f} s"
             )
             continue
         notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
@@ -410,12 +440,13 @@ def _attempt(
             name="nlp-build",
             daemon=True,
         ).start()
-    socp, socp_traj = _warm_start(problem, attempts, notes, for_nlp=method == "nlp")
-    if method == "socp" and socp_traj is not None:
+    socp, fallback = _warm_start(problem, attempts, notes, for_nlp=method == "nlp")
+    socp_traj = fallback.get() if method == "socp" else None
+    if socp_traj is not None:
         return "socp", socp_traj, "optimal", "fixed-step SOCP, as requested"
     if method == "nlp" and socp is not None:
         t0 = time.perf_counter()
-        found = _nlp_chain(problem, socp, socp_traj, attempts, notes)
+        found = _nlp_chain(problem, socp, fallback, attempts, notes)
         attempts.timings["nlp"] = time.perf_counter() - t0
         if found is not None:
             reason = (
@@ -424,7 +455,7 @@ def _attempt(
                 else ("free-step NLP solved from the SOCP warm start")
             )
             return found[0], found[1], "optimal", reason
-    name, trajectory, report = _fallback(problem, attempts, socp_traj, notes)
+    name, trajectory, report = _fallback(problem, attempts, fallback, notes)
     reason = "; ".join(attempts.failures) or "no NLP attempted"
     if attempts.timed_out:
         return (
