@@ -14,7 +14,8 @@ solves the warm start (:func:`prepare_solver`).
 
 Measured on the 800-viewpoint survey (1 km x 1 km, K = 3, 22 369 variables): an IPOPT
 iteration costs ~45 ms, almost all of it MUMPS factorising the banded KKT matrix (about two
-factorisations per iteration for the inertia correction), so the time is iterations: 168 of
+factorisations per iteration for the inertia correction), ~33-36 ms with one BLAS thread and
+the MUMPS options below (:data:`LONG_SURVEY_MUMPS`), so the time is iterations: 168 of
 them before, 21 with the phase-aligned warm start, the split regulariser and the probing
 barrier oracle below.
 
