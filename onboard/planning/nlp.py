@@ -581,9 +581,8 @@ def solve_nlp(
         m,
         np.asarray(sol["x"], dtype=float).ravel(),
         solver.stats(),
-        spent=max_iterations is not None and deadline.iterations > max_iterations,
-        solve_time_s=elapsed,
-        build_time_s=build_time,
+        max_iterations is not None and deadline.iterations > max_iterations,
+        (elapsed, build_time),
     )
 
 
@@ -617,16 +616,11 @@ def _initial_point(
 
 
 def _result(
-    m: int,
-    x: FloatArray,
-    stats: dict[str, object],
-    *,
-    spent: bool,
-    solve_time_s: float,
-    build_time_s: float,
+    m: int, x: FloatArray, stats: dict[str, object], spent: bool, times_s: tuple[float, float]
 ) -> NlpResult:
     """IPOPT's answer as an :class:`NlpResult`; a stop by the iteration callback is named
-    after its cause (``spent``: the caller's iteration limit, otherwise the deadline)."""
+    after its cause (``spent``: the caller's iteration limit, otherwise the deadline);
+    ``times_s`` is (solve, build)."""
     out_dt = np.maximum(x[:m], 0.0)
     status = str(stats.get("return_status", "unknown"))
     if status == "User_Requested_Stop":
@@ -639,7 +633,7 @@ def _result(
         success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},
         return_status=status,
         iterations=int(iterations) if isinstance(iterations, (int, float)) else 0,
-        solve_time_s=solve_time_s,
-        build_time_s=build_time_s,
+        solve_time_s=times_s[0],
+        build_time_s=times_s[1],
         duration_s=float(np.sum(out_dt)),
     )
