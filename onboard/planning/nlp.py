@@ -246,6 +246,16 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
         nlp = {"x": x_sx, "p": p_sx, "f": f_sx, "g": g_sx}
         n_g = g_sx.numel()
     deadline = _Deadline(n_x, n_g, n_p)
+    options = _options(layout, deadline)
+    options.update(derivatives)
+    options.update(IPOPT_OVERRIDES)
+    solver = ca.nlpsol("minimum_time", "ipopt", nlp, options)
+    single_threaded_blas()  # after nlpsol: the IPOPT plugin has loaded CasADi's OpenBLAS
+    return solver, deadline
+
+
+def _options(layout: LegLayout, deadline: _Deadline) -> dict[str, IpoptValue | ca.Function]:
+    """IPOPT's options for a solver of this shape (derivatives and overrides come on top)."""
     options: dict[str, IpoptValue | ca.Function] = {
         "print_time": False,
         # nothing reads the parameters' multipliers; their gradient costs ~0.15 s to build
@@ -276,11 +286,7 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
         options["ipopt.mu_oracle"] = "probing"
         options.update(LONG_SURVEY_ACCEPTABLE)
         options.update(LONG_SURVEY_MUMPS)
-    options.update(derivatives)
-    options.update(IPOPT_OVERRIDES)
-    solver = ca.nlpsol("minimum_time", "ipopt", nlp, options)
-    single_threaded_blas()  # after nlpsol: the IPOPT plugin has loaded CasADi's OpenBLAS
-    return solver, deadline
+    return options
 
 
 def _n_parameters(layout: LegLayout, features: Features) -> int:
