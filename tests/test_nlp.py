@@ -91,3 +91,20 @@ def test_nlp_output_verifies_after_the_re_shoot():
     assert report.ok, report.failures
     assert report.max_waypoint_error_m < 1e-6
     assert report.max_waypoint_speed <= 5.0 * (1 + 1e-6)
+
+
+def test_mumps_runs_on_one_blas_thread():
+    """CasADi's OpenBLAS is set to one thread once a solver exists (the second thread only
+    spun: onboard.planning.blas)."""
+    import ctypes
+    from pathlib import Path
+
+    import casadi as ca
+
+    from onboard.planning import blas
+
+    _, result = _solve(paper_grid())
+    assert result.success
+    assert blas.single_threaded_blas()
+    library = ctypes.CDLL(str(Path(ca.__file__).parent / blas._LIBRARY))
+    assert library.openblas_get_num_threads() == 1
