@@ -83,9 +83,11 @@ LONG_SURVEY_ACCEPTABLE: dict[str, bool | int | float | str] = {
 # KKT solve is a back-solve and a residual that the banded system does not need (IPOPT still
 # refines when the residual ratio exceeds its residual_ratio_max); MUMPS's workspace of
 # 1000 % over its estimate is allocated and touched on every factorisation, 20 % is enough
-# (IPOPT grows it and refactorises if MUMPS ever asks for more). Only from PROBING_MIN_LEGS
-# legs on: a dozen legs factorise in microseconds, and there the missing refinement step
-# changed IPOPT's path (the paper's flight: its K = 7 refinement ran out of iterations).
+# (IPOPT grows it and refactorises if MUMPS ever asks for more). Only from
+# LONG_SURVEY_MUMPS_MIN_LEGS legs on: a few dozen legs factorise in microseconds, and there
+# these options only moved IPOPT's path (the paper's flight: its K = 7 refinement ran out of
+# iterations; SIH's paper-area-50, 21 legs: 45 -> 75 iterations for the same time).
+LONG_SURVEY_MUMPS_MIN_LEGS = 100
 LONG_SURVEY_MUMPS: dict[str, bool | int | float | str] = {
     "ipopt.min_refinement_steps": 0,
     "ipopt.mumps_mem_percent": 20,
@@ -285,6 +287,7 @@ def _options(layout: LegLayout, deadline: _Deadline) -> dict[str, IpoptValue | c
     if layout.n_legs >= PROBING_MIN_LEGS:
         options["ipopt.mu_oracle"] = "probing"
         options.update(LONG_SURVEY_ACCEPTABLE)
+    if layout.n_legs >= LONG_SURVEY_MUMPS_MIN_LEGS:
         options.update(LONG_SURVEY_MUMPS)
     return options
 
