@@ -3,17 +3,19 @@
 Decision variables are the piece durations ``dt_k``, thrusts ``u_k`` and the knot
 velocities ``v_k``; positions are not variables because a leg's end position is a sum over
 its own pieces. Piece ``k`` couples only to its neighbours, so the KKT matrix is banded and
-an IPOPT iteration costs O(N). The expressions are built as whole-matrix SX operations and
+an IPOPT iteration costs O(N). The expressions are built as whole-matrix MX operations and
 everything that varies between problems of one shape (waypoints, start and end state,
 limits) enters through bounds and parameters, so a compiled solver is reused for every
 problem with the same number of legs and pieces. Building one cost ~1.4-1.6 s of CPU at 800
 viewpoints while CasADi derived the Jacobian and Hessian of the whole graph; assembled from
-one piece's derivatives (:mod:`onboard.planning.nlp_derivatives`) it costs ~0.8 s, and the
-pipeline builds it in a thread while Clarabel solves the warm start (:func:`prepare_solver`).
+one piece's derivatives (:mod:`onboard.planning.nlp_derivatives`) ~0.8 s in SX and ~0.15 s
+in MX (nothing expanded per piece), and the pipeline builds it in a thread while Clarabel
+solves the warm start (:func:`prepare_solver`).
 
 Measured on the 800-viewpoint survey (1 km x 1 km, K = 3, 22 369 variables): an IPOPT
 iteration costs ~45 ms, almost all of it MUMPS factorising the banded KKT matrix (about two
-factorisations per iteration for the inertia correction), so the time is iterations: 168 of
+factorisations per iteration for the inertia correction), ~33-36 ms with one BLAS thread and
+the MUMPS options below (:data:`LONG_SURVEY_MUMPS`), so the time is iterations: 168 of
 them before, 21 with the phase-aligned warm start, the split regulariser and the probing
 barrier oracle below.
 
@@ -29,10 +31,12 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import casadi as ca
 import numpy as np
 
+from onboard.planning.blas import single_threaded_blas
 from onboard.planning.dynamics import ThrustBall, piece_factors
 from onboard.planning.leg_speed import knot_horizontal_bounds, knot_vertical_bounds
 from onboard.planning.legs import LegLayout
@@ -46,7 +50,6 @@ UNBOUNDED_XY_M_S = 1.0e3  # an inner knot without a horizontal bound of its own
 
 _CACHE_SIZE = 8
 REGULARISATION = 0.0
-THRUST_REGULARISATION = 0.0
 # Within a leg, two pieces of equal thrust may trade duration freely: the optimum is a flat
 # valley and IPOPT wandered along it for 100+ iterations on an 800-viewpoint survey (the
 # objective had converged to 1e-7 by iteration 26 of 168). A penalty on the squared
@@ -73,6 +76,28 @@ LONG_SURVEY_ACCEPTABLE: dict[str, bool | int | float | str] = {
     "ipopt.acceptable_constr_viol_tol": 1e-3,
     "ipopt.acceptable_iter": 5,
     "ipopt.acceptable_obj_change_tol": 1e-6,
+}
+# The linear algebra of an iteration (measured at 800 viewpoints, same iterates to the last
+# digit, CPU s of IPOPT for km2-80m / daemon-800 / km2-80m-noblur: 0.93 / 1.89 / 2.33 before,
+# 0.70 / 1.45 / 1.97 with both): IPOPT's default of at least one iterative refinement step per
+# KKT solve is a back-solve and a residual that the banded system does not need (IPOPT still
+# refines when the residual ratio exceeds its residual_ratio_max); MUMPS's workspace of
+# 1000 % over its estimate is allocated and touched on every factorisation, 20 % is enough
+# (IPOPT grows it and refactorises if MUMPS ever asks for more). Only from
+# LONG_SURVEY_MUMPS_MIN_LEGS legs on: a few dozen legs factorise in microseconds, and there
+# these options only moved IPOPT's path (the paper's flight: its K = 7 refinement ran out of
+# iterations; SIH's paper-area-50, 21 legs: 45 -> 75 iterations for the same time).
+LONG_SURVEY_MUMPS_MIN_LEGS = 100
+LONG_SURVEY_MUMPS: dict[str, bool | int | float | str] = {
+    "ipopt.min_refinement_steps": 0,
+    "ipopt.mumps_mem_percent": 20,
+    # Where the Hessian is not convex on the constraints' null space (the daemon's job under
+    # PX4's vertical bounds: nearly every iteration), IPOPT raises its regularisation by 8x
+    # until the inertia is right; by 3x it stops at a smaller one, the step stays closer to
+    # Newton's and each retry is one factorisation. Measured: daemon-800 47 -> 37
+    # iterations, sih-km2-80m 52 -> 45, km2-80m 21 -> 21, km2-80m-noblur 42 -> 44, the
+    # same survey times (to 1e-7).
+    "ipopt.perturb_inc_fact": 3.0,
 }
 # What CasADi's and IPOPT's options take (CasADi's own stubs name no public alias).
 IpoptValue = bool | int | float | str
@@ -155,9 +180,13 @@ class Features:
     horizontal_legs: bool = False
 
 
+# CasADi's two symbol types: the solver's graph is MX, the reference's and the limit solver's SX
+S = TypeVar("S", ca.SX, ca.MX)
+
+
 def piece_motion(
-    k: float | ca.SX, dt: ca.SX, v_start: ca.SX | ca.DM, acc: ca.SX, *, drag: bool
-) -> tuple[tuple[ca.SX, ca.SX], tuple[ca.SX | ca.DM, ca.SX]]:
+    k: float | S, dt: S, v_start: S | ca.DM, acc: S, *, drag: bool
+) -> tuple[tuple[S, S], tuple[S | ca.DM, S]]:
     """The knot update of constant-thrust pieces (one per column) as CasADi expressions: the
     one place both shooting NLPs (this planner's and the limit solver's,
     :mod:`onboard.planning.reference`) write it.
@@ -186,85 +215,49 @@ def _key(layout: LegLayout, features: Features) -> _Key:
 
 
 def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadline]:
-    m = layout.n_pieces
-    n_legs = layout.n_legs
-    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
-    dt = ca.SX.sym("dt", m)
-    u = ca.SX.sym("u", 3, m)
-    v = ca.SX.sym("v", 3, m + 1)
-    # p = [u_max, g (3), time scale, drag k, tan(tilt), v_max_horizontal, v_blur (n_wp)]
-    # ... + [v_xy per inner knot (m - 1)] with horizontal_legs
-    n_xy_p = m - 1 if features.horizontal_legs else 0
-    p = ca.SX.sym("p", 8 + n_wp + n_xy_p)
-    u_max, g, t_ref = p[0], p[1:4], p[4]
-    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8 : 8 + n_wp]
-    acc = u + ca.repmat(g, 1, m)
-    (p1, p2), (w1, w2) = piece_motion(drag, dt.T, v[:, :-1], acc, drag=features.drag)
-    defect = v[:, 1:] - w1 - w2
-    step = p1 + p2
-    # leg sums as one sparse matrix product: piece k belongs to leg k // pieces_per_leg
-    leg_sum = ca.DM(
-        ca.Sparsity.triplet(m, n_legs, list(range(m)), [int(x) for x in layout.leg_of_piece]), 1.0
-    )
-    displacement = ca.mtimes(step, leg_sum)
-    thrust = (ca.sum1(u * u) / (u_max * u_max) - 1.0).T
-    constraints = [ca.vec(defect), ca.vec(displacement), thrust]
-    if features.blur:
-        knots = list(layout.speed_bounded_knots)
-        vw = v[:, knots]
-        constraints.append(ca.sum1(vw * vw).T / (v_blur * v_blur) - 1.0)
-    if features.tilt:
-        # |u_xy|^2 <= tan^2 u_z^2 with u_z <= 0 (a bound): the upper nappe of PX4's tilt cone
-        constraints.append(
-            ((ca.sum1(u[:2, :] * u[:2, :]) - tan_tilt**2 * u[2, :] ** 2) / (u_max * u_max)).T
+    # MX with the assembled derivatives: every family of rows is one vectorised node and each
+    # derivative one mapped call of a piece's function, so nothing is expanded per piece
+    # (measured at 800 viewpoints: 0.75 s of build in SX, 0.15 s in MX, the same iterates).
+    # CasADi's own derivatives (the tests' reference) need the SX graph.
+    n_x, n_p = 7 * layout.n_pieces + 3, _n_parameters(layout, features)
+    derivatives: dict[str, ca.Function] = {}
+    if ASSEMBLED_DERIVATIVES:
+        x, p = ca.MX.sym("x", n_x), ca.MX.sym("p", n_p)
+        f, f_grad, f_hess, g_all, dt, u, v = _graph(x, p, layout, features)
+        symbols = NlpSymbols(
+            x=x,
+            p=p,
+            f=f,
+            g=g_all,
+            dt=dt,
+            u=u,
+            v=v,
+            u_max=p[0],
+            gravity=p[1:4],
+            drag=p[5],
+            tan_tilt=p[6],
+            objective_gradient=f_grad,
+            objective_hessian=f_hess,
         )
-    if features.horizontal or features.horizontal_legs:
-        inner = v[:2, 1:m]
-        limit = p[8 + n_wp :].T if features.horizontal_legs else v_xy
-        constraints.append((ca.sum1(inner * inner) / (limit * limit) - 1.0).T)
-    x = ca.vertcat(dt, ca.vec(u), ca.vec(v))
-    g_all = ca.vertcat(*constraints)
-    # A tiny penalty on uneven piece lengths removes the flat directions (two pieces with equal
-    # thrust can trade time freely) that otherwise leave IPOPT wandering near the optimum.
-    spread = ca.sumsqr(dt * (m / t_ref)) / m
-    effort = ca.sumsqr(u / u_max) / m
-    per = layout.pieces_per_leg
-    within_leg = np.ones(max(m - 1, 0))
-    within_leg[per - 1 :: per] = 0.0  # no penalty across a waypoint
-    split = (
-        ca.dot(ca.DM(within_leg), ((dt[1:] - dt[:-1]) * (m / t_ref)) ** 2) / m
-        if m > 1
-        else ca.SX(0.0)
-    )
-    f = (
-        ca.sum1(dt) / t_ref
-        + REGULARISATION * spread
-        + THRUST_REGULARISATION * effort
-        + SPLIT_REGULARISATION * split
-    )
-    nlp = {"x": x, "p": p, "f": f, "g": g_all}
-    deadline = _Deadline(x.numel(), g_all.numel(), p.numel())
-    derivatives = (
-        _assembled_derivatives(
-            layout,
-            features,
-            NlpSymbols(
-                x=x,
-                p=p,
-                f=f,
-                g=g_all,
-                dt=dt,
-                u=u,
-                v=v,
-                u_max=u_max,
-                gravity=g,
-                drag=drag,
-                tan_tilt=tan_tilt,
-            ),
-        )
-        if ASSEMBLED_DERIVATIVES
-        else {}
-    )
+        derivatives = _assembled_derivatives(layout, features, symbols)
+        nlp: dict[str, ca.MX] | dict[str, ca.SX] = {"x": x, "p": p, "f": f, "g": g_all}
+        n_g = g_all.numel()
+    else:
+        x_sx, p_sx = ca.SX.sym("x", n_x), ca.SX.sym("p", n_p)
+        f_sx, _, _, g_sx, *_ = _graph(x_sx, p_sx, layout, features)
+        nlp = {"x": x_sx, "p": p_sx, "f": f_sx, "g": g_sx}
+        n_g = g_sx.numel()
+    deadline = _Deadline(n_x, n_g, n_p)
+    options = _options(layout, deadline)
+    options.update(derivatives)
+    options.update(IPOPT_OVERRIDES)
+    solver = ca.nlpsol("minimum_time", "ipopt", nlp, options)
+    single_threaded_blas()  # after nlpsol: the IPOPT plugin has loaded CasADi's OpenBLAS
+    return solver, deadline
+
+
+def _options(layout: LegLayout, deadline: _Deadline) -> dict[str, IpoptValue | ca.Function]:
+    """IPOPT's options for a solver of this shape (derivatives and overrides come on top)."""
     options: dict[str, IpoptValue | ca.Function] = {
         "print_time": False,
         # nothing reads the parameters' multipliers; their gradient costs ~0.15 s to build
@@ -294,9 +287,77 @@ def _build(layout: LegLayout, features: Features) -> tuple[ca.Function, _Deadlin
     if layout.n_legs >= PROBING_MIN_LEGS:
         options["ipopt.mu_oracle"] = "probing"
         options.update(LONG_SURVEY_ACCEPTABLE)
-    options.update(derivatives)
-    options.update(IPOPT_OVERRIDES)
-    return ca.nlpsol("minimum_time", "ipopt", nlp, options), deadline
+    if layout.n_legs >= LONG_SURVEY_MUMPS_MIN_LEGS:
+        options.update(LONG_SURVEY_MUMPS)
+    return options
+
+
+def _n_parameters(layout: LegLayout, features: Features) -> int:
+    """``p = [u_max, g (3), time scale, drag k, tan(tilt), v_max_horizontal, v_blur (n_wp)]``
+    and with ``horizontal_legs`` a horizontal bound per inner knot (m - 1)."""
+    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
+    return 8 + n_wp + (layout.n_pieces - 1 if features.horizontal_legs else 0)
+
+
+def _graph(x: S, p: S, layout: LegLayout, features: Features) -> tuple[S, S, S, S, S, S, S]:
+    """The NLP's objective and constraint rows in ``x = [dt, vec(u), vec(v)]`` and ``p``:
+    ``[f, objective gradient, objective Hessian, *constraint families, dt, u, v]``."""
+    m = layout.n_pieces
+    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
+    dt = x[:m]
+    u = ca.reshape(x[m : 4 * m], 3, m)
+    v = ca.reshape(x[4 * m :], 3, m + 1)
+    u_max, g, t_ref = p[0], p[1:4], p[4]
+    drag, tan_tilt, v_xy, v_blur = p[5], p[6], p[7], p[8 : 8 + n_wp]
+    acc = u + ca.repmat(g, 1, m)
+    (p1, p2), (w1, w2) = piece_motion(drag, dt.T, v[:, :-1], acc, drag=features.drag)
+    defect = v[:, 1:] - w1 - w2
+    step = p1 + p2
+    # leg sums as one sparse matrix product: piece k belongs to leg k // pieces_per_leg
+    leg_of_piece = [int(leg) for leg in layout.leg_of_piece]
+    leg_sum = ca.DM(ca.Sparsity.triplet(m, layout.n_legs, list(range(m)), leg_of_piece), 1.0)
+    displacement = ca.mtimes(step, leg_sum)
+    thrust = (ca.sum1(u * u) / (u_max * u_max) - 1.0).T
+    constraints = [ca.vec(defect), ca.vec(displacement), thrust]
+    if features.blur:
+        vw = v[:, list(layout.speed_bounded_knots)]
+        constraints.append(ca.sum1(vw * vw).T / (v_blur * v_blur) - 1.0)
+    if features.tilt:
+        # |u_xy|^2 <= tan^2 u_z^2 with u_z <= 0 (a bound): the upper nappe of PX4's tilt cone
+        constraints.append(
+            ((ca.sum1(u[:2, :] * u[:2, :]) - tan_tilt**2 * u[2, :] ** 2) / (u_max * u_max)).T
+        )
+    if features.horizontal or features.horizontal_legs:
+        inner = v[:2, 1:m]
+        limit = p[8 + n_wp :].T if features.horizontal_legs else v_xy
+        constraints.append((ca.sum1(inner * inner) / (limit * limit) - 1.0).T)
+    f, f_grad, f_hess = _objective(layout)(dt, t_ref)
+    return f, f_grad, f_hess, ca.vertcat(*constraints), dt, u, v
+
+
+def _objective(layout: LegLayout) -> ca.Function:
+    """``(dt, time scale) -> (f, its gradient, the upper triangle of its Hessian)`` in SX.
+
+    The objective depends on the piece lengths only, so its derivatives come from this small
+    graph, not from the whole NLP's.
+    """
+    m = layout.n_pieces
+    dt = ca.SX.sym("dt", m)
+    t_ref = ca.SX.sym("t_ref")
+    # A tiny penalty on uneven piece lengths removes the flat directions (two pieces with equal
+    # thrust can trade time freely) that otherwise leave IPOPT wandering near the optimum.
+    spread = ca.sumsqr(dt * (m / t_ref)) / m
+    per = layout.pieces_per_leg
+    within_leg = np.ones(max(m - 1, 0))
+    within_leg[per - 1 :: per] = 0.0  # no penalty across a waypoint
+    split = (
+        ca.dot(ca.DM(within_leg), ((dt[1:] - dt[:-1]) * (m / t_ref)) ** 2) / m
+        if m > 1
+        else ca.SX(0.0)
+    )
+    f = ca.sum1(dt) / t_ref + REGULARISATION * spread + SPLIT_REGULARISATION * split
+    hessian, gradient = ca.hessian(f, dt)
+    return ca.Function("objective", [dt, t_ref], [f, gradient, ca.triu(hessian)])
 
 
 def _assembled_derivatives(
@@ -386,7 +447,7 @@ def solver_features(problem: PlanningProblem, layout: LegLayout) -> Features:
 def prepare_solver(layout: LegLayout, features: Features) -> float:
     """Build (or find) the solver for this shape; returns the seconds it took.
 
-    Building costs about 0.8 s of CPU at 800 viewpoints and needs only the shape, not the SOCP's
+    Building costs about 0.15 s of CPU at 800 viewpoints and needs only the shape, not the SOCP's
     answer, so :func:`onboard.planning.pipeline.plan` runs it in a thread while Clarabel
     solves the warm start (both release the GIL: measured 1.3 s for the pair instead of 1.65).
     A solver instance is not re-entrant: two threads must not solve the same shape at once.
@@ -507,20 +568,15 @@ def solve_nlp(
         features,
         len(layout.speed_bounded_knots) if features.blur else 0,
     )
-    u0 = np.asarray(thrust, dtype=float).reshape(m, 3)
-    if thrust_set.sphere:
-        norm = np.linalg.norm(u0, axis=1, keepdims=True)
-        u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * params[0], u0)
-    if features.tilt:  # start inside the cone: IPOPT's feasibility phase is slower
-        u0 = thrust_set.clip(u0, problem.gravity)
-    v_init = np.clip(
-        np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3),
-        problem.velocity_lower * (1.0 - MARGIN),
-        problem.velocity_upper * (1.0 - MARGIN),
+    x0 = _initial_point(
+        problem,
+        layout,
+        thrust_set,
+        features,
+        float(params[0]),
+        bounds,
+        (dt, thrust, knot_velocities),
     )
-    x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
-    x0 = np.clip(x0, bounds.lbx, bounds.ubx)
-
     started = time.perf_counter()
     deadline.set(None if time_limit_s is None else started + time_limit_s, max_iterations)
     try:
@@ -530,21 +586,63 @@ def solve_nlp(
     finally:
         deadline.set(None)
     elapsed = time.perf_counter() - started
-    stats = solver.stats()
-    x = np.asarray(sol["x"], dtype=float).ravel()
+    return _result(
+        m,
+        np.asarray(sol["x"], dtype=float).ravel(),
+        solver.stats(),
+        max_iterations is not None and deadline.iterations > max_iterations,
+        (elapsed, build_time),
+    )
+
+
+def _initial_point(
+    problem: PlanningProblem,
+    layout: LegLayout,
+    thrust_set: ThrustBall,
+    features: Features,
+    u_max: float,
+    bounds: _Bounds,
+    warm: tuple[FloatArray, FloatArray, FloatArray],
+) -> FloatArray:
+    """IPOPT's ``x0`` from the warm start ``(dt, thrust, knot velocities)``: thrusts on the
+    sphere when it is the set, inside the tilt cone, everything within the bounds."""
+    m = layout.n_pieces
+    dt, thrust, knot_velocities = warm
+    u0 = np.asarray(thrust, dtype=float).reshape(m, 3)
+    if thrust_set.sphere:
+        norm = np.linalg.norm(u0, axis=1, keepdims=True)
+        u0 = np.where(norm > 1e-9, u0 / np.maximum(norm, 1e-12) * u_max, u0)
+    if features.tilt:  # start inside the cone: IPOPT's feasibility phase is slower
+        u0 = thrust_set.clip(u0, problem.gravity)
+    v_init = np.clip(
+        np.asarray(knot_velocities, dtype=float).reshape(m + 1, 3),
+        problem.velocity_lower * (1.0 - MARGIN),
+        problem.velocity_upper * (1.0 - MARGIN),
+    )
+    x0 = np.concatenate([np.asarray(dt, dtype=float), u0.ravel(), v_init.ravel()])
+    clipped: FloatArray = np.clip(x0, bounds.lbx, bounds.ubx)
+    return clipped
+
+
+def _result(
+    m: int, x: FloatArray, stats: dict[str, object], spent: bool, times_s: tuple[float, float]
+) -> NlpResult:
+    """IPOPT's answer as an :class:`NlpResult`; a stop by the iteration callback is named
+    after its cause (``spent``: the caller's iteration limit, otherwise the deadline);
+    ``times_s`` is (solve, build)."""
     out_dt = np.maximum(x[:m], 0.0)
     status = str(stats.get("return_status", "unknown"))
     if status == "User_Requested_Stop":
-        spent = max_iterations is not None and deadline.iterations > max_iterations
         status = "Maximum_Iterations_Exceeded" if spent else "Maximum_WallTime_Exceeded"
+    iterations = stats.get("iter_count", 0)
     return NlpResult(
         dt=out_dt,
         thrust=x[m : 4 * m].reshape(m, 3),
         knot_velocities=x[4 * m :].reshape(m + 1, 3),
         success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},
         return_status=status,
-        iterations=int(stats.get("iter_count", 0)),
-        solve_time_s=elapsed,
-        build_time_s=build_time,
+        iterations=int(iterations) if isinstance(iterations, (int, float)) else 0,
+        solve_time_s=times_s[0],
+        build_time_s=times_s[1],
         duration_s=float(np.sum(out_dt)),
     )
