@@ -8,7 +8,7 @@ import numpy as np
 from planner_cases import lawnmower, paper_grid
 
 from onboard.planning.dynamics import ThrustBall
-from onboard.planning.nlp import solve_nlp
+from onboard.planning.nlp import WarmStart, solve_nlp
 from onboard.planning.pipeline import plan
 from onboard.planning.problem import make_problem
 from onboard.planning.socp import solve_socp
@@ -21,9 +21,7 @@ def _solve(problem, sphere=False, time_limit_s=None):
     result = solve_nlp(
         problem,
         warm.layout,
-        dt=warm.dt,
-        thrust=warm.thrust,
-        knot_velocities=warm.knot_velocities,
+        WarmStart(warm.dt, warm.thrust, warm.knot_velocities),
         thrust_set=thrust_set,
         time_limit_s=time_limit_s,
     )

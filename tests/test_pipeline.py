@@ -106,8 +106,8 @@ def test_a_lying_nlp_never_leaves_plan(monkeypatch):
 def test_ipopt_failure_moves_down_the_chain(monkeypatch):
     real = pipeline.solve_nlp
 
-    def ball_fails(problem, layout, **kwargs):
-        honest = real(problem, layout, **kwargs)
+    def ball_fails(problem, layout, warm, **kwargs):
+        honest = real(problem, layout, warm, **kwargs)
         if not kwargs["thrust_set"].sphere and layout.pieces_per_leg == 4:
             return dataclasses.replace(honest, success=False, return_status="Restoration_Failed")
         return honest
@@ -121,8 +121,8 @@ def test_ipopt_failure_moves_down_the_chain(monkeypatch):
 def test_more_switching_points_when_both_thrust_sets_fail(monkeypatch):
     real = pipeline.solve_nlp
 
-    def coarse_fails(problem, layout, **kwargs):
-        honest = real(problem, layout, **kwargs)
+    def coarse_fails(problem, layout, warm, **kwargs):
+        honest = real(problem, layout, warm, **kwargs)
         if layout.pieces_per_leg == 4:
             return dataclasses.replace(
                 honest, success=False, return_status="Maximum_Iterations_Exceeded"

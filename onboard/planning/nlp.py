@@ -539,18 +539,26 @@ def _knot_xy_param(problem: PlanningProblem, layout: LegLayout, features: Featur
     return np.where(np.isfinite(inner), inner * (1.0 - MARGIN), UNBOUNDED_XY_M_S)
 
 
+@dataclass(frozen=True)
+class WarmStart:
+    """Where IPOPT starts: piece lengths (m,), thrusts (m, 3) and knot velocities (m + 1, 3)
+    of the same layout (the SOCP's, or a finer split of a solution)."""
+
+    dt: FloatArray
+    thrust: FloatArray
+    knot_velocities: FloatArray
+
+
 def solve_nlp(
     problem: PlanningProblem,
     layout: LegLayout,
+    warm: WarmStart,
     *,
-    dt: FloatArray,
-    thrust: FloatArray,
-    knot_velocities: FloatArray,
     thrust_set: ThrustBall | None = None,
     time_limit_s: float | None = None,
     max_iterations: int | None = None,
 ) -> NlpResult:
-    """Minimise total time from the warm start (dt, thrust, knot velocities).
+    """Minimise total time from the warm start.
 
     ``thrust_set`` defaults to the problem's ball (:meth:`ThrustBall.of`); with ``sphere``
     the thrust is held on ``|u| = u_max``. ``max_iterations`` stops IPOPT earlier than its
@@ -560,7 +568,7 @@ def solve_nlp(
     thrust_set = ThrustBall.of(problem) if thrust_set is None else thrust_set
     features = solver_features(problem, layout)
     solver, deadline, build_time = _solver(layout, features)
-    params = _parameters(problem, layout, thrust_set, features, max(float(np.sum(dt)), 1e-3))
+    params = _parameters(problem, layout, thrust_set, features, max(float(np.sum(warm.dt)), 1e-3))
     bounds = _bounds(
         problem,
         layout,
@@ -575,7 +583,7 @@ def solve_nlp(
         features,
         float(params[0]),
         bounds,
-        (dt, thrust, knot_velocities),
+        warm,
     )
     started = time.perf_counter()
     deadline.set(None if time_limit_s is None else started + time_limit_s, max_iterations)
@@ -602,12 +610,12 @@ def _initial_point(
     features: Features,
     u_max: float,
     bounds: _Bounds,
-    warm: tuple[FloatArray, FloatArray, FloatArray],
+    warm: WarmStart,
 ) -> FloatArray:
     """IPOPT's ``x0`` from the warm start ``(dt, thrust, knot velocities)``: thrusts on the
     sphere when it is the set, inside the tilt cone, everything within the bounds."""
     m = layout.n_pieces
-    dt, thrust, knot_velocities = warm
+    dt, thrust, knot_velocities = warm.dt, warm.thrust, warm.knot_velocities
     u0 = np.asarray(thrust, dtype=float).reshape(m, 3)
     if thrust_set.sphere:
         norm = np.linalg.norm(u0, axis=1, keepdims=True)

@@ -32,6 +32,7 @@ from onboard.planning.legs import LegLayout, make_layout
 from onboard.planning.nlp import (
     PROBING_MIN_LEGS,
     NlpResult,
+    WarmStart,
     prepare_solver,
     solve_nlp,
     solver_features,
@@ -317,9 +318,7 @@ def _nlp_chain(
         result = solve_nlp(
             problem,
             lay,
-            dt=dt,
-            thrust=thrust,
-            knot_velocities=vel,
+            WarmStart(dt, thrust, vel),
             thrust_set=thrust_set,
             time_limit_s=attempts.remaining(),
         )
@@ -384,9 +383,7 @@ def _refine(
     result = solve_nlp(
         problem,
         finer,
-        dt=dt,
-        thrust=thrust,
-        knot_velocities=velocities,
+        WarmStart(dt, thrust, velocities),
         time_limit_s=attempts.remaining(),
         max_iterations=REFINE_MAX_ITERATIONS,
     )
