@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from planner_cases import lawnmower, paper_grid
+from planner_cases import lawnmower, paper_grid, paper_grid_points
 
 from onboard.planning import pipeline
 from onboard.planning.baselines import bang_singular_bang
@@ -209,3 +209,26 @@ def test_sharp_turns_are_refined_to_within_a_hair_of_an_independent_limit():
         result.duration_s,
         independent.duration,
     )
+
+
+def test_the_airframe_model_is_refined_too():
+    """PX4 SIH's airframe (drag 1 /s, 45 deg tilt cone, 12 m/s horizontal norm) on the paper's
+    grid: K = 3 alone was 0.27 % above the independent-start limit (bench/planner.py
+    sih-paper-grid, 16.26 s), the K = 7 refinement 0.04 %; its own iteration cap lets it
+    finish (80 cut it off)."""
+    problem = make_problem(
+        paper_grid_points(),
+        u_max=16.0,
+        v_max=12.0,
+        v_max_up=3.0,
+        v_max_down=1.5,
+        drag_per_s=1.0,
+        tilt_max_deg=45.0,
+        v_max_horizontal=12.0,
+    )
+    result = plan(problem)
+    assert result.method == "nlp-ball" and result.status == "optimal", result.reason
+    refined = [note for note in result.notes if "refined to K = 7" in note]
+    assert refined, result.notes
+    assert result.verification.ok and result.verification.drag_per_s == 1.0
+    assert result.duration_s <= 16.26 * 1.002, result.duration_s

@@ -10,7 +10,7 @@ Order of attempts (each one re-shot exactly and verified; the first verified NLP
 3. ``nlp-ball-K{2K+1}``: every piece split in two (an exact warm start), more freedom.
 4. the SOCP trajectory (feasible, slower), then stop-and-go (closed form, always feasible).
 
-A verified ``nlp-ball`` answer of a short drag-free path with turns is refined once with
+A verified ``nlp-ball`` answer of a short path with turns is refined once with
 every piece split in two (:data:`REFINE_MAX_ITERATIONS`); a long level survey under tight
 vertical bounds warm-starts from an SOCP inside a reduced vertical box
 (:func:`warm_start_problem`).
@@ -59,15 +59,17 @@ from onboard.planning.verify import VerificationReport, verify
 # tighter than v_max (1 km^2 with a vertical box of v_max: 21 -> 26).
 WARM_START_VERTICAL_FRACTION = 1.0 / 3.0
 
-# A short drag-free problem's NLP answer is refined once with every piece split in two
+# A short problem's NLP answer is refined once with every piece split in two
 # (K -> 2K + 1, an exact warm start): sharp turns want the thrust to turn within a leg.
 # Measured: zigzags of +-90/150/170 deg at v_blur 2 0.71 / 0.57 / 0.53 % faster (to within
 # 0.2 % of the independent-start limit), the paper's grid and flight 0.17 / 0.24 %, in 10-67
 # IPOPT iterations (33-156 ms). A straight lane gained nothing for 80 iterations (10
 # viewpoints: 0.085 -> 0.130 s), so only a path with a turn of REFINE_MIN_TURN_DEG or more
-# is refined. With the airframe model it took 165-232 iterations for 0.02-0.26 %, more than
-# the plan itself.
+# is refined. With the airframe model (drag, tilt cone) it takes 231-242 iterations (0.5-0.7
+# s in all) for 0.23-0.27 %: PX4 SIH's paper grid and flight 1.0027 -> 1.0004 / 1.0001 of the
+# independent-start limit, which an 80-iteration cap cut off; hence its own cap.
 REFINE_MAX_ITERATIONS = 80
+REFINE_MAX_ITERATIONS_AIRFRAME = 300
 REFINE_MIN_TURN_DEG = 45.0
 
 Method = Literal["nlp", "socp", "bangbang"]
@@ -367,8 +369,6 @@ def _refine(
     """``found`` with every piece split in two and re-optimised, if that verifies faster."""
     if (
         layout.n_legs >= PROBING_MIN_LEGS
-        or problem.drag_per_s > 0.0
-        or problem.tilt_max_deg is not None
         or attempts.out_of_time()
         or _sharpest_turn_deg(layout) < REFINE_MIN_TURN_DEG
     ):
@@ -385,7 +385,11 @@ def _refine(
         finer,
         WarmStart(dt, thrust, velocities),
         time_limit_s=attempts.remaining(),
-        max_iterations=REFINE_MAX_ITERATIONS,
+        max_iterations=(
+            REFINE_MAX_ITERATIONS_AIRFRAME
+            if problem.drag_per_s > 0.0 or problem.tilt_max_deg is not None
+            else REFINE_MAX_ITERATIONS
+        ),
     )
     attempts.iterations += result.iterations
     if not result.success:
