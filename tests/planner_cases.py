@@ -6,6 +6,11 @@ import numpy as np
 
 from onboard.planning.problem import PlanningProblem, make_problem
 
+# PX4 SIH's airframe (drag SIH_KDV / SIH_MASS, MPC_TILTMAX_AIR, MPC_XY_VEL_MAX) and the
+# planner's limits for it (u_max 0.8 x 20 N/kg, MPC_Z_VEL_MAX_UP / _DN): bench/planner.py's.
+SIH_AIRFRAME = {"drag_per_s": 1.0, "tilt_max_deg": 45.0, "v_max_horizontal": 12.0}
+SIH_LIMITS = {"u_max": 16.0, "v_max": 12.0, "v_max_up": 3.0, "v_max_down": 1.5}
+
 
 def paper_grid_points(altitude_m: float = 10.0) -> np.ndarray:
     """The paper's 30 m x 20 m grid: 4 lanes at x = 0, 10, 20, 30, 3 points at y = 0, 10, 20."""

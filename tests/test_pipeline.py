@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from planner_cases import lawnmower, paper_grid, paper_grid_points
+from planner_cases import SIH_AIRFRAME, SIH_LIMITS, lawnmower, paper_grid, paper_grid_points
 
 from onboard.planning import pipeline
 from onboard.planning.baselines import bang_singular_bang
@@ -216,17 +216,7 @@ def test_the_airframe_model_is_refined_too():
     grid: K = 3 alone was 0.27 % above the independent-start limit (bench/planner.py
     sih-paper-grid, 16.26 s), the K = 7 refinement 0.04 %; its own iteration cap lets it
     finish (80 cut it off)."""
-    problem = make_problem(
-        paper_grid_points(),
-        u_max=16.0,
-        v_max=12.0,
-        v_max_up=3.0,
-        v_max_down=1.5,
-        drag_per_s=1.0,
-        tilt_max_deg=45.0,
-        v_max_horizontal=12.0,
-    )
-    result = plan(problem)
+    result = plan(make_problem(paper_grid_points(), **SIH_LIMITS, **SIH_AIRFRAME))
     assert result.method == "nlp-ball" and result.status == "optimal", result.reason
     refined = [note for note in result.notes if "refined to K = 7" in note]
     assert refined, result.notes
