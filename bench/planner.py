@@ -155,6 +155,15 @@ def cases() -> list[Case]:
     ]
 
 
+def random_viewpoints(n_points: int, seed: int) -> FloatArray:
+    """Viewpoints scattered in a 100 m x 100 m box, 10-40 m up (an inspection, not a lawnmower):
+    every leg turns and climbs or descends."""
+    points: FloatArray = np.random.default_rng(seed).uniform(
+        [-50.0, -50.0, -40.0], [50.0, 50.0, -10.0], (n_points, 3)
+    )
+    return points
+
+
 def zigzag(n_points: int, leg_m: float, turn_deg: float, altitude_m: float = 30.0) -> FloatArray:
     """Viewpoints on a level zigzag: every leg ``leg_m`` long, the heading turning by
     ``turn_deg`` alternately left and right (legs at +-turn/2 about north)."""
@@ -257,6 +266,17 @@ def _airframe_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], 
             note="paper-area-50, SIH airframe",
             airframe=SIH,
             **SIH_LIMITS,
+        ),
+        Case(
+            "sih-3d-20",
+            make_problem(
+                random_viewpoints(20, seed=7),
+                v_blur=np.random.default_rng(7).uniform(1.0, 5.0, 20).tolist(),
+                **SIH_LIMITS,
+                **SIH,
+            ),
+            None,
+            "20 random 3-D viewpoints, v_blur 1-5 each, SIH airframe",
         ),
         _survey_case(
             "sih-km2-80m",
