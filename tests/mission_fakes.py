@@ -35,6 +35,17 @@ from onboard.vehicle.clock import ManualClock
 #: analysis_flight's 12 m x 12 m at 5 m with the GoPro: two lanes of two viewpoints, a few
 #: seconds of survey, ending in HOLD.
 TINY_SURVEY: dict[str, Any] = {**ANALYSIS_REQUEST, "name": "mission test"}
+#: the states a survey passes through when nothing goes wrong, end action included
+SURVEY_PATH = [
+    "PLANNING",
+    "READY",
+    "PREFLIGHT",
+    "ARMING",
+    "TAKEOFF",
+    "SURVEY",
+    "FINISHING",
+    "IDLE",
+]
 LEG_ACCELERATION = 4.0  # m/s^2 of the fake plan's accelerate-then-brake legs
 UNIX_AT_START = 1_790_000_000.0
 

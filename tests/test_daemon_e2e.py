@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 from daemon_harness import Flight, make_config, mavlink_port, request_json, running_daemon
 from mcap_contract import MCAP_CONTRACT_TOPICS
+from mission_fakes import SURVEY_PATH
 from waiting import wait_for_sync
 
 from onboard.comms.client import GroundClient
@@ -59,16 +60,7 @@ async def test_survey_flown_end_to_end_through_zenoh(tmp_path: Path) -> None:
         assert daemon.state.value == "IDLE"
         assert daemon.last_error is None
         path = [t.to_state for t in daemon.transitions]
-        assert path == [
-            "PLANNING",
-            "READY",
-            "PREFLIGHT",
-            "ARMING",
-            "TAKEOFF",
-            "SURVEY",
-            "FINISHING",
-            "IDLE",
-        ]
+        assert path == SURVEY_PATH
         snap = flight.sim.snapshot()
         assert snap.landed and not snap.armed  # the end action (land) was flown to the end
         seen = {s.state for s in statuses if s.mission_id == reply.mission_id}

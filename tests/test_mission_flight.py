@@ -13,7 +13,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from mission_fakes import Rig, VirtualClock, ground_vehicle, request, rest_to_rest_plan, rig
+from mission_fakes import (
+    SURVEY_PATH,
+    Rig,
+    VirtualClock,
+    ground_vehicle,
+    request,
+    rest_to_rest_plan,
+    rig,
+)
 
 from onboard.comms.messages import Command
 from onboard.mission.planner import PlanningJob
@@ -42,16 +50,7 @@ async def test_a_whole_survey_flies_to_its_end_action(tmp_path: Path) -> None:
     r = rig(tmp_path)
     assert (await r.daemon.on_survey(request())).accepted
     await r.finished()
-    assert r.states == [
-        "PLANNING",
-        "READY",
-        "PREFLIGHT",
-        "ARMING",
-        "TAKEOFF",
-        "SURVEY",
-        "FINISHING",
-        "IDLE",
-    ], r.daemon.last_error
+    assert r.states == SURVEY_PATH, r.daemon.last_error
     assert r.daemon.last_error is None
     assert r.vehicle.mode is FlightMode.HOLD and r.vehicle.offboard_starts
     topics = {topic for topic, _m, _t in r.recorders[0].messages}
