@@ -386,9 +386,7 @@ def _refine(
         WarmStart(dt, thrust, velocities),
         time_limit_s=attempts.remaining(),
         max_iterations=(
-            REFINE_MAX_ITERATIONS_AIRFRAME
-            if problem.drag_per_s > 0.0 or problem.tilt_max_deg is not None
-            else REFINE_MAX_ITERATIONS
+            REFINE_MAX_ITERATIONS_AIRFRAME if problem.has_airframe else REFINE_MAX_ITERATIONS
         ),
     )
     attempts.iterations += result.iterations

@@ -86,6 +86,11 @@ class PlanningProblem:
         return np.full(self.n_waypoints, float(self.v_blur))
 
     @property
+    def has_airframe(self) -> bool:
+        """Drag or a tilt cone: not the seed paper's point mass (solvers take longer on it)."""
+        return self.drag_per_s > 0.0 or self.tilt_max_deg is not None
+
+    @property
     def v_up(self) -> float:
         """The climb-rate bound in force (m/s): ``v_max_up``, else ``v_max``."""
         return self.v_max if self.v_max_up is None else self.v_max_up

@@ -334,15 +334,14 @@ def _reshot_solution(
     guess: ShootingGuess,
     thrust_set: ThrustSet,
     x: FloatArray,
-    m: int,
 ) -> PiecewiseThrustTrajectory:
-    """IPOPT's ``[dt, u, r, v]`` columns of ``m`` pieces as a trajectory.
+    """IPOPT's ``[dt, u, r, v]`` columns, one per piece of ``guess``, as a trajectory.
 
     The thrust constraints were tightened by _MARGIN, so IPOPT's thrust needs no clipping
     (clipping every piece would perturb them all and the errors would add up in flight);
     the re-shoot lands each leg on its waypoint at the NLP's velocity.
     """
-    xs = x.reshape(10, m, order="F")
+    xs = x.reshape(10, int(guess.dt.shape[0]), order="F")
     dt_opt = np.maximum(xs[0], 0.0)
     leg_end_v = np.array(
         [xs[7:10, stop - 1] for _, stop in leg_piece_ranges(guess.waypoint_piece_index)]
@@ -384,7 +383,6 @@ def solve_shooting(
     3e-6 relative at 1e-2 on 12 800 pieces, where it cut IPOPT from 450 to 34 iterations.
     """
     t_build = time.perf_counter()
-    m = int(guess.dt.shape[0])
     model = _model(problem, guess, thrust_set, split_regularisation)
     solver = ca.nlpsol("shooting", "ipopt", model.nlp, _ipopt_options(tol, max_iter, ipopt_options))
     build_time = time.perf_counter() - t_build
@@ -402,7 +400,7 @@ def solve_shooting(
     iterations = int(stats.get("iter_count", -1))
     if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         raise ReferenceSolveError(what, status, iterations)
-    trajectory = _reshot_solution(problem, guess, thrust_set, np.asarray(sol["x"]), m)
+    trajectory = _reshot_solution(problem, guess, thrust_set, np.asarray(sol["x"]))
     return ShootingResult(trajectory, status, iterations, solve_time, build_time)
 
 
@@ -425,8 +423,7 @@ def limit_result(
         raise ValueError("pieces_per_leg: the limit needs at least 16 pieces per leg")
     _check_warm(problem, warm)
     guess = refine_guess(warm, pieces_per_leg)
-    airframe = problem.drag_per_s > 0.0 or problem.tilt_max_deg is not None
-    attempts = AIRFRAME_ATTEMPTS if airframe else ({},)
+    attempts = AIRFRAME_ATTEMPTS if problem.has_airframe else ({},)
     failure: ReferenceSolveError | None = None
     for options in attempts:
         try:
