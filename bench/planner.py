@@ -140,6 +140,8 @@ def _survey_case(
 # PX4 SIH's airframe (onboard/resources/vehicles.toml px4-sih-quadx): drag SIH_KDV / SIH_MASS = 1 /s,
 # MPC_TILTMAX_AIR 45 deg, MPC_XY_VEL_MAX 12 m/s, MPC_Z_VEL_MAX_UP/DN 3/1.5 m/s, and the
 # planner's u_max = planner.thrust_fraction 0.8 x 4 SIH_T_MAX / SIH_MASS = 16 N/kg.
+# 1 km x 1 km at 80 m, 80 % front / 70 % side overlap: _survey_case's area and overlaps
+KM2_80M = (1000.0, 1000.0, 80.0, 0.8, 0.7)
 SIH = {"drag_per_s": 1.0, "tilt_max_deg": 45.0, "v_max_horizontal": 12.0}
 SIH_LIMITS = {"u_max": 16.0, "v_max": 12.0, "v_max_up": 3.0, "v_max_down": 1.5}
 
@@ -218,11 +220,7 @@ def _daemon_cases() -> list[Case]:
         ),
         _survey_case(
             "km2-80m-noblur",
-            1000.0,
-            1000.0,
-            80.0,
-            0.8,
-            0.7,
+            *KM2_80M,
             u_max=14.0,
             v_max=10.0,
             v_blur=None,
@@ -280,11 +278,7 @@ def _airframe_cases(grid_points: FloatArray, grid_lanes: tuple[tuple[int, int], 
         ),
         _survey_case(
             "sih-km2-80m",
-            1000.0,
-            1000.0,
-            80.0,
-            0.8,
-            0.7,
+            *KM2_80M,
             v_blur=5.0,
             note="km2-80m, SIH airframe",
             airframe=SIH,
@@ -356,11 +350,7 @@ def _drag_free_cases(
         ),
         _survey_case(
             "km2-80m",
-            1000.0,
-            1000.0,
-            80.0,
-            0.8,
-            0.7,
+            *KM2_80M,
             u_max=14.0,
             v_max=10.0,
             v_blur=5.0,
