@@ -21,6 +21,11 @@ time of the same plan, all threads: on a shared machine the steadier figure) (``
 overlaps the SOCP: a cold solver is charged, as a cold daemon would be); ``limit_s`` the
 reference's; ``dive`` how far the plan sinks below its lowest viewpoint and ``vz`` its
 extreme vertical speeds (NED, climb negative).
+
+Under each case, one row per method, measured in the same run: ours, the seed paper's method
+on our code at K = 1 and K = 3 switching points (``paper-K1``/``paper-K3``: the sphere
+``|u| = u_max``, one NLP, no refinement; ``reached`` says when it fell back to the SOCP),
+bang-singular-bang and the two conventional surveys, each against the limit and against ours.
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ from onboard.planning.baselines import (
     bang_singular_bang,
     conventional_survey,
 )
-from onboard.planning.pipeline import Plan, plan
+from onboard.planning.pipeline import Plan, plan, plan_paper
 from onboard.planning.problem import FloatArray, PlanningProblem, make_problem
 from onboard.planning.reference import best_limit, limit_result
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
@@ -54,6 +59,10 @@ RATIO_TARGET = 1.002
 # stop-and-go, bang-singular-bang: reference.best_limit); beyond, refined from ours only.
 INDEPENDENT_STARTS_MAX_N = 100
 BSB_TARGET = 0.95
+# The seed paper's switching-point settings, run on our code beside ours (plan_paper); a
+# setting whose sphere NLP wanders is cut off and falls back, as a flight's would.
+PAPER_SWITCHING_POINTS = (1, 3)
+PAPER_TIME_LIMIT_S = 30.0
 SMALL_N, SMALL_COMPUTE_S = 50, 0.1
 LARGE_N, LARGE_COMPUTE_S = 800, 1.1
 
@@ -431,6 +440,13 @@ def run_case(case: Case, misses: list[str]) -> bool:
         + f"verified={verified}  [{case.note}]",
         flush=True,
     )
+    _method_rows(
+        case,
+        ours,
+        t_limit,
+        (("bsb", bsb), ("conv_amax", conv_amax.trajectory), ("conv_3", conv_3.trajectory)),
+        failures,
+    )
     if ratio > RATIO_TARGET:
         misses.append(f"target ours/limit <= {RATIO_TARGET} on {case.name}: {ratio:.4f} MISSED")
     if case.name == "paper-grid" and t_ours > BSB_TARGET * bsb.duration:
@@ -439,6 +455,38 @@ def run_case(case: Case, misses: list[str]) -> bool:
         )
     _compute_target(case.name, n, timings["total"], misses)
     return not failures
+
+
+def _method_rows(
+    case: Case,
+    ours: Plan,
+    t_limit: float,
+    baselines: tuple[tuple[str, PiecewiseThrustTrajectory], ...],
+    failures: list[str],
+) -> None:
+    """One row per method, side by side in this run: ours, the seed paper's method on our code
+    at K = 1 and K = 3 (:func:`plan_paper`: the sphere, no refinement), and the baselines.
+    ``reached`` is what produced the row's trajectory (a paper setting whose NLP fails falls
+    back to the SOCP like every plan); ``vs_ours`` > 1 is slower than ours."""
+    rows: list[tuple[str, float, str]] = [("ours", ours.duration_s, _plan_columns(ours))]
+    for k in PAPER_SWITCHING_POINTS:
+        paper = plan_paper(case.problem, k, time_limit_s=PAPER_TIME_LIMIT_S)
+        _check(f"paper-K{k}", paper.problem, paper.trajectory, failures)
+        rows.append((f"paper-K{k}", paper.duration_s, _plan_columns(paper)))
+    rows += [(name, trajectory.duration, "") for name, trajectory in baselines]
+    for name, duration, columns in rows:
+        print(
+            f"  case={case.name} method={name:<10} time={duration:.2f}s "
+            f"vs_limit={duration / t_limit:.4f} vs_ours={duration / ours.duration_s:.4f}" + columns,
+            flush=True,
+        )
+
+
+def _plan_columns(result: Plan) -> str:
+    return (
+        f" compute={result.timings_s['total']:.3f}s ipopt_it={result.ipopt_iterations} "
+        f"reached={result.method} status={result.status}"
+    )
 
 
 def _dive_m(problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory) -> float:

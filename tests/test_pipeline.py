@@ -222,3 +222,36 @@ def test_the_airframe_model_is_refined_too():
     assert refined, result.notes
     assert result.verification.ok and result.verification.drag_per_s == 1.0
     assert result.duration_s <= 16.26 * 1.002, result.duration_s
+
+
+def test_the_papers_method_is_measured_on_our_code_and_ours_beats_it():
+    """bench/planner.py's K = 1 / K = 3 rows: the sphere at K switching points per leg, one
+    NLP, no refinement. On the paper's grid both settings reach their own NLP answer (K + 1
+    pieces per leg, every thrust on the sphere) and ours is faster than either."""
+    problem = paper_grid()
+    ours = plan(problem)
+    for k in (1, 3):
+        paper = pipeline.plan_paper(problem, k)
+        assert (paper.method, paper.status) == (f"paper-K{k}", "optimal")
+        assert paper.verification.ok and verify(problem, paper.trajectory).ok
+        assert paper.trajectory.dt.size == (k + 1) * (problem.n_waypoints - 1)
+        live = paper.trajectory.dt > 1e-6
+        norms = np.linalg.norm(paper.trajectory.thrust[live], axis=1)
+        assert np.allclose(norms, problem.u_max, rtol=1e-4)
+        assert ours.duration_s < paper.duration_s
+    assert pipeline.plan_paper(problem, 1).duration_s > pipeline.plan_paper(problem, 3).duration_s
+
+
+def test_the_papers_sphere_cannot_fly_under_a_tilt_limit_and_falls_back():
+    """|u| = u_max inside PX4's 45 deg tilt cone always climbs (u_z <= -u_max cos 45 < -g at
+    u_max 16): the paper's setting has no level answer there, and says so."""
+    problem = make_problem(paper_grid_points(), **SIH_LIMITS, **SIH_AIRFRAME)
+    paper = pipeline.plan_paper(problem, 3)
+    assert paper.status == "fallback" and paper.method == "socp"
+    assert "IPOPT" in paper.reason
+    assert verify(problem, paper.trajectory).ok
+
+
+def test_the_papers_settings_are_checked():
+    with pytest.raises(ValueError, match="switching_points"):
+        pipeline.plan_paper(paper_grid(), 0)

@@ -495,3 +495,62 @@ def plan(
         verification=report,
         problem=problem,
     )
+
+
+def plan_paper(
+    problem: PlanningProblem, switching_points: int, *, time_limit_s: float | None = None
+) -> Plan:
+    """The seed paper's method on this code: the yardstick ``bench/planner.py`` sets beside
+    :func:`plan`, so that what our choices buy is measured, not assumed.
+
+    ``switching_points`` (the paper's K) thrust switches per leg, the thrust on the sphere
+    ``|u| = u_max`` (Pontryagin's boundary), one free-step NLP from the same SOCP warm start;
+    none of the ball, the finer split or the refinement. Re-shot and verified like every plan:
+    where the NLP fails or does not verify, the SOCP or stop-and-go stands in ("fallback").
+    """
+    if isinstance(switching_points, bool) or not 1 <= switching_points <= 32:
+        raise ValueError(f"switching_points must be an integer in [1, 32], got {switching_points}")
+    paper = replace(problem, switching_points=switching_points)
+    started = time.perf_counter()
+    attempts = _Attempts(
+        started, None if time_limit_s is None else started + time_limit_s, time_limit_s
+    )
+    notes = list(paper.notes)
+    socp, fallback = _warm_start(paper, attempts, notes, for_nlp=True)
+    found: _Verified | None = None
+    if socp is not None:
+        t0 = time.perf_counter()
+        result = solve_nlp(
+            paper,
+            socp.layout,
+            WarmStart(socp.dt, socp.thrust, socp.knot_velocities),
+            thrust_set=ThrustBall.of(paper, sphere=True),
+            time_limit_s=attempts.remaining(),
+        )
+        attempts.iterations += result.iterations
+        if result.success:
+            found = _finish_nlp(paper, socp.layout, result, attempts, notes)
+            if not found[1].ok:
+                attempts.failures.append("verification failed: " + "; ".join(found[1].failures))
+                found = None
+        else:
+            attempts.failures.append(f"IPOPT {result.return_status}")
+            attempts.timed_out = result.return_status == "Maximum_WallTime_Exceeded"
+        attempts.timings["nlp"] = time.perf_counter() - t0
+    if found is not None:
+        name, (trajectory, report), status = f"paper-K{switching_points}", found, "optimal"
+    else:
+        name, trajectory, report = _fallback(paper, attempts, fallback, notes)
+        status = "time_limit" if attempts.timed_out else "fallback"
+    attempts.timings["total"] = time.perf_counter() - started
+    return Plan(
+        trajectory=trajectory,
+        method=name,
+        status=status,
+        reason="; ".join(attempts.failures) or "the paper's sphere NLP from the SOCP warm start",
+        notes=tuple(notes),
+        timings_s=dict(attempts.timings),
+        ipopt_iterations=attempts.iterations,
+        verification=report,
+        problem=paper,
+    )
