@@ -536,7 +536,9 @@ class Rig:
         mission = self.daemon.mission
         assert mission is not None and mission.mission_id == reply.mission_id
         assert len(self.recorders) == 1
-        await self.wait_state(MissionState.READY)
+        # the module's first GOOD is planned for real (then replayed): on a loaded machine
+        # that solve alone can take seconds, and planning speed is not what this checks
+        await self.wait_state(MissionState.READY, timeout_s=60.0)
         status = await self.command("status")
         assert status.ok and status.status is not None
         assert (status.status.state, status.status.mission_id) == ("READY", reply.mission_id)
@@ -597,7 +599,9 @@ async def start_rig(
         if key not in plans:
             if plans:  # only GOOD is ever accepted here: any other job is a test bug
                 raise WorkerError("raised", f"unexpected planning job {key}")
-            plans[key] = run_planning_job(job)
+            # off the event loop, as the daemon's planner worker is: a solve that blocked the
+            # loop held the survey reply past the client's timeout on a loaded machine
+            plans[key] = await asyncio.to_thread(run_planning_job, job)
         return plans[key]
 
     bus = ZenohBus(
