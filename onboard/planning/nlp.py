@@ -31,7 +31,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Literal, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -122,8 +122,40 @@ class NlpResult:
     duration_s: float
 
 
+@dataclass(frozen=True)
+class Plateau:
+    """When the iteration callback ends a solve that has stopped paying (:data:`PLATEAU`)."""
+
+    min_iterations: int  # never before this iteration
+    window: int  # the gain is measured against a feasible iterate at least this far back
+    relative_gain: float  # ... and must be below this (relative to the objective)
+    constr_viol: float  # only an iterate this feasible (max violation of g, unscaled) counts
+
+
+# With the airframe model IPOPT often has the time to 1e-4 early and then creeps for
+# hundreds of iterations through a degenerate region (dual infeasibility 1e2-1e4 under large
+# regularisation), which its acceptable stop never sees: the overall error includes the dual
+# infeasibility. The callback ends the solve at a feasible iterate that is the best feasible
+# one so far and has gained less than 1e-4 (relative) over the latest feasible iterate at
+# least 15 iterations back, from iteration 20 on. Feasible means IPOPT's
+# acceptable_constr_viol_tol (1e-5): what its own acceptable stop hands the re-shoot. Measured
+# (plan(), IPOPT iterations, survey time): PX4 SIH's paper grid 298 -> 156 (16.2660 ->
+# 16.2688 s), its paper flight 341 -> 197 (14.1511 -> 14.1523 s), sih-3d-20 468 -> 366 and
+# faster (149.506 -> 149.431 s: the K = 7 refinement used to run out of its 300 iterations and
+# be thrown away), eight random 3-D sets on SIH's airframe (tilt 35/45 deg) 2788 -> 1727 in
+# all (where the refinement had run out, up to 0.35 % faster; nowhere more than 0.02 %
+# slower). A window of 10 took 1830, a gain of 2e-4 1833, a violation of 1e-6 1780 (slightly
+# slower plans). The drag-free paper cases and the 800-viewpoint surveys are untouched (no
+# feasible iterate before IPOPT's own stop). "Only the best feasible" keeps a refinement
+# from stopping uphill of its warm start, where IPOPT climbs before it descends.
+PLATEAU = Plateau(min_iterations=20, window=15, relative_gain=1e-4, constr_viol=1e-5)
+PLATEAU_STATUS = "Stopped_On_Plateau"
+_Stop = Literal["deadline", "iterations", "plateau"]
+
+
 class _Deadline(ca.Callback):
-    """IPOPT's iteration callback: stop when the caller's wall-clock deadline has passed.
+    """IPOPT's iteration callback: stop when the caller's wall-clock deadline has passed, the
+    caller's iteration limit is spent, or the objective has reached its plateau (:data:`PLATEAU`).
 
     IPOPT's own ``max_wall_time`` is fixed when the solver is built; this keeps one cached
     solver per problem shape while every call gets its own time limit.
@@ -135,12 +167,25 @@ class _Deadline(ca.Callback):
         self.at: float | None = None
         self.max_iterations: int | None = None
         self.iterations = 0
+        self.stopped: _Stop | None = None
+        self._g_bounds: tuple[FloatArray, FloatArray] | None = None
+        self._feasible: list[tuple[int, float]] = []
+        self.trace: list[tuple[int, float, float]] | None = None  # for experiments
         self.construct("deadline", {})
 
-    def set(self, at: float | None, max_iterations: int | None = None) -> None:
+    def set(
+        self,
+        at: float | None,
+        max_iterations: int | None = None,
+        g_bounds: tuple[FloatArray, FloatArray] | None = None,
+    ) -> None:
+        """Arm the callback for one solve; ``g_bounds`` (lbg, ubg) arms the plateau rule."""
         self.at = at
         self.max_iterations = max_iterations
         self.iterations = 0
+        self.stopped = None
+        self._g_bounds = g_bounds
+        self._feasible = []
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -158,10 +203,37 @@ class _Deadline(ca.Callback):
         return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)
 
     def eval(self, arg: Sequence[ca.DM]) -> list[int]:
+        iteration = self.iterations
         self.iterations += 1
-        late = self.at is not None and time.perf_counter() > self.at
-        spent = self.max_iterations is not None and self.iterations > self.max_iterations
-        return [1 if late or spent else 0]
+        if self.at is not None and time.perf_counter() > self.at:
+            self.stopped = "deadline"
+        elif self.max_iterations is not None and self.iterations > self.max_iterations:
+            self.stopped = "iterations"
+        elif self._on_plateau(iteration, arg):
+            self.stopped = "plateau"
+        return [0 if self.stopped is None else 1]
+
+    def _on_plateau(self, iteration: int, arg: Sequence[ca.DM]) -> bool:
+        """The plateau rule at this iterate (IPOPT's ``x, f, g`` in ``arg``)."""
+        if self._g_bounds is None:
+            return False
+        g = np.asarray(arg[2], dtype=float).ravel()
+        lbg, ubg = self._g_bounds
+        violation = float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0))
+        f = float(arg[1])
+        if self.trace is not None:
+            self.trace.append((iteration, f, violation))
+        if violation > PLATEAU.constr_viol:
+            return False
+        feasible = self._feasible
+        # only the best feasible iterate so far ends the solve, judged by its gain over the
+        # latest feasible iterate at least a window back
+        best = min((fk for _, fk in feasible), default=np.inf)
+        earlier = [fk for k, fk in feasible if k <= iteration - PLATEAU.window]
+        feasible.append((iteration, f))
+        if iteration < PLATEAU.min_iterations or not earlier or f > best:
+            return False
+        return earlier[-1] - f <= PLATEAU.relative_gain * abs(f)
 
 
 @dataclass(frozen=True)
@@ -586,11 +658,16 @@ def solve_nlp(
         warm,
     )
     started = time.perf_counter()
-    deadline.set(None if time_limit_s is None else started + time_limit_s, max_iterations)
+    deadline.set(
+        None if time_limit_s is None else started + time_limit_s,
+        max_iterations,
+        (bounds.lbg, bounds.ubg),
+    )
     try:
         sol = solver(
             x0=x0, lbx=bounds.lbx, ubx=bounds.ubx, lbg=bounds.lbg, ubg=bounds.ubg, p=params
         )
+        stopped = deadline.stopped
     finally:
         deadline.set(None)
     elapsed = time.perf_counter() - started
@@ -598,7 +675,7 @@ def solve_nlp(
         m,
         np.asarray(sol["x"], dtype=float).ravel(),
         solver.stats(),
-        max_iterations is not None and deadline.iterations > max_iterations,
+        stopped,
         (elapsed, build_time),
     )
 
@@ -632,22 +709,32 @@ def _initial_point(
     return clipped
 
 
+_STOP_STATUS: dict[_Stop | None, str] = {
+    "deadline": "Maximum_WallTime_Exceeded",
+    "iterations": "Maximum_Iterations_Exceeded",
+    "plateau": PLATEAU_STATUS,
+}
+
+
 def _result(
-    m: int, x: FloatArray, stats: dict[str, object], spent: bool, times_s: tuple[float, float]
+    m: int,
+    x: FloatArray,
+    stats: dict[str, object],
+    stopped: _Stop | None,
+    times_s: tuple[float, float],
 ) -> NlpResult:
     """IPOPT's answer as an :class:`NlpResult`; a stop by the iteration callback is named
-    after its cause (``spent``: the caller's iteration limit, otherwise the deadline);
-    ``times_s`` is (solve, build)."""
+    after its cause (``stopped``); ``times_s`` is (solve, build)."""
     out_dt = np.maximum(x[:m], 0.0)
     status = str(stats.get("return_status", "unknown"))
     if status == "User_Requested_Stop":
-        status = "Maximum_Iterations_Exceeded" if spent else "Maximum_WallTime_Exceeded"
+        status = _STOP_STATUS.get(stopped, "Maximum_WallTime_Exceeded")
     iterations = stats.get("iter_count", 0)
     return NlpResult(
         dt=out_dt,
         thrust=x[m : 4 * m].reshape(m, 3),
         knot_velocities=x[4 * m :].reshape(m + 1, 3),
-        success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},
+        success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level", PLATEAU_STATUS},
         return_status=status,
         iterations=int(iterations) if isinstance(iterations, (int, float)) else 0,
         solve_time_s=times_s[0],
