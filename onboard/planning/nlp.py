@@ -634,7 +634,9 @@ def solve_nlp(
 
     ``thrust_set`` defaults to the problem's ball (:meth:`ThrustBall.of`); with ``sphere``
     the thrust is held on ``|u| = u_max``. ``max_iterations`` stops IPOPT earlier than its
-    cached solver's own limit (status ``Maximum_Iterations_Exceeded``).
+    cached solver's own limit (status ``Maximum_Iterations_Exceeded``). A solve that has
+    reached its plateau (:data:`PLATEAU`) ends on a feasible iterate with status
+    :data:`PLATEAU_STATUS`, a success like IPOPT's ``Solved_To_Acceptable_Level``.
     """
     m = layout.n_pieces
     thrust_set = ThrustBall.of(problem) if thrust_set is None else thrust_set
