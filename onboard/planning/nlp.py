@@ -202,7 +202,12 @@ class _Deadline(ca.Callback):
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)
 
-    def eval(self, arg: Sequence[ca.DM]) -> list[int]:
+    def has_eval_buffer(self) -> bool:
+        # the raw buffers, not DMs: copying g into numpy through DM cost ~1-2 ms an
+        # iteration at 800 viewpoints, the buffers nothing
+        return True
+
+    def eval_buffer(self, arg: Sequence[memoryview], res: Sequence[memoryview]) -> int:
         iteration = self.iterations
         self.iterations += 1
         if self.at is not None and time.perf_counter() > self.at:
@@ -211,16 +216,17 @@ class _Deadline(ca.Callback):
             self.stopped = "iterations"
         elif self._on_plateau(iteration, arg):
             self.stopped = "plateau"
-        return [0 if self.stopped is None else 1]
+        np.frombuffer(res[0], dtype=np.float64)[:] = 0.0 if self.stopped is None else 1.0
+        return 0
 
-    def _on_plateau(self, iteration: int, arg: Sequence[ca.DM]) -> bool:
-        """The plateau rule at this iterate (IPOPT's ``x, f, g`` in ``arg``)."""
+    def _on_plateau(self, iteration: int, arg: Sequence[memoryview]) -> bool:
+        """The plateau rule at this iterate (IPOPT's ``x, f, g`` buffers in ``arg``)."""
         if self._g_bounds is None:
             return False
-        g = np.asarray(arg[2], dtype=float).ravel()
+        f = float(np.frombuffer(arg[1], dtype=np.float64)[0])
+        g = np.frombuffer(arg[2], dtype=np.float64)
         lbg, ubg = self._g_bounds
         violation = float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0))
-        f = float(arg[1])
         if self.trace is not None:
             self.trace.append((iteration, f, violation))
         if violation > PLATEAU.constr_viol:
