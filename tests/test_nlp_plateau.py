@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 from planner_cases import SIH_AIRFRAME, SIH_LIMITS, paper_grid, paper_grid_points
 
 from onboard.planning import nlp
 from onboard.planning.nlp import PLATEAU_STATUS, WarmStart, solve_nlp
-from onboard.planning.pipeline import plan
+from onboard.planning.pipeline import _trajectory, plan
 from onboard.planning.problem import make_problem
 from onboard.planning.socp import solve_socp
 from onboard.planning.verify import verify
@@ -37,15 +38,26 @@ def test_a_creeping_solve_stops_on_its_plateau(monkeypatch: pytest.MonkeyPatch) 
     assert stopped.duration_s <= tight.duration_s * (1.0 + 1e-3)
 
 
-def test_the_plateau_waits_for_its_minimum_iterations(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A rule that would stop on any feasible iterate still runs the minimum first."""
+def test_only_a_feasible_iterate_after_the_minimum_ends_the_solve(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A rule that would stop on any iterate that is the best so far: without the feasibility
+    test it ends at its minimum iteration on an iterate the re-shoot cannot repair (measured:
+    a waypoint missed by 2 cm); with it, it waits for a feasible one that verifies."""
     problem = _sih_paper_grid()
     warm = solve_socp(problem)
-    eager = nlp.Plateau(min_iterations=12, window=1, relative_gain=1.0, constr_viol=1e-5)
+    start = WarmStart(warm.dt, warm.thrust, warm.knot_velocities)
+    eager = nlp.Plateau(min_iterations=12, window=1, relative_gain=1.0, constr_viol=np.inf)
     monkeypatch.setattr(nlp, "PLATEAU", eager)
-    result = solve_nlp(problem, warm.layout, WarmStart(warm.dt, warm.thrust, warm.knot_velocities))
+    reckless = solve_nlp(problem, warm.layout, start)
+    assert reckless.return_status == PLATEAU_STATUS
+    assert reckless.iterations == eager.min_iterations
+    monkeypatch.setattr(nlp, "PLATEAU", dataclasses.replace(eager, constr_viol=1e-5))
+    result = solve_nlp(problem, warm.layout, start)
     assert result.success and result.return_status == PLATEAU_STATUS
-    assert result.iterations >= eager.min_iterations
+    assert result.iterations > eager.min_iterations
+    trajectory = _trajectory(problem, warm.layout, result.dt, result.thrust, result.knot_velocities)
+    assert verify(problem, trajectory).ok
 
 
 def test_an_iteration_cap_is_named_as_such() -> None:
