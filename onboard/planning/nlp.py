@@ -145,7 +145,8 @@ class Plateau:
 # be thrown away); with three random 3-D sets on SIH's airframe (tilt 35/45 deg) and the
 # drag-free paper grid, flight and zigzag-150 (untouched: their iterates are infeasible until
 # IPOPT converges), 2832 -> 1771 in all, where the refinement had run out up to 0.35 %
-# faster, nowhere more than 0.02 % slower. On the same nine: a window of 10 took 1874, a gain
+# faster, nowhere more than 0.02 % slower (five more random sets: 4181 -> 3650, one 0.03 %
+# slower, one 0.05 % faster; their K = 3 solves wander infeasible). On the same nine: a window of 10 took 1874, a gain
 # of 2e-4 1877, a violation of 1e-6 1824; IPOPT's own acceptable stop with acceptable_tol
 # and acceptable_dual_inf_tol at 1e20 (so only the violation, complementarity and objective
 # change count; 10-15 iterations in a row changing it by < 1e-5 or 1e-6) 2316-2483: its
