@@ -132,29 +132,29 @@ class Plateau:
     constr_viol: float  # only an iterate this feasible (max violation of g, unscaled) counts
 
 
-# With the airframe model IPOPT often has the time to 1e-4 early and then creeps for
-# hundreds of iterations through a degenerate region (dual infeasibility 1e2-1e4 under large
+# With the airframe model IPOPT often has the time to 1e-4 early and then creeps for hundreds
+# of iterations through a degenerate region (dual infeasibility 1e2-1e4 under large
 # regularisation), which its acceptable stop never sees: the overall error includes the dual
 # infeasibility. The callback ends the solve at a feasible iterate that is the best feasible
 # one so far and has gained less than 1e-4 (relative) over the latest feasible iterate at
 # least 15 iterations back, from iteration 20 on. Feasible means IPOPT's
 # acceptable_constr_viol_tol (1e-5): what its own acceptable stop hands the re-shoot. Measured
-# (plan(), IPOPT iterations, survey time): PX4 SIH's paper grid 298 -> 156 (16.2660 ->
-# 16.2688 s), its paper flight 341 -> 197 (14.1511 -> 14.1523 s), sih-3d-20 468 -> 366 and
-# faster (149.506 -> 149.431 s: the K = 7 refinement used to run out of its 300 iterations and
-# be thrown away); with three random 3-D sets on SIH's airframe (tilt 35/45 deg) and the
+# (plan(), IPOPT iterations, survey time): PX4 SIH's paper grid 298 -> 156 (16.2660 -> 16.2688
+# s), its paper flight 341 -> 197 (14.1511 -> 14.1523 s), sih-3d-20 468 -> 366 and faster
+# (149.506 -> 149.431 s: the K = 7 refinement used to run out of its 300 iterations and be
+# thrown away); with three random 3-D sets on SIH's airframe (tilt 35/45 deg) and the
 # drag-free paper grid, flight and zigzag-150 (untouched: their iterates are infeasible until
-# IPOPT converges), 2832 -> 1771 in all, where the refinement had run out up to 0.35 %
-# faster, nowhere more than 0.02 % slower (five more random sets: 4181 -> 3650, one 0.03 %
-# slower, one 0.05 % faster; their K = 3 solves wander infeasible). On the same nine: a window of 10 took 1874, a gain
-# of 2e-4 1877, a violation of 1e-6 1824; IPOPT's own acceptable stop with acceptable_tol
-# and acceptable_dual_inf_tol at 1e20 (so only the violation, complementarity and objective
-# change count; 10-15 iterations in a row changing it by < 1e-5 or 1e-6) 2316-2483: its
-# iterations in a row rarely stay feasible, while the callback measures the gain across the
-# infeasible excursions between feasible iterates. The 800-viewpoint surveys are untouched
-# (daemon-800 37, km2-80m 21, km2-80m-noblur 44, sih-km2-80m 45: no feasible iterate before
-# IPOPT's own stop). "Only the best feasible" keeps a refinement from stopping uphill of its
-# warm start, where IPOPT climbs before it descends.
+# IPOPT converges), 2832 -> 1771 in all, where the refinement had run out up to 0.35 % faster,
+# nowhere more than 0.02 % slower (five more random sets: 4181 -> 3650, one 0.03 % slower, one
+# 0.05 % faster; their K = 3 solves wander infeasible). On the same nine: a window of 10 took
+# 1874, a gain of 2e-4 1877, a violation of 1e-6 1824; IPOPT's own acceptable stop with
+# acceptable_tol and acceptable_dual_inf_tol at 1e20 (so only the violation, complementarity
+# and objective change count; 10-15 iterations in a row changing it by < 1e-5 or 1e-6)
+# 2316-2483: its iterations in a row rarely stay feasible, while the callback measures the
+# gain across the infeasible excursions between feasible iterates. The 800-viewpoint surveys
+# are untouched (daemon-800 37, km2-80m 21, km2-80m-noblur 44, sih-km2-80m 45: no feasible
+# iterate before IPOPT's own stop). "Only the best feasible" keeps a refinement from stopping
+# uphill of its warm start, where IPOPT climbs before it descends.
 PLATEAU = Plateau(min_iterations=20, window=15, relative_gain=1e-4, constr_viol=1e-5)
 PLATEAU_STATUS = "Stopped_On_Plateau"
 _Stop = Literal["deadline", "iterations", "plateau"]
