@@ -31,7 +31,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Literal, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -122,8 +122,47 @@ class NlpResult:
     duration_s: float
 
 
+@dataclass(frozen=True)
+class Plateau:
+    """When the iteration callback ends a solve that has stopped paying (:data:`PLATEAU`)."""
+
+    min_iterations: int  # never before this iteration
+    window: int  # the gain is measured against a feasible iterate at least this far back
+    relative_gain: float  # ... and must be below this (relative to the objective)
+    constr_viol: float  # only an iterate this feasible (max violation of g, unscaled) counts
+
+
+# With the airframe model IPOPT often has the time to 1e-4 early and then creeps for hundreds
+# of iterations through a degenerate region (dual infeasibility 1e2-1e4 under large
+# regularisation), which its acceptable stop never sees: the overall error includes the dual
+# infeasibility. The callback ends the solve at a feasible iterate that is the best feasible
+# one so far and has gained less than 1e-4 (relative) over the latest feasible iterate at
+# least 15 iterations back, from iteration 20 on. Feasible means IPOPT's
+# acceptable_constr_viol_tol (1e-5): what its own acceptable stop hands the re-shoot. Measured
+# (plan(), IPOPT iterations, survey time): PX4 SIH's paper grid 298 -> 156 (16.2660 -> 16.2688
+# s), its paper flight 341 -> 197 (14.1511 -> 14.1523 s), sih-3d-20 468 -> 366 and faster
+# (149.506 -> 149.431 s: the K = 7 refinement used to run out of its 300 iterations and be
+# thrown away); with three random 3-D sets on SIH's airframe (tilt 35/45 deg) and the
+# drag-free paper grid, flight and zigzag-150 (untouched: their iterates are infeasible until
+# IPOPT converges), 2832 -> 1771 in all, where the refinement had run out up to 0.35 % faster,
+# nowhere more than 0.02 % slower (five more random sets: 4181 -> 3650, one 0.03 % slower, one
+# 0.05 % faster; their K = 3 solves wander infeasible). On the same nine: a window of 10 took
+# 1874, a gain of 2e-4 1877, a violation of 1e-6 1824; IPOPT's own acceptable stop with
+# acceptable_tol and acceptable_dual_inf_tol at 1e20 (so only the violation, complementarity
+# and objective change count; 10-15 iterations in a row changing it by < 1e-5 or 1e-6)
+# 2316-2483: its iterations in a row rarely stay feasible, while the callback measures the
+# gain across the infeasible excursions between feasible iterates. The 800-viewpoint surveys
+# are untouched (daemon-800 37, km2-80m 21, km2-80m-noblur 44, sih-km2-80m 45: no feasible
+# iterate before IPOPT's own stop). "Only the best feasible" keeps a refinement from stopping
+# uphill of its warm start, where IPOPT climbs before it descends.
+PLATEAU = Plateau(min_iterations=20, window=15, relative_gain=1e-4, constr_viol=1e-5)
+PLATEAU_STATUS = "Stopped_On_Plateau"
+_Stop = Literal["deadline", "iterations", "plateau"]
+
+
 class _Deadline(ca.Callback):
-    """IPOPT's iteration callback: stop when the caller's wall-clock deadline has passed.
+    """IPOPT's iteration callback: stop when the caller's wall-clock deadline has passed, the
+    caller's iteration limit is spent, or the objective has reached its plateau (:data:`PLATEAU`).
 
     IPOPT's own ``max_wall_time`` is fixed when the solver is built; this keeps one cached
     solver per problem shape while every call gets its own time limit.
@@ -135,12 +174,25 @@ class _Deadline(ca.Callback):
         self.at: float | None = None
         self.max_iterations: int | None = None
         self.iterations = 0
+        self.stopped: _Stop | None = None
+        self._g_bounds: tuple[FloatArray, FloatArray] | None = None
+        self._feasible: list[tuple[int, float]] = []
+        self.trace: list[tuple[int, float, float]] | None = None  # for experiments
         self.construct("deadline", {})
 
-    def set(self, at: float | None, max_iterations: int | None = None) -> None:
+    def set(
+        self,
+        at: float | None,
+        max_iterations: int | None = None,
+        g_bounds: tuple[FloatArray, FloatArray] | None = None,
+    ) -> None:
+        """Arm the callback for one solve; ``g_bounds`` (lbg, ubg) arms the plateau rule."""
         self.at = at
         self.max_iterations = max_iterations
         self.iterations = 0
+        self.stopped = None
+        self._g_bounds = g_bounds
+        self._feasible = []
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -157,11 +209,44 @@ class _Deadline(ca.Callback):
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)
 
-    def eval(self, arg: Sequence[ca.DM]) -> list[int]:
+    def has_eval_buffer(self) -> bool:
+        # the raw buffers, not DMs: copying g into numpy through DM cost ~1-2 ms an
+        # iteration at 800 viewpoints, the buffers nothing
+        return True
+
+    def eval_buffer(self, arg: Sequence[memoryview], res: Sequence[memoryview]) -> int:
+        iteration = self.iterations
         self.iterations += 1
-        late = self.at is not None and time.perf_counter() > self.at
-        spent = self.max_iterations is not None and self.iterations > self.max_iterations
-        return [1 if late or spent else 0]
+        if self.at is not None and time.perf_counter() > self.at:
+            self.stopped = "deadline"
+        elif self.max_iterations is not None and self.iterations > self.max_iterations:
+            self.stopped = "iterations"
+        elif self._on_plateau(iteration, arg):
+            self.stopped = "plateau"
+        np.frombuffer(res[0], dtype=np.float64)[:] = 0.0 if self.stopped is None else 1.0
+        return 0
+
+    def _on_plateau(self, iteration: int, arg: Sequence[memoryview]) -> bool:
+        """The plateau rule at this iterate (IPOPT's ``x, f, g`` buffers in ``arg``)."""
+        if self._g_bounds is None:
+            return False
+        f = float(np.frombuffer(arg[1], dtype=np.float64)[0])
+        g = np.frombuffer(arg[2], dtype=np.float64)
+        lbg, ubg = self._g_bounds
+        violation = float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0))
+        if self.trace is not None:
+            self.trace.append((iteration, f, violation))
+        if violation > PLATEAU.constr_viol:
+            return False
+        feasible = self._feasible
+        # only the best feasible iterate so far ends the solve, judged by its gain over the
+        # latest feasible iterate at least a window back
+        best = min((fk for _, fk in feasible), default=np.inf)
+        earlier = [fk for k, fk in feasible if k <= iteration - PLATEAU.window]
+        feasible.append((iteration, f))
+        if iteration < PLATEAU.min_iterations or not earlier or f > best:
+            return False
+        return earlier[-1] - f <= PLATEAU.relative_gain * abs(f)
 
 
 @dataclass(frozen=True)
@@ -562,7 +647,9 @@ def solve_nlp(
 
     ``thrust_set`` defaults to the problem's ball (:meth:`ThrustBall.of`); with ``sphere``
     the thrust is held on ``|u| = u_max``. ``max_iterations`` stops IPOPT earlier than its
-    cached solver's own limit (status ``Maximum_Iterations_Exceeded``).
+    cached solver's own limit (status ``Maximum_Iterations_Exceeded``). A solve that has
+    reached its plateau (:data:`PLATEAU`) ends on a feasible iterate with status
+    :data:`PLATEAU_STATUS`, a success like IPOPT's ``Solved_To_Acceptable_Level``.
     """
     m = layout.n_pieces
     thrust_set = ThrustBall.of(problem) if thrust_set is None else thrust_set
@@ -586,11 +673,16 @@ def solve_nlp(
         warm,
     )
     started = time.perf_counter()
-    deadline.set(None if time_limit_s is None else started + time_limit_s, max_iterations)
+    deadline.set(
+        None if time_limit_s is None else started + time_limit_s,
+        max_iterations,
+        (bounds.lbg, bounds.ubg),
+    )
     try:
         sol = solver(
             x0=x0, lbx=bounds.lbx, ubx=bounds.ubx, lbg=bounds.lbg, ubg=bounds.ubg, p=params
         )
+        stopped = deadline.stopped
     finally:
         deadline.set(None)
     elapsed = time.perf_counter() - started
@@ -598,7 +690,7 @@ def solve_nlp(
         m,
         np.asarray(sol["x"], dtype=float).ravel(),
         solver.stats(),
-        max_iterations is not None and deadline.iterations > max_iterations,
+        stopped,
         (elapsed, build_time),
     )
 
@@ -632,22 +724,32 @@ def _initial_point(
     return clipped
 
 
+_STOP_STATUS: dict[_Stop | None, str] = {
+    "deadline": "Maximum_WallTime_Exceeded",
+    "iterations": "Maximum_Iterations_Exceeded",
+    "plateau": PLATEAU_STATUS,
+}
+
+
 def _result(
-    m: int, x: FloatArray, stats: dict[str, object], spent: bool, times_s: tuple[float, float]
+    m: int,
+    x: FloatArray,
+    stats: dict[str, object],
+    stopped: _Stop | None,
+    times_s: tuple[float, float],
 ) -> NlpResult:
     """IPOPT's answer as an :class:`NlpResult`; a stop by the iteration callback is named
-    after its cause (``spent``: the caller's iteration limit, otherwise the deadline);
-    ``times_s`` is (solve, build)."""
+    after its cause (``stopped``); ``times_s`` is (solve, build)."""
     out_dt = np.maximum(x[:m], 0.0)
     status = str(stats.get("return_status", "unknown"))
     if status == "User_Requested_Stop":
-        status = "Maximum_Iterations_Exceeded" if spent else "Maximum_WallTime_Exceeded"
+        status = _STOP_STATUS.get(stopped, "Maximum_WallTime_Exceeded")
     iterations = stats.get("iter_count", 0)
     return NlpResult(
         dt=out_dt,
         thrust=x[m : 4 * m].reshape(m, 3),
         knot_velocities=x[4 * m :].reshape(m + 1, 3),
-        success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level"},
+        success=status in {"Solve_Succeeded", "Solved_To_Acceptable_Level", PLATEAU_STATUS},
         return_status=status,
         iterations=int(iterations) if isinstance(iterations, (int, float)) else 0,
         solve_time_s=times_s[0],
