@@ -3,15 +3,22 @@
 Each subcommand lives in ``onboard/commands/<name>.py`` with ``add_arguments(parser)`` and
 ``run(args) -> int`` and is imported only when chosen, so ``onboard plan`` does not pay for
 MAVSDK or Zenoh start-up and a ground station without the flight stack still works.
+
+``onboard plan`` loads numpy with one OpenBLAS thread, as the daemon's planner worker runs
+(``onboard.mission.planner.CHILD_THREAD_ENV``): a plan's linear algebra is far too small for
+a pool, and starting and joining numpy's pool cost a 15-viewpoint plan ~60 ms of its
+~0.45 s process on a 2-core machine (``bench/plan_cli.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import importlib.util
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 # name -> one-line help; the module onboard.commands.<name> implements it.
 SUBCOMMANDS: dict[str, str] = {
@@ -26,6 +33,11 @@ SUBCOMMANDS: dict[str, str] = {
     "credentials": "manage the Zenoh users allowed to talk to the daemon (access control)",
     "demo": "the whole system on the embedded defaults: simulator, daemon, a survey flown",
 }
+
+# Subcommands whose process needs no BLAS thread pool (see the module docstring).
+SINGLE_BLAS_THREAD = frozenset({"plan"})
+# What OpenBLAS reads for its thread count, in its order; a user's own setting wins.
+_OPENBLAS_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
 
 
 def _module_name(name: str) -> str:
@@ -48,6 +60,24 @@ def _available() -> list[str]:
     return found
 
 
+@contextlib.contextmanager
+def _blas_threads(name: str) -> Iterator[None]:
+    """One OpenBLAS thread for the BLAS libraries ``name`` loads; the environment after.
+
+    OpenBLAS reads the variable once, when its library loads, so this only reaches the
+    libraries first loaded inside (in-process callers that already imported numpy keep
+    theirs), and nothing this process starts afterwards inherits it.
+    """
+    if name not in SINGLE_BLAS_THREAD or any(key in os.environ for key in _OPENBLAS_THREAD_ENV):
+        yield
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        yield
+    finally:
+        os.environ.pop("OPENBLAS_NUM_THREADS", None)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     available = _available()
@@ -55,11 +85,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         build_parser(available).parse_args(argv)  # prints usage / error and exits
         return 2
     name, rest = argv[0], argv[1:]
-    module = importlib.import_module(_module_name(name))
-    parser = argparse.ArgumentParser(prog=f"onboard {name}", description=SUBCOMMANDS[name])
-    module.add_arguments(parser)
-    args = parser.parse_args(rest)
-    return int(module.run(args) or 0)
+    with _blas_threads(name):
+        module = importlib.import_module(_module_name(name))
+        parser = argparse.ArgumentParser(prog=f"onboard {name}", description=SUBCOMMANDS[name])
+        module.add_arguments(parser)
+        args = parser.parse_args(rest)
+        return int(module.run(args) or 0)
 
 
 if __name__ == "__main__":
