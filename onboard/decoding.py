@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-import msgspec
+if TYPE_CHECKING:  # only named here; the planner's FieldError users need no msgspec
+    import msgspec
 
 _AT = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
 _KEYED = re.compile(r"Object (?:contains unknown|missing required) field `(?P<key>[^`]+)`")
