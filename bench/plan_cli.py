@@ -7,12 +7,15 @@ where there is none) as a subprocess on a 15-viewpoint lawnmower it writes to a 
 (3 lanes of 5 viewpoints, 20 m apart, at 30 m; ``u_max`` 12, ``v_max`` 10, ``v_blur`` 3),
 N times after one discarded warm-up run, and prints one line:
 
-    case=plan-cli-15 N=15 wall_median=... wall_min=... import=... plan_total=... target=0.6s
+    case=plan-cli-15 N=15 runs=7 wall_median=... wall_min=... cpu_median=... import=...
+        python=... plan_total=... target=0.6s
 
 ``wall_*`` the whole process, start to exit (``cpu`` its user + system time, the steadier
-figure on a shared machine); ``import`` the median wall of
-``onboard plan --help`` run the same N times (interpreter start, the CLI and the plan
-command's imports, argparse; no plan): what a 15-viewpoint plan pays before it plans;
+figure on a shared machine); ``import`` the median wall of ``onboard plan --help`` run the
+same N times (interpreter start, the CLI and the plan command's module-level imports,
+argparse, exit; no plan): what a plan pays before it plans, as long as the command imports
+the planner at module level (should it ever defer that into ``run()``, read the
+``-X importtime`` total below instead);
 ``python`` a bare interpreter start (``-c pass``) for scale; ``plan_total`` the median of the
 planner's own ``timings_s.total`` from each PLAN.json. Then one real run under
 ``-X importtime`` (so imports made inside the command count too): the 10 imports with the
@@ -28,8 +31,8 @@ the inherited environment instead.
 Prints figures and never asserts: a missed target prints ``MISSED``. Exits non-zero only
 if a run fails. Run it with the tree to measure first on the path:
 
-    PYTHONPATH=$PWD .venv/bin/python bench/plan_cli.py          # N = 7
-    PYTHONPATH=$PWD .venv/bin/python bench/plan_cli.py -n 15
+    PYTHONPATH=$PWD .venv/bin/python bench/plan_cli.py          # 7 runs of each kind
+    PYTHONPATH=$PWD .venv/bin/python bench/plan_cli.py -n 15    # 15 runs
 """
 
 from __future__ import annotations
