@@ -6,8 +6,9 @@ MAVSDK or Zenoh start-up and a ground station without the flight stack still wor
 
 ``onboard plan`` loads numpy with one OpenBLAS thread, as the daemon's planner worker runs
 (``onboard.mission.planner.CHILD_THREAD_ENV``): a plan's linear algebra is far too small for
-a pool, and starting and joining numpy's pool cost a 15-viewpoint plan ~60 ms of its
-~0.45 s process on a 2-core machine (``bench/plan_cli.py``).
+a pool. Measured on 2 cores (``bench/plan_cli.py``, 15 viewpoints, same PLAN.json): numpy's
+second thread spun 0.2 s of CPU on the other core (0.58-0.69 -> 0.37-0.45 s per process),
+and when that core was busy its start and join cost the wall time up to 70 ms.
 """
 
 from __future__ import annotations
