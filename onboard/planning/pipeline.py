@@ -67,7 +67,9 @@ WARM_START_VERTICAL_FRACTION = 1.0 / 3.0
 # viewpoints: 0.085 -> 0.130 s), so only a path with a turn of REFINE_MIN_TURN_DEG or more
 # is refined. With the airframe model (drag, tilt cone) it takes 231-242 iterations (0.5-0.7
 # s in all) for 0.23-0.27 %: PX4 SIH's paper grid and flight 1.0027 -> 1.0004 / 1.0001 of the
-# independent-start limit, which an 80-iteration cap cut off; hence its own cap.
+# independent-start limit, which an 80-iteration cap cut off; hence its own cap. Since the
+# NLP's plateau stop (nlp.PLATEAU) those refinements end after 92-214 iterations; the cap
+# stays as the bound on a refinement that wanders.
 REFINE_MAX_ITERATIONS = 80
 REFINE_MAX_ITERATIONS_AIRFRAME = 300
 REFINE_MIN_TURN_DEG = 45.0
