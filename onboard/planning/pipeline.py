@@ -37,7 +37,12 @@ from onboard.planning.nlp import (
     solve_nlp,
     solver_features,
 )
-from onboard.planning.problem import MERGE_TOLERANCE_M, FloatArray, PlanningProblem
+from onboard.planning.problem import (
+    MERGE_TOLERANCE_M,
+    FloatArray,
+    PlanningProblem,
+    check_switching_points,
+)
 from onboard.planning.shooting import reshoot
 from onboard.planning.socp import SocpFailed, SocpResult, polish, solve_socp
 from onboard.planning.stopgo import stop_and_go
@@ -113,6 +118,13 @@ class _Attempts:
     iterations: int = 0
     timed_out: bool = False
 
+    @classmethod
+    def starting(cls, time_limit_s: float | None) -> _Attempts:
+        if time_limit_s is not None and not time_limit_s > 0.0:
+            raise ValueError("time_limit_s must be > 0 (or None)")
+        started = time.perf_counter()
+        return cls(started, None if time_limit_s is None else started + time_limit_s, time_limit_s)
+
     def remaining(self) -> float | None:
         if self.deadline is None:
             return None
@@ -121,6 +133,27 @@ class _Attempts:
     def out_of_time(self) -> bool:
         left = self.remaining()
         return left is not None and left <= 0.0
+
+    def plan(
+        self,
+        problem: PlanningProblem,
+        notes: list[str],
+        found: tuple[str, _Verified, str, str],
+    ) -> Plan:
+        """The :class:`Plan` of ``found`` (method reached, verified trajectory, status, reason)."""
+        name, (trajectory, report), status, reason = found
+        self.timings["total"] = time.perf_counter() - self.started
+        return Plan(
+            trajectory=trajectory,
+            method=name,
+            status=status,
+            reason=reason,
+            notes=tuple(notes),
+            timings_s=dict(self.timings),
+            ipopt_iterations=self.iterations,
+            verification=report,
+            problem=problem,
+        )
 
 
 def _trajectory(
@@ -305,6 +338,7 @@ def _nlp_chain(
     """The NLP attempts in order (module docstring); the first verified one that is not
     slower than the SOCP wins."""
     layout = socp.layout
+    socp_s = float(np.sum(socp.dt))
     ball, sphere = ThrustBall.of(problem), ThrustBall.of(problem, sphere=True)
     chain: list[tuple[str, ThrustBall, bool]] = [
         ("nlp-ball", ball, False),
@@ -338,7 +372,6 @@ def _nlp_chain(
         if not report.ok:
             attempts.failures.append(f"{name}: verification failed: " + "; ".join(report.failures))
             continue
-        socp_s = float(np.sum(socp.dt))
         if trajectory.duration > socp_s * (1.0 + 1e-6) and fallback.get() is not None:
             attempts.failures.append(
                 f"{name}: {trajectory.duration:.3f} s, slower than the SOCP's {socp_s:.3f} s"
@@ -477,26 +510,9 @@ def plan(
     """The fastest verified trajectory the chosen method finds within ``time_limit_s``."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if time_limit_s is not None and not time_limit_s > 0.0:
-        raise ValueError("time_limit_s must be > 0 (or None)")
-    started = time.perf_counter()
-    attempts = _Attempts(
-        started, None if time_limit_s is None else started + time_limit_s, time_limit_s
-    )
+    attempts = _Attempts.starting(time_limit_s)
     notes = list(problem.notes)
-    name, (trajectory, report), status, reason = _attempt(problem, method, attempts, notes)
-    attempts.timings["total"] = time.perf_counter() - started
-    return Plan(
-        trajectory=trajectory,
-        method=name,
-        status=status,
-        reason=reason,
-        notes=tuple(notes),
-        timings_s=dict(attempts.timings),
-        ipopt_iterations=attempts.iterations,
-        verification=report,
-        problem=problem,
-    )
+    return attempts.plan(problem, notes, _attempt(problem, method, attempts, notes))
 
 
 def plan_paper(
@@ -510,13 +526,8 @@ def plan_paper(
     none of the ball, the finer split or the refinement. Re-shot and verified like every plan:
     where the NLP fails or does not verify, the SOCP or stop-and-go stands in ("fallback").
     """
-    if isinstance(switching_points, bool) or not 1 <= switching_points <= 32:
-        raise ValueError(f"switching_points must be an integer in [1, 32], got {switching_points}")
-    paper = replace(problem, switching_points=switching_points)
-    started = time.perf_counter()
-    attempts = _Attempts(
-        started, None if time_limit_s is None else started + time_limit_s, time_limit_s
-    )
+    paper = replace(problem, switching_points=check_switching_points(switching_points))
+    attempts = _Attempts.starting(time_limit_s)
     notes = list(paper.notes)
     socp, fallback = _warm_start(paper, attempts, notes, for_nlp=True)
     found: _Verified | None = None
@@ -539,20 +550,9 @@ def plan_paper(
             attempts.failures.append(f"IPOPT {result.return_status}")
             attempts.timed_out = result.return_status == "Maximum_WallTime_Exceeded"
         attempts.timings["nlp"] = time.perf_counter() - t0
+    reason = "; ".join(attempts.failures) or "the paper's sphere NLP from the SOCP warm start"
     if found is not None:
-        name, (trajectory, report), status = f"paper-K{switching_points}", found, "optimal"
-    else:
-        name, trajectory, report = _fallback(paper, attempts, fallback, notes)
-        status = "time_limit" if attempts.timed_out else "fallback"
-    attempts.timings["total"] = time.perf_counter() - started
-    return Plan(
-        trajectory=trajectory,
-        method=name,
-        status=status,
-        reason="; ".join(attempts.failures) or "the paper's sphere NLP from the SOCP warm start",
-        notes=tuple(notes),
-        timings_s=dict(attempts.timings),
-        ipopt_iterations=attempts.iterations,
-        verification=report,
-        problem=paper,
-    )
+        return attempts.plan(paper, notes, (f"paper-K{switching_points}", found, "optimal", reason))
+    name, trajectory, report = _fallback(paper, attempts, fallback, notes)
+    status = "time_limit" if attempts.timed_out else "fallback"
+    return attempts.plan(paper, notes, (name, (trajectory, report), status, reason))

@@ -235,7 +235,8 @@ def _airframe(
     return drag, tilt
 
 
-def _switching_points(switching_points: int) -> int:
+def check_switching_points(switching_points: int) -> int:
+    """The switching points per leg (K) as an int, or the refusal naming the field."""
     if isinstance(switching_points, bool) or not isinstance(switching_points, (int, np.integer)):
         raise ProblemError("switching_points", "must be an integer")
     if not 1 <= int(switching_points) <= 32:
@@ -339,7 +340,7 @@ def make_problem(
             u_max=u_max_f,
             v_max=v_max_f,
             v_blur=blur,
-            switching_points=_switching_points(switching_points),
+            switching_points=check_switching_points(switching_points),
             start_position=r0,
             start_velocity=v0,
             end_velocity=v_end,
