@@ -26,6 +26,8 @@ control) or the ball ``|u| <= u_max`` (needed where ``v_max`` binds: a cruise pi
 
 from __future__ import annotations
 
+import bisect
+import math
 import threading
 import time
 from collections import OrderedDict
@@ -176,7 +178,9 @@ class _Deadline(ca.Callback):
         self.iterations = 0
         self.stopped: _Stop | None = None
         self._g_bounds: tuple[FloatArray, FloatArray] | None = None
-        self._feasible: list[tuple[int, float]] = []
+        self._feasible_iterations: list[int] = []
+        self._feasible_objectives: list[float] = []
+        self._best_feasible = math.inf
         self.trace: list[tuple[int, float, float]] | None = None  # for experiments
         self.construct("deadline", {})
 
@@ -192,7 +196,9 @@ class _Deadline(ca.Callback):
         self.iterations = 0
         self.stopped = None
         self._g_bounds = g_bounds
-        self._feasible = []
+        self._feasible_iterations = []
+        self._feasible_objectives = []
+        self._best_feasible = math.inf
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -238,15 +244,17 @@ class _Deadline(ca.Callback):
             self.trace.append((iteration, f, violation))
         if violation > PLATEAU.constr_viol:
             return False
-        feasible = self._feasible
         # only the best feasible iterate so far ends the solve, judged by its gain over the
-        # latest feasible iterate at least a window back
-        best = min((fk for _, fk in feasible), default=np.inf)
-        earlier = [fk for k, fk in feasible if k <= iteration - PLATEAU.window]
-        feasible.append((iteration, f))
-        if iteration < PLATEAU.min_iterations or not earlier or f > best:
+        # latest feasible iterate at least a window back (iterations arrive in order)
+        best = self._best_feasible
+        back = bisect.bisect_right(self._feasible_iterations, iteration - PLATEAU.window) - 1
+        earlier = self._feasible_objectives[back] if back >= 0 else None
+        self._feasible_iterations.append(iteration)
+        self._feasible_objectives.append(f)
+        self._best_feasible = min(best, f)
+        if iteration < PLATEAU.min_iterations or earlier is None or f > best:
             return False
-        return earlier[-1] - f <= PLATEAU.relative_gain * abs(f)
+        return earlier - f <= PLATEAU.relative_gain * abs(f)
 
 
 @dataclass(frozen=True)
@@ -377,10 +385,15 @@ def _options(layout: LegLayout, deadline: _Deadline) -> dict[str, IpoptValue | c
     return options
 
 
+def _n_blur_knots(layout: LegLayout, features: Features) -> int:
+    """How many knots carry a ``v_blur`` bound: parameters and constraint rows alike."""
+    return len(layout.speed_bounded_knots) if features.blur else 0
+
+
 def _n_parameters(layout: LegLayout, features: Features) -> int:
     """``p = [u_max, g (3), time scale, drag k, tan(tilt), v_max_horizontal, v_blur (n_wp)]``
     and with ``horizontal_legs`` a horizontal bound per inner knot (m - 1)."""
-    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
+    n_wp = _n_blur_knots(layout, features)
     return 8 + n_wp + (layout.n_pieces - 1 if features.horizontal_legs else 0)
 
 
@@ -388,7 +401,7 @@ def _graph(x: S, p: S, layout: LegLayout, features: Features) -> tuple[S, S, S, 
     """The NLP's objective and constraint rows in ``x = [dt, vec(u), vec(v)]`` and ``p``:
     ``[f, objective gradient, objective Hessian, *constraint families, dt, u, v]``."""
     m = layout.n_pieces
-    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
+    n_wp = _n_blur_knots(layout, features)
     dt = x[:m]
     u = ca.reshape(x[m : 4 * m], 3, m)
     v = ca.reshape(x[4 * m :], 3, m + 1)
@@ -450,7 +463,7 @@ def _assembled_derivatives(
 ) -> dict[str, ca.Function]:
     """:func:`nlp_derivatives.derivative_functions` for :func:`_build`'s parameter layout."""
     m, p = layout.n_pieces, symbols.p
-    n_wp = len(layout.speed_bounded_knots) if features.blur else 0
+    n_wp = _n_blur_knots(layout, features)
     xy_bound = p[8 + n_wp :] if features.horizontal_legs else p[7] if features.horizontal else None
     constraints = ConstraintLayout(
         n_pieces=m,
@@ -553,10 +566,10 @@ def _bounds(
     layout: LegLayout,
     thrust_set: ThrustBall,
     features: Features,
-    n_blur: int,
 ) -> _Bounds:
     """Variable bounds ``[dt, u, v]`` and constraint bounds in :func:`_build`'s order."""
     m = layout.n_pieces
+    n_blur = _n_blur_knots(layout, features)
     inf = np.inf
     lb_u = np.full((m, 3), -inf)
     ub_u = np.full((m, 3), inf)
@@ -656,13 +669,7 @@ def solve_nlp(
     features = solver_features(problem, layout)
     solver, deadline, build_time = _solver(layout, features)
     params = _parameters(problem, layout, thrust_set, features, max(float(np.sum(warm.dt)), 1e-3))
-    bounds = _bounds(
-        problem,
-        layout,
-        thrust_set,
-        features,
-        len(layout.speed_bounded_knots) if features.blur else 0,
-    )
+    bounds = _bounds(problem, layout, thrust_set, features)
     x0 = _initial_point(
         problem,
         layout,
