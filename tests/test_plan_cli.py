@@ -312,3 +312,53 @@ def test_bad_drag_in_a_plan_json_is_refused():
                 "drag_per_s": -1.0,
             }
         )
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        # u_max**2 overflowed in the SOCP's time estimate: a traceback, not a refusal
+        ({"u_max": 1e155}, "u_max: must be <= 1000 N/kg"),
+        # the SOCP and stop-and-go lost the path: exit 1, "waypoint missed by 22.36 m"
+        ({"v_max": 1e20}, "v_max: must be in [0.001, 1000] m/s"),
+        # stop-and-go's durations overflowed: exit 1 with NaN in every failure
+        ({"v_max": 1e-200}, "v_max: must be in [0.001, 1000] m/s"),
+        ({"v_max_up": 1e-200}, "v_max_up: must be in [0.001, 1000] m/s"),
+        ({"v_max_horizontal": 1e-200}, "v_max_horizontal: must be in [0.001, 1000] m/s"),
+        (
+            {"v_max_horizontal_legs": [None] * 11 + [1e-200]},
+            "v_max_horizontal_legs[11]: must be in [0.001, 1000] m/s",
+        ),
+        # zero gravity was refused as "min_thrust_up: must be in [0, 0.00)", a field not given
+        ({"gravity_ned": [0, 0, 0]}, "gravity_ned: must point down"),
+        # ENU's gravity (a frame mix-up) was planned as if the vehicle hung from the ceiling
+        ({"gravity_ned": [0, 0, -9.81]}, "gravity_ned: must point down"),
+        ({"gravity_ned": [9.81, 0, 0]}, "gravity_ned: must point down"),
+        # another overflow traceback, and a 300-digit "u_max: must be > 1000000...0.00"
+        ({"gravity_ned": [0, 0, 1e200], "u_max": 1e201}, "gravity_ned: must point down"),
+        ({"gravity_ned": [0, 0, 1e300]}, "gravity_ned: must point down"),
+    ],
+)
+def test_implausible_magnitudes_are_refused_before_the_solvers(tmp_path, capsys, changes, message):
+    """Finite numbers beyond any multicopter are typos; each once crashed a solver, lost the
+    path or was refused under another field's name."""
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, {**GRID, **changes})), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"error: {message}" in err[0], err
+    assert not out.exists()
+
+
+def test_the_plausible_extremes_still_plan():
+    """The ends of the ranges plan and verify: a 1 km/s, 1000 N/kg vehicle, a 1 mm/s climb,
+    Mars' gravity; v_blur has no upper end (a short shutter makes it huge and harmless)."""
+    from onboard.planning.pipeline import plan
+
+    points = [[0.0, 0.0, -10.0], [20.0, 0.0, -12.0], [20.0, 10.0, -10.0]]
+    for changes in (
+        {"u_max": 1000.0, "v_max": 1000.0, "v_blur": 1e6},
+        {"u_max": 12.0, "v_max": 8.0, "v_max_up": 1e-3},
+        {"u_max": 5.0, "v_max": 8.0, "gravity_ned": [0.0, 0.0, 3.71]},
+    ):
+        result = plan(problem_from_json({"waypoints_ned": points, **changes}))
+        assert result.verification.ok, changes

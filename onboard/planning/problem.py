@@ -18,8 +18,17 @@ from onboard.decoding import FieldError
 # The one gravity of the code base (m/s^2, standard value rounded as PX4 SIH uses it), and as a
 # NED vector (down is +). Rooms that must not import planning/ take it from the mission side.
 MERGE_TOLERANCE_M = 1e-3  # consecutive waypoints closer than this are one viewpoint
-MAX_COORDINATE_M = 1.0e7
-MAX_DRAG_PER_S = 10.0  # 1/s: a multicopter with more would not reach 1 m/s per g of thrust  # a quarter of the Earth's circumference: beyond it, a typo
+MAX_COORDINATE_M = 1.0e7  # a quarter of the Earth's circumference: beyond it, a typo
+MAX_DRAG_PER_S = 10.0  # 1/s: a multicopter with more would not reach 1 m/s per g of thrust
+# N/kg (about 100 g): no multicopter has more, so beyond it a typo. The solvers need the bound
+# too: u_max**2 overflows a float from 1.4e154 on (a traceback, not a plan).
+MAX_THRUST_N_PER_KG = 1000.0
+# m/s, every speed limit (v_max, climb, descent, horizontal, per leg; not v_blur, below):
+# below a millimetre per second or above a kilometre per second, a typo. Measured on a 3-point
+# path: from v_max 1e20 the SOCP and stop-and-go lose the path (exit 1, "missed by 22 m"),
+# below 1e-200 the durations overflow to NaN; a few in between fall back to stop-and-go.
+MIN_SPEED_M_S = 1.0e-3
+MAX_SPEED_M_S = 1000.0
 
 FloatArray = NDArray[np.float64]
 
@@ -188,7 +197,7 @@ def _waypoints(waypoints: object) -> FloatArray:
     return points
 
 
-def _above(value: float, name: str, least: float, message: str) -> float:
+def _above(value: object, name: str, least: float, message: str) -> float:
     number = _scalar(value, name)
     if number <= least:
         raise ProblemError(name, message)
@@ -196,7 +205,15 @@ def _above(value: float, name: str, least: float, message: str) -> float:
 
 
 def _optional_positive(value: float | None, name: str, message: str) -> float | None:
-    return None if value is None else _above(value, name, 0.0, message)
+    return None if value is None else _speed(value, name, message)
+
+
+def _speed(value: object, name: str, message: str) -> float:
+    """A speed bound: ``message`` where it is not > 0, in the plausible range otherwise."""
+    number = _above(value, name, 0.0, message)
+    if not MIN_SPEED_M_S <= number <= MAX_SPEED_M_S:
+        raise ProblemError(name, f"must be in [{MIN_SPEED_M_S:g}, {MAX_SPEED_M_S:g}] m/s")
+    return number
 
 
 def _v_blur(v_blur: object, n: int) -> float | FloatArray | None:
@@ -213,6 +230,26 @@ def _v_blur(v_blur: object, n: int) -> float | FloatArray | None:
         bad = int(np.flatnonzero(v_blur_each <= 0.0)[0])
         raise ProblemError(f"v_blur[{bad}]", "must be > 0")
     return v_blur_each
+
+
+def _u_max(value: object, g: float) -> float:
+    u_max = _above(value, "u_max", g, f"must be > {g:.2f} (the vehicle could not hover)")
+    if u_max > MAX_THRUST_N_PER_KG:
+        raise ProblemError("u_max", f"must be <= {MAX_THRUST_N_PER_KG:g} N/kg")
+    return u_max
+
+
+def _gravity(value: object) -> FloatArray:
+    """Gravity in local NED points down: a gravity with a north, east or upward part is a
+    frame mix-up (ENU's ``[0, 0, -9.81]``), not a planet, and the thrust cone, the
+    ``min_thrust_up`` bound and the hover check all measure "up" as ``-u_z``."""
+    gravity = _vector(value, "gravity_ned")
+    if gravity[0] != 0.0 or gravity[1] != 0.0 or not 0.0 < gravity[2] < MAX_THRUST_N_PER_KG:
+        raise ProblemError(
+            "gravity_ned",
+            f"must point down in local NED: [0, 0, g] with 0 < g < {MAX_THRUST_N_PER_KG:g} m/s^2",
+        )
+    return gravity
 
 
 def _airframe(
@@ -322,10 +359,10 @@ def make_problem(
     solution with a speed bound of zero duration) and the merge is reported in ``notes``.
     """
     points = _waypoints(waypoints)
-    gravity_v = _vector(gravity, "gravity_ned")
+    gravity_v = _gravity(gravity)
     g = _norm(gravity_v)
-    u_max_f = _above(u_max, "u_max", g, f"must be > {g:.2f} (the vehicle could not hover)")
-    v_max_f = _above(v_max, "v_max", 0.0, "must be > 0")
+    u_max_f = _u_max(u_max, g)
+    v_max_f = _speed(v_max, "v_max", "must be > 0")
     up_bound, down_bound, v_xy = _speed_bounds(v_max_up, v_max_down, v_max_horizontal)
     blur = _v_blur(v_blur, points.shape[0])
     drag, tilt = _airframe(drag_per_s, tilt_max_deg, u_max_f, g)
@@ -420,6 +457,13 @@ def _leg_bounds(
     if bad.size:
         least = ">= 0" if zero else "> 0"
         raise ProblemError(f"{name}[{int(bad[0])}]", f"must be {least} m/s (inf: none)")
+    finite = np.isfinite(array) & (array != 0.0)
+    bad = np.flatnonzero(finite & ((array < MIN_SPEED_M_S) | (array > MAX_SPEED_M_S)))
+    if bad.size:
+        raise ProblemError(
+            f"{name}[{int(bad[0])}]",
+            f"must be in [{MIN_SPEED_M_S:g}, {MAX_SPEED_M_S:g}] m/s (inf: none)",
+        )
     return array
 
 
