@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -362,3 +363,60 @@ def test_the_plausible_extremes_still_plan():
     ):
         result = plan(problem_from_json({"waypoints_ned": points, **changes}))
         assert result.verification.ok, changes
+
+
+@pytest.mark.parametrize("where", ["missing-parent", "a-directory", "read-only"])
+def test_an_unwritable_out_is_one_line_and_no_plan(tmp_path, capsys, where):
+    """A PLAN.json that cannot be written was a Python traceback (FileNotFoundError,
+    IsADirectoryError, PermissionError) after the whole solve."""
+    if where == "missing-parent":
+        blocker = tmp_path / "file"
+        blocker.write_text("")
+        out = blocker / "plan.json"  # a parent that is a file: mkdir and mkstemp fail
+    elif where == "a-directory":
+        out = tmp_path / "plans"
+        out.mkdir()
+    else:
+        locked = tmp_path / "locked"
+        locked.mkdir()
+        locked.chmod(0o500)
+        out = locked / "plan.json"
+        if os.access(locked, os.W_OK):  # root writes anywhere
+            pytest.skip("running as root: no directory is read-only")
+    problem = _write(tmp_path, GRID)
+    assert main(["plan", str(problem), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"onboard plan: error: --out: cannot write {out}")
+    assert not out.is_file()
+    if out.parent.is_dir():  # no temporary file left behind either
+        assert [p.name for p in out.parent.iterdir() if p.name.endswith(".tmp")] == []
+
+
+def test_an_unwritable_plot_is_one_line_and_no_plan(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    out = tmp_path / "plan.json"
+    args = [
+        "plan",
+        str(_write(tmp_path, GRID)),
+        "--out",
+        str(out),
+        "--plot",
+        str(blocker / "p.png"),
+    ]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error: --plot: cannot write" in err[0], err
+    assert not out.exists()
+
+
+def test_no_verified_trajectory_is_said_once(tmp_path, capsys):
+    """Exit 1, one line, the reason said once (it was "no verified trajectory: no verified
+    trajectory: ..."): an end speed the thrust cannot hold against this much drag."""
+    problem = {**GRID, "drag_per_s": 5.0, "end_velocity_ned": [8.0, 0.0, 0.0]}
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("onboard plan: no verified trajectory: "), err
+    assert err[0].count("no verified trajectory") == 1 and "end_velocity_ned" in err[0]
+    assert not out.exists()

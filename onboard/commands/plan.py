@@ -43,7 +43,7 @@ PROBLEM.json fields (SI units, PX4 local NED: north, east, down):
   start               {"position_ned", "velocity_ned"} (default: at rest on waypoint 0)
   end_velocity_ned    (default [0, 0, 0])
   min_thrust_up       keep -u_z >= this, N/kg (default 0)
-  gravity_ned         (default [0, 0, 9.81])
+  gravity_ned         [0, 0, g], down (default [0, 0, 9.81])
 PLAN.json echoes the problem it solved under "problem", and the drag its pieces integrate
 under "drag_per_s"."""
 
@@ -157,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = plan(problem, method=args.method, time_limit_s=args.time_limit)
     except PlanningFailed as exc:
-        print(f"onboard plan: no verified trajectory: {exc}", file=sys.stderr)
+        print(f"onboard plan: {exc}", file=sys.stderr)  # it says "no verified trajectory"
         return 1
     except ImportError as exc:  # the bang-singular-bang baseline lives in another module
         return _fail(f"--method: {args.method} unavailable ({exc})")
@@ -171,9 +171,15 @@ def run(args: argparse.Namespace) -> int:
             "verification": report.to_json(),
             "thrust_needed_ratio": report.max_thrust_ratio,
         }
-    _write_atomic(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
-    if args.plot is not None:
-        _plot(result, args.plot, smoothed)
+    if args.plot is not None:  # first: a plot that cannot be written leaves no PLAN.json
+        try:
+            _plot(result, args.plot, smoothed)
+        except OSError as exc:
+            return _fail(f"--plot: cannot write {args.plot}: {exc.strerror}")
+    try:
+        _write_atomic(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
+    except OSError as exc:  # a read-only or missing place, a directory: nothing is written
+        return _fail(f"--out: cannot write {args.out}: {exc.strerror}")
     print(
         f"{result.method} ({result.status}): {result.duration_s:.3f} s through "
         f"{problem.n_waypoints} waypoints, computed in {result.timings_s['total']:.3f} s; "
