@@ -35,6 +35,10 @@ from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.survey.geo import Home, check_home, latlon_ring_to_ne, ne_to_latlon
 
 Ring = list[tuple[float, float]]
+# m/s: the planner's least speed limit (onboard.planning.problem.MIN_SPEED_M_S); a request's
+# limits.v_max under it was accepted, then refused by the planner (or, before that bound, planned
+# into a flight of days)
+MIN_SPEED_M_S = 1.0e-3
 
 
 @dataclass(frozen=True)
@@ -120,6 +124,8 @@ def _limits(request: SurveyRequest, config: Config) -> tuple[float, float]:
             )
         u_max = u
     if v is not None:
+        if v < MIN_SPEED_M_S:
+            raise SurveyError("limits.v_max", f"must be >= {MIN_SPEED_M_S:g} m/s, got {v:g}")
         if v > v_max:
             raise SurveyError(
                 "limits.v_max", f"{v:g} m/s is above the configured {v_max:g} (limits.v_max)"

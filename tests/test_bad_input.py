@@ -327,6 +327,15 @@ SURVEY_CASES = [
         "must be > 0",
     ),
     Bad("shutter-5-s", req(shutter_s=5.0), "invalid", "shutter_s", "must be <= 1 s"),
+    # v_blur = blur x GSD / shutter was inf: accepted, then the planner refused it
+    Bad("shutter-denormal", req(shutter_s=5e-324), "invalid", "shutter_s", "must be >= 1e-06 s"),
+    Bad(
+        "camera-shutter-1-ns",
+        req(camera={**SENSOR_CAMERA, "shutter_s": 1e-9}, shutter_s=...),
+        "invalid",
+        "camera.shutter_s",
+        "must be >= 1e-06 s",
+    ),
     Bad(
         "hfov-180",
         req(camera={**FOV_CAMERA, "hfov_deg": 180.0}),
@@ -381,6 +390,13 @@ SURVEY_CASES = [
     Bad("u-max-zero", req(limits={"u_max": 0.0}), "invalid", "limits.u_max", "must be > 0"),
     Bad("v-max-zero", req(limits={"v_max": 0.0}), "invalid", "limits.v_max", "must be > 0"),
     Bad("v-max-negative", req(limits={"v_max": -3.0}), "invalid", "limits.v_max", "must be > 0"),
+    Bad(  # accepted, then refused by the planner (before its bound: planned for centuries)
+        "v-max-nanometre-per-second",
+        req(limits={"v_max": 1e-9}),
+        "invalid",
+        "limits.v_max",
+        "must be >= 0.001 m/s",
+    ),
     Bad(
         "u-max-above-config",
         req(limits={"u_max": 30.0}),

@@ -23,6 +23,9 @@ MAX_FOCAL_MM = 2000.0
 MAX_FOV_DEG = 170.0  # beyond this a pinhole model is meaningless (fisheye)
 MAX_IMAGE_PX = 100_000
 MAX_SHUTTER_S = 1.0  # a longer exposure cannot be flown without blur anyway
+# No camera exposes shorter (electronic shutters stop near 1/100000 s); below it a typo, and
+# from 5e-324 s on v_blur = blur x GSD / shutter is inf: a request accepted, then unplannable.
+MIN_SHUTTER_S = 1.0e-6
 
 
 def _positive(value: float | None, field: str, unit: str, upper: float) -> None:
@@ -39,8 +42,10 @@ def _positive(value: float | None, field: str, unit: str, upper: float) -> None:
 
 
 def check_shutter(shutter_s: float | None, field: str = "shutter_s") -> None:
-    """Refuse a non-positive, non-finite or absurdly long exposure time."""
+    """Refuse a non-positive, non-finite, absurdly long or impossibly short exposure time."""
     _positive(shutter_s, field, "s", MAX_SHUTTER_S)
+    if shutter_s is not None and shutter_s < MIN_SHUTTER_S:
+        raise SurveyError(field, f"must be >= {MIN_SHUTTER_S:g} s, got {shutter_s!r}")
 
 
 def check_blur(max_blur_px: float, field: str = "max_blur_px") -> None:
