@@ -155,6 +155,13 @@ SURVEY_CASES = [
         "expected `int`",
     ),
     Bad("sweep-str", req(sweep_angle_deg="north"), "malformed", "sweep_angle_deg", "got `str`"),
+    Bad(  # a lost decimal point: 4500 % 180 flew lanes at 0 deg instead of 45, silently
+        "sweep-4500",
+        req(sweep_angle_deg=4500),
+        "invalid",
+        "sweep_angle_deg",
+        "must be in [-360, 360] deg",
+    ),
     # -- unknown and missing fields -----------------------------------------------------------
     Bad("unknown-field", req(altitude=8.0), "malformed", "altitude", "unknown field"),
     Bad("unknown-limit", req(limits={"a_max": 3.0}), "malformed", "limits.a_max", "unknown field"),

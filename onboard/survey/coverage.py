@@ -203,6 +203,8 @@ def _check_overlaps(front: float, side: float) -> tuple[float, float]:
 def normalize_sweep_angle(sweep_angle_deg: float) -> float:
     if not isinstance(sweep_angle_deg, (int, float)) or not math.isfinite(sweep_angle_deg):
         raise SurveyError("sweep_angle_deg", f"must be a finite number, got {sweep_angle_deg!r}")
+    if abs(sweep_angle_deg) > 360.0:  # 4500 for 45.00 flew lanes at 0 deg, without a word
+        raise SurveyError("sweep_angle_deg", f"must be in [-360, 360] deg, got {sweep_angle_deg!r}")
     angle = float(sweep_angle_deg) % 180.0
     return 0.0 if math.isclose(angle, 180.0) else angle
 
