@@ -152,6 +152,33 @@ def test_wgs84_request_with_home_option(tmp_path: Path, capsys: pytest.CaptureFi
     assert summary["home"] == [47.397742, 8.545594, 488.0]
 
 
+@pytest.mark.parametrize(
+    ("home", "line"),
+    [
+        ("89.9999,45,10", "--home: latitude must be in [-89, 89] deg, got 89.9999"),
+        ("nan,8.5,400", "--home: must be finite numbers, got [nan, 8.5, 400.0]"),
+        ("47.4,8.5,1e9", "--home: altitude must be in [-500, 10000] m, got 1000000000.0"),
+        ("47.4,8.5", "home: --home must be LAT,LON,ALT, got '47.4,8.5'"),
+    ],
+)
+def test_a_bad_home_option_is_named_as_typed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], home: str, line: str
+) -> None:
+    """The refusal named ``home_lla``, the decoder's word for the vehicle's home."""
+    request = tmp_path / "wgs.json"
+    request.write_text(
+        json.dumps(
+            {
+                "area": [[47.3980, 8.5450], [47.3986, 8.5450], [47.3986, 8.5460]],
+                "camera": "gopro-hero8-wide",
+                "altitude_m": 20.0,
+            }
+        )
+    )
+    assert main(["grid", str(request), "--home", home]) == 2
+    assert capsys.readouterr().err.strip() == line
+
+
 def test_entry_point_subprocess(tmp_path: Path) -> None:
     result = subprocess.run(
         [sys.executable, "-m", "onboard.cli", "grid", str(EXAMPLES / "paper_flight.json")],

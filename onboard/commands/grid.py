@@ -71,13 +71,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _parse_home(text: str) -> tuple[float, float, float]:
+    """LAT,LON,ALT, checked here under the option's name (the decoder would call a bad one
+    ``home_lla``, its name for the vehicle's home, which no user typed)."""
     from onboard.mission.request import RequestError
+    from onboard.survey.errors import SurveyError
+    from onboard.survey.geo import check_home
 
     try:
         lat, lon, alt = (float(v) for v in text.split(","))
     except ValueError:
         raise RequestError("invalid", "home", f"--home must be LAT,LON,ALT, got {text!r}") from None
-    return lat, lon, alt
+    try:
+        return check_home((lat, lon, alt), "--home")
+    except SurveyError as error:
+        raise RequestError("invalid", error.field, error.message) from None
 
 
 def _fraction_text(seconds: float | None) -> str:
