@@ -202,6 +202,20 @@ def _check_reach(
         )
 
 
+def _swap_hint(request: SurveyRequest, area: _Area, fence: float) -> str:
+    """What to add to an out-of-reach WGS-84 area whose vertices, read the other way round
+    ([lon, lat]), lie within the fence: the commonest mistake with GeoJSON's order."""
+    if request.area is None or area.home is None:
+        return ""
+    swapped = [(float(lon), float(lat)) for lat, lon in request.area]
+    if any(abs(lat) > 90.0 for lat, _ in swapped):
+        return ""
+    ne = np.asarray(latlon_ring_to_ne(swapped, area.home, "area"))
+    if float(np.max(np.hypot(ne[:, 0], ne[:, 1]))) > fence:
+        return ""
+    return "; latitude and longitude look swapped (read the other way round, it is in reach)"
+
+
 def _check_viewpoints(grid: SurveyGrid, field: str, fence: float) -> None:
     i, far = _farthest(grid.viewpoints)
     if far > fence:
@@ -268,7 +282,10 @@ def resolve_task(
         max_area_m2=config.survey.max_area_m2,
     )
     fence = config.geofence.max_distance_m
-    _check_reach(polygon, camera, altitude, area.field, fence)
+    try:
+        _check_reach(polygon, camera, altitude, area.field, fence)
+    except GeofenceError as error:
+        raise GeofenceError(error.field, error.message + _swap_hint(request, area, fence)) from None
     grid = survey_grid(
         polygon,
         camera,

@@ -288,6 +288,13 @@ SURVEY_CASES = [
         "area",
         "geofence.max_distance_m",
     ),
+    Bad(  # the same words, and why: a GeoJSON habit
+        "wgs84-lat-lon-swapped",
+        req(area_ned=..., area=[[lon, lat] for lat, lon in WGS84_AREA]),
+        "geofence",
+        "area",
+        "latitude and longitude look swapped",
+    ),
     Bad(
         "above-ceiling",
         req(altitude_m=150.0),
