@@ -152,15 +152,15 @@ def test_wgs84_request_with_home_option(tmp_path: Path, capsys: pytest.CaptureFi
     assert summary["home"] == [47.397742, 8.545594, 488.0]
 
 
-@pytest.mark.parametrize(
-    ("home", "line"),
-    [
-        ("89.9999,45,10", "--home: latitude must be in [-89, 89] deg, got 89.9999"),
-        ("nan,8.5,400", "--home: must be finite numbers, got [nan, 8.5, 400.0]"),
-        ("47.4,8.5,1e9", "--home: altitude must be in [-500, 10000] m, got 1000000000.0"),
-        ("47.4,8.5", "home: --home must be LAT,LON,ALT, got '47.4,8.5'"),
-    ],
-)
+BAD_HOMES = {  # --home: the one line it gets
+    "89.9999,45,10": "--home: latitude must be in [-89, 89] deg, got 89.9999",
+    "nan,8.5,400": "--home: must be finite numbers, got [nan, 8.5, 400.0]",
+    "47.4,8.5,1e9": "--home: altitude must be in [-500, 10000] m, got 1000000000.0",
+    "47.4,8.5": "home: --home must be LAT,LON,ALT, got '47.4,8.5'",
+}
+
+
+@pytest.mark.parametrize(("home", "line"), BAD_HOMES.items())
 def test_a_bad_home_option_is_named_as_typed(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], home: str, line: str
 ) -> None:
