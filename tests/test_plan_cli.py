@@ -420,3 +420,25 @@ def test_no_verified_trajectory_is_said_once(tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith("onboard plan: no verified trajectory: "), err
     assert err[0].count("no verified trajectory") == 1 and "end_velocity_ned" in err[0]
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "line"),
+    [
+        (
+            '{"waypoints_ned": [[0,0,-10],[20,0,-10]], "u_max": 12, "v_max": 8, "v_max": 2}',
+            "onboard plan: error: v_max: field 'v_max' given twice (say it once)",
+        ),
+        (
+            '{"waypoints_ned": [[0,0,-10],[20,0,-10]], "u_max": 12, "v_max": 8,'
+            ' "start": {"velocity_ned": [0,0,0], "velocity_ned": [1,0,0]}}',
+            "onboard plan: error: velocity_ned: field 'velocity_ned' given twice (say it once)",
+        ),
+    ],
+)
+def test_a_field_given_twice_is_refused(tmp_path, capsys, text, line):
+    """json keeps the last of a repeated key: the first v_max was dropped without a word."""
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, text)), "--out", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == line
+    assert not out.exists()
