@@ -172,6 +172,21 @@ SURVEY_CASES = [
         "camera.iso",
         "unknown field",
     ),
+    # msgspec kept the last of a repeated key: the survey flew at 100 m, not 8
+    Bad(
+        "altitude-twice",
+        raw('"altitude_m": 8.0, "altitude_m": 100.0'),
+        "malformed",
+        "altitude_m",
+        "given twice",
+    ),
+    Bad(
+        "limit-twice",
+        req(limits={"v_max": 5.0}).replace(b'"v_max": 5.0', b'"v_max": 5.0, "v_max": 9.0'),
+        "malformed",
+        "v_max",
+        "given twice",
+    ),
     Bad("missing-area", req(area_ned=...), "invalid", "area", "exactly one of area"),
     Bad("area-and-area-ned", req(area=WGS84_AREA), "invalid", "area", "exactly one of area"),
     Bad("no-gsd-no-altitude", req(altitude_m=...), "invalid", "gsd_m", "exactly one of gsd_m"),

@@ -13,6 +13,7 @@ needs the configuration, the camera library and the home point.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping
 from typing import TypeVar
@@ -235,7 +236,28 @@ def decode_request(
     """A survey query's payload as a checked SurveyRequest, or RequestError naming the field."""
     request = decode_json(payload, max_bytes, SurveyRequest)
     check_request(request)
+    _check_unique_keys(payload)  # after check_request: the vertex caps bound what it reads
     return request
+
+
+def _unique_pairs(pairs: list[tuple[str, object]]) -> None:
+    seen: set[str] = set()
+    for key, _ in pairs:
+        if key in seen:
+            raise RequestError("malformed", key or None, f"field {key!r} given twice (say it once)")
+        seen.add(key)
+
+
+def _check_unique_keys(payload: bytes | bytearray | memoryview | str) -> None:
+    """Every object's keys once: msgspec, like every JSON decoder, keeps the last of a
+    repeated key, so ``"altitude_m": 10, "altitude_m": 100`` flew at 100 m without a word."""
+    text = payload if isinstance(payload, str) else bytes(payload)
+    try:
+        json.loads(text, object_pairs_hook=_unique_pairs)
+    except RequestError:
+        raise
+    except (ValueError, RecursionError):  # msgspec decoded it: its word on the syntax stands
+        return
 
 
 # ---- what needs the map: configuration, camera library, home ------------------------
@@ -270,7 +292,7 @@ def admit_request(
 ) -> tuple[SurveyRequest, SurveyTask]:
     """A survey query's payload -> the request and its task, with the daemon's limits
     (``config.zenoh.max_request_bytes``); what the daemon and ``onboard grid`` both run."""
-    request = decode_json(payload, config.zenoh.max_request_bytes, SurveyRequest)
+    request = decode_request(payload, config.zenoh.max_request_bytes)
     return request, task_for_request(request, config, cameras, home_lla)
 
 
