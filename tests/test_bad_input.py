@@ -494,6 +494,13 @@ COMMAND_CASES = [
         "missing-command", b'{"mission_id": "x"}', "malformed", "command", "required field missing"
     ),
     Bad("empty", b"", "malformed", "command", "no payload"),
+    Bad(  # the last of a repeated key won: a status query aborted the mission
+        "command-twice",
+        b'{"command": "status", "command": "abort"}',
+        "malformed",
+        "command",
+        "given twice",
+    ),
     Bad(
         "mission-id-too-long",
         json.dumps({"command": "abort", "mission_id": "m" * 500}).encode(),

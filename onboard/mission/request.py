@@ -320,6 +320,7 @@ def decode_command(
 ) -> Command:
     """A command query's payload; an unknown command name gets its own code."""
     raw = decode_json(payload, max_bytes, _AnyCommand)
+    _check_unique_keys(payload)  # {"command": "status", "command": "abort"} aborted
     name = _command_name(raw.command)
     if raw.mission_id is not None and len(raw.mission_id) > MAX_MISSION_ID_CHARS:
         # Mission ids are ~23 characters; a longer one is never current, and refusing it here
