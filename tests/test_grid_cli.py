@@ -127,6 +127,13 @@ def test_missing_file_and_bad_config(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "overlap_front" in capsys.readouterr().err
 
 
+def test_an_endless_request_file_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    """/dev/zero was read until a MemoryError traceback (or the OOM killer)."""
+    assert main(["grid", "/dev/zero"]) == 2
+    line = "request: cannot read /dev/zero: more than 67108864 bytes (64 MiB)"
+    assert capsys.readouterr().err.strip() == line
+
+
 def test_wgs84_request_with_home_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     request = tmp_path / "wgs.json"
     request.write_text(

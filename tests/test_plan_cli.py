@@ -442,3 +442,14 @@ def test_a_field_given_twice_is_refused(tmp_path, capsys, text, line):
     assert main(["plan", str(_write(tmp_path, text)), "--out", str(out)]) == 2
     assert capsys.readouterr().err.strip() == line
     assert not out.exists()
+
+
+def test_an_endless_problem_file_is_refused_not_swallowed(tmp_path, capsys):
+    """/dev/zero was read until a MemoryError traceback (or the OOM killer)."""
+    out = tmp_path / "plan.json"
+    assert main(["plan", "/dev/zero", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "onboard plan: error: problem: cannot read /dev/zero: more than 67108864 bytes (64 MiB)"
+    ]
+    assert not out.exists()

@@ -17,6 +17,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from onboard.commands._files import read_input
+
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.patches import Polygon as PolygonPatch
@@ -316,7 +318,7 @@ def _preview_home(loaded: LoadedRequest) -> tuple[tuple[float, float, float] | N
 
 def _read(args: argparse.Namespace) -> bytes | None:
     try:
-        return sys.stdin.buffer.read() if str(args.request) == "-" else args.request.read_bytes()
+        return read_input(args.request)
     except OSError as error:
         print(f"request: cannot read {args.request}: {error.strerror}", file=sys.stderr)
         return None

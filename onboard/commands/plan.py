@@ -13,6 +13,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from onboard.commands._files import read_input
 from onboard.planning.pipeline import METHODS, Plan, PlanningFailed, plan
 from onboard.planning.planfile import plan_to_json, problem_from_json
 from onboard.planning.problem import ProblemError
@@ -147,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     if args.time_limit is not None and not args.time_limit > 0.0:
         return _fail("--time-limit: must be > 0 seconds")
     try:
-        raw = args.problem.read_bytes()
+        raw = read_input(args.problem)
     except OSError as exc:
         return _fail(f"problem: cannot read {args.problem}: {exc.strerror}")
     try:

@@ -10,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from onboard.commands._files import read_input
 from onboard.commands._ground import add_ground_arguments, follow, open_client, status_view
 
 
@@ -50,7 +51,7 @@ def load_request_file(args: argparse.Namespace) -> bytes:
     from onboard.intake import AreaFileError, load_request, overrides_from_args, report_lines
 
     try:
-        data = sys.stdin.buffer.read() if args.request == "-" else Path(args.request).read_bytes()
+        data = read_input(args.request)
     except OSError as error:
         raise BadRequestFile(
             f"onboard submit: {args.request}: cannot read ({error.strerror})"
