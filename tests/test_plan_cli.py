@@ -453,3 +453,16 @@ def test_an_endless_problem_file_is_refused_not_swallowed(tmp_path, capsys):
         "onboard plan: error: problem: cannot read /dev/zero: more than 67108864 bytes (64 MiB)"
     ]
     assert not out.exists()
+
+
+def test_a_plan_of_days_plots_and_smooths_in_bounded_memory(tmp_path):
+    """10 km at 1 cm/s (1e6 s): --plot asked for 5e7 samples (1.1 GiB, a MemoryError
+    traceback), --smooth for 2e8."""
+    problem = {"waypoints_ned": [[0, 0, -10], [10000, 0, -10]], "u_max": 12.0, "v_max": 0.01}
+    out, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    args = ["plan", str(_write(tmp_path, problem)), "--out", str(out), "--plot", str(png)]
+    assert main([*args, "--smooth"]) == 0
+    data = json.loads(out.read_text())
+    assert data["duration_s"] > 9.9e5 and data["verification"]["ok"] is True
+    assert math.isfinite(data["smoothing"]["thrust_needed_ratio"])  # a fit, reported, not flown
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -49,6 +49,9 @@ PLAN.json echoes the problem it solved under "problem", and the drag its pieces 
 under "drag_per_s"."""
 
 
+PLOT_SAMPLES = 20_000
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = PROBLEM_HELP
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
@@ -103,7 +106,9 @@ def _plot(result: Plan, path: Path, smoothed: SampledTrajectory | None) -> None:
     import numpy as np
 
     traj = result.trajectory
-    times = np.linspace(0.0, traj.duration, max(200, int(traj.duration * 50)))
+    # 50 per second, but a PNG shows no more than PLOT_SAMPLES: a 10 km leg at 1 cm/s (1e6 s)
+    # asked for 5e7 samples, a MemoryError traceback
+    times = np.linspace(0.0, traj.duration, min(max(200, int(traj.duration * 50)), PLOT_SAMPLES))
     s = traj.sample(times)
     fig, (ax_path, ax_speed, ax_thrust) = plt.subplots(3, 1, figsize=(8, 11))
     ax_path.plot(s.position[:, 1], s.position[:, 0], lw=1.2, label=result.method)

@@ -17,6 +17,8 @@ from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.trajectory import PiecewiseThrustTrajectory, TrajectorySample
 from onboard.planning.verify import VerificationReport, verify_sampled
 
+MAX_SAMPLES = 1_000_000  # verify_sampled samples of a smoothed plan: ~24 MB per array of them
+
 # rows: p(1) - c0 - c1, p'(1) - c1, p(1/2) - c0 - c1/2 in the unknowns c2, c3, c4
 _END_CONDITIONS = np.linalg.inv(np.array([[1.0, 1.0, 1.0], [2.0, 3.0, 4.0], [0.25, 0.125, 0.0625]]))
 
@@ -97,6 +99,10 @@ def smooth(trajectory: PiecewiseThrustTrajectory) -> PolynomialTrajectory:
 def smooth_and_verify(
     problem: PlanningProblem, trajectory: PiecewiseThrustTrajectory, *, dt: float = 0.005
 ) -> tuple[PolynomialTrajectory, VerificationReport]:
-    """The smoothed trajectory and the verifier's report of the thrust it needs."""
+    """The smoothed trajectory and the verifier's report of the thrust it needs, sampled
+    every ``dt`` up to :data:`MAX_SAMPLES` samples (a 1e6 s plan at 5 ms asked for 2e8 of
+    them, gigabytes; a plan under MAX_SAMPLES x dt, 5000 s by default, keeps ``dt``)."""
     smoothed = smooth(trajectory)
-    return smoothed, verify_sampled(problem, smoothed, dt=dt)
+    return smoothed, verify_sampled(
+        problem, smoothed, dt=max(dt, float(trajectory.duration) / MAX_SAMPLES)
+    )
