@@ -22,7 +22,7 @@ from onboard.planning.trajectory import SampledTrajectory
 PROBLEM_HELP = """\
 PROBLEM.json fields (SI units, PX4 local NED: north, east, down):
   waypoints_ned       [[n, e, d], ...], flown in order (required)
-  u_max               specific thrust bound, N/kg (required, > |g|)
+  u_max               specific thrust bound, N/kg (required, > |g|, <= 1000)
   v_max               north and east speed bound, m/s (required); also vertical by default
   v_max_up            climb-rate bound (-v_d), m/s; null or absent: v_max
                       (PX4 MPC_Z_VEL_MAX_UP, 3 m/s by default)
@@ -45,6 +45,8 @@ PROBLEM.json fields (SI units, PX4 local NED: north, east, down):
   end_velocity_ned    (default [0, 0, 0])
   min_thrust_up       keep -u_z >= this, N/kg (default 0)
   gravity_ned         [0, 0, g], down (default [0, 0, 9.81])
+Every speed limit (v_max, v_max_up, v_max_down, v_max_horizontal, a leg's own bound) is
+in [0.001, 1000] m/s; a field given twice is refused.
 PLAN.json echoes the problem it solved under "problem", and the drag its pieces integrate
 under "drag_per_s"."""
 
