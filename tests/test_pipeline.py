@@ -255,3 +255,20 @@ def test_the_papers_sphere_cannot_fly_under_a_tilt_limit_and_falls_back():
 def test_the_papers_settings_are_checked():
     with pytest.raises(ValueError, match="switching_points"):
         pipeline.plan_paper(paper_grid(), 0)
+
+
+def test_the_baseline_failing_falls_back_instead_of_raising():
+    """``method="bangbang"`` let IPOPT's failure on the box out of plan() as a
+    ReferenceSolveError (a traceback from ``onboard plan --method bangbang``): a 10 m climb at
+    1 mm/s is "Infeasible_Problem_Detected" for it, a 1 mm/s horizontal cap runs out of
+    iterations. Stop-and-go flies both, verified."""
+    climb = make_problem([[0, 0, -10], [0, 0, -20]], u_max=12.0, v_max=8.0, v_max_up=1e-3)
+    result = plan(climb, method="bangbang")
+    assert result.method == "stop-and-go" and result.status == "fallback"
+    assert result.verification.ok and "bang-singular-bang: IPOPT ended with" in result.reason
+    slow = make_problem(
+        [[0, 0, -10], [20, 0, -10], [20, 10, -10]], u_max=12.0, v_max=8.0, v_max_horizontal=1e-3
+    )
+    limited = plan(slow, method="bangbang", time_limit_s=1e-3)  # IPOPT's wall clock, too
+    assert limited.method == "stop-and-go" and limited.status == "time_limit"
+    assert limited.verification.ok and "Maximum_WallTime_Exceeded" in limited.reason

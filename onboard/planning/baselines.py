@@ -37,6 +37,7 @@ import numpy as np
 from onboard.planning.dynamics import AccelerationBox, in_thrust_set
 from onboard.planning.legs import axis_acceleration, cruise_speed_cap
 from onboard.planning.lines import phase_distance, ramp_time, rest_to_rest
+from onboard.planning.nlp import IpoptValue
 from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.reference import ShootingResult, refine_guess, solve_shooting
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
@@ -152,16 +153,23 @@ def _rest_to_rest_guess(
 
 
 def bang_singular_bang_result(
-    problem: PlanningProblem, switching_points: int = BSB_SWITCHING_POINTS
+    problem: PlanningProblem,
+    switching_points: int = BSB_SWITCHING_POINTS,
+    *,
+    time_limit_s: float | None = None,
 ) -> ShootingResult:
-    """:func:`bang_singular_bang` with IPOPT's status, iterations and timings."""
+    """:func:`bang_singular_bang` with IPOPT's status, iterations and timings; IPOPT stops
+    at ``time_limit_s`` of wall clock (``ReferenceSolveError``, as on any failure)."""
     if switching_points < 1:
         raise ValueError("switching_points: must be >= 1")
     box = acceleration_box(problem)
     warm = _rest_to_rest_guess(problem, box)
     guess = refine_guess(warm, switching_points + 1)
     # The rest-to-rest guess starts from rest; the NLP starts from the problem's state.
-    return solve_shooting(problem, guess, box, what="bang-singular-bang")
+    options: dict[str, IpoptValue] | None = (
+        None if time_limit_s is None else {"max_wall_time": max(time_limit_s, 1e-3)}
+    )
+    return solve_shooting(problem, guess, box, what="bang-singular-bang", ipopt_options=options)
 
 
 def bang_singular_bang(
