@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
 
+from onboard.planning.pipeline import plan
 from onboard.planning.problem import make_problem
 from onboard.planning.smoothing import smooth, smooth_and_verify
 from onboard.planning.stopgo import stop_and_go
@@ -236,3 +238,17 @@ def test_smoothing_matches_waypoints_and_reports_the_thrust_it_needs():
     # a quartic through rest-to-rest bang-bang legs needs more peak thrust than u_max
     assert report.max_thrust_ratio > 1.0
     assert any("thrust" in f for f in report.failures)
+
+
+def test_a_long_cruise_under_drag_is_integrated_not_overflowed():
+    """A 100 m leg at 1 cm/s with drag 10/s: the cruise piece is 1e4 s, k h = 1e5. RK4 at
+    4096 steps per piece is unstable there (k d = 24 > 2.79), overflowed to NaN, and every
+    plan of such a problem, stop-and-go included, was refused: PlanningFailed for a
+    valid problem."""
+    problem = make_problem([[0, 0, -10], [100, 0, -10]], u_max=12.0, v_max=0.01, drag_per_s=10.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the overflow was a RuntimeWarning first
+        report = verify(problem, stop_and_go(problem))
+        assert report.ok, report.failures
+        result = plan(problem)
+    assert result.verification.ok and result.duration_s > 1e4

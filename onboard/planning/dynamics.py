@@ -258,6 +258,9 @@ def line_speed_cap(problem: PlanningProblem, direction: FloatArray) -> float:
     return cap
 
 
+RK4_MAX_STEP_DRAG = 0.25  # k d of one RK4 step, at most (rk4_transition)
+
+
 def rk4_transition(k: float, h: FloatArray, doublings: int = 12) -> FloatArray:
     """(M, 3, 3) maps of ``[r, v, a]`` over each piece by RK4 with ``2**doublings`` steps.
 
@@ -265,8 +268,16 @@ def rk4_transition(k: float, h: FloatArray, doublings: int = 12) -> FloatArray:
     matrix ``I + dA + (dA)^2/2 + (dA)^3/6 + (dA)^4/24``; squaring it ``doublings`` times is the
     same integration with ``2**doublings`` equal steps. This is the verifier's own numerical
     integration: it never calls :func:`piece_factors`.
+
+    A piece with ``k h`` beyond :data:`RK4_MAX_STEP_DRAG` times ``2**doublings`` gets more
+    doublings, so every step keeps ``k d`` at most that: RK4 is unstable from ``k d = 2.79`` on,
+    and a 1000 s cruise under a 1 cm/s limit with drag 10/s overflowed to NaN at 4096 steps, so
+    the verifier refused even stop-and-go.
     """
     h = np.asarray(h, dtype=float).reshape(-1)
+    stiffest = k * float(np.max(h, initial=0.0))
+    if stiffest > RK4_MAX_STEP_DRAG * 2.0**doublings:
+        doublings = math.ceil(math.log2(stiffest / RK4_MAX_STEP_DRAG))
     generator = np.array([[0.0, 1.0, 0.0], [0.0, -k, 1.0], [0.0, 0.0, 0.0]])
     step = (h / 2.0**doublings)[:, None, None] * generator
     eye = np.broadcast_to(np.eye(3), step.shape)
