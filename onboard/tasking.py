@@ -35,6 +35,10 @@ from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.survey.geo import Home, check_home, latlon_ring_to_ne, ne_to_latlon
 
 Ring = list[tuple[float, float]]
+# m/s: the planner's least speed limit (onboard.planning.problem.MIN_SPEED_M_S); a request's
+# limits.v_max under it was accepted, then refused by the planner (or, before that bound, planned
+# into a flight of days)
+MIN_SPEED_M_S = 1.0e-3
 
 
 @dataclass(frozen=True)
@@ -120,6 +124,8 @@ def _limits(request: SurveyRequest, config: Config) -> tuple[float, float]:
             )
         u_max = u
     if v is not None:
+        if v < MIN_SPEED_M_S:
+            raise SurveyError("limits.v_max", f"must be >= {MIN_SPEED_M_S:g} m/s, got {v:g}")
         if v > v_max:
             raise SurveyError(
                 "limits.v_max", f"{v:g} m/s is above the configured {v_max:g} (limits.v_max)"
@@ -196,6 +202,20 @@ def _check_reach(
         )
 
 
+def _swap_hint(request: SurveyRequest, area: _Area, fence: float) -> str:
+    """What to add to an out-of-reach WGS-84 area whose vertices, read the other way round
+    ([lon, lat]), lie within the fence: the commonest mistake with GeoJSON's order."""
+    if request.area is None or area.home is None:
+        return ""
+    swapped = [(float(lon), float(lat)) for lat, lon in request.area]
+    if any(abs(lat) > 90.0 for lat, _ in swapped):
+        return ""
+    ne = np.asarray(latlon_ring_to_ne(swapped, area.home, "area"))
+    if float(np.max(np.hypot(ne[:, 0], ne[:, 1]))) > fence:
+        return ""
+    return "; latitude and longitude look swapped (read the other way round, it is in reach)"
+
+
 def _check_viewpoints(grid: SurveyGrid, field: str, fence: float) -> None:
     i, far = _farthest(grid.viewpoints)
     if far > fence:
@@ -262,7 +282,10 @@ def resolve_task(
         max_area_m2=config.survey.max_area_m2,
     )
     fence = config.geofence.max_distance_m
-    _check_reach(polygon, camera, altitude, area.field, fence)
+    try:
+        _check_reach(polygon, camera, altitude, area.field, fence)
+    except GeofenceError as error:
+        raise GeofenceError(error.field, error.message + _swap_hint(request, area, fence)) from None
     grid = survey_grid(
         polygon,
         camera,

@@ -155,6 +155,13 @@ SURVEY_CASES = [
         "expected `int`",
     ),
     Bad("sweep-str", req(sweep_angle_deg="north"), "malformed", "sweep_angle_deg", "got `str`"),
+    Bad(  # a lost decimal point: 4500 % 180 flew lanes at 0 deg instead of 45, silently
+        "sweep-4500",
+        req(sweep_angle_deg=4500),
+        "invalid",
+        "sweep_angle_deg",
+        "must be in [-360, 360] deg",
+    ),
     # -- unknown and missing fields -----------------------------------------------------------
     Bad("unknown-field", req(altitude=8.0), "malformed", "altitude", "unknown field"),
     Bad("unknown-limit", req(limits={"a_max": 3.0}), "malformed", "limits.a_max", "unknown field"),
@@ -164,6 +171,21 @@ SURVEY_CASES = [
         "malformed",
         "camera.iso",
         "unknown field",
+    ),
+    # msgspec kept the last of a repeated key: the survey flew at 100 m, not 8
+    Bad(
+        "altitude-twice",
+        raw('"altitude_m": 8.0, "altitude_m": 100.0'),
+        "malformed",
+        "altitude_m",
+        "given twice",
+    ),
+    Bad(
+        "limit-twice",
+        req(limits={"v_max": 5.0}).replace(b'"v_max": 5.0', b'"v_max": 5.0, "v_max": 9.0'),
+        "malformed",
+        "v_max",
+        "given twice",
     ),
     Bad("missing-area", req(area_ned=...), "invalid", "area", "exactly one of area"),
     Bad("area-and-area-ned", req(area=WGS84_AREA), "invalid", "area", "exactly one of area"),
@@ -281,6 +303,13 @@ SURVEY_CASES = [
         "area",
         "geofence.max_distance_m",
     ),
+    Bad(  # the same words, and why: a GeoJSON habit
+        "wgs84-lat-lon-swapped",
+        req(area_ned=..., area=[[lon, lat] for lat, lon in WGS84_AREA]),
+        "geofence",
+        "area",
+        "latitude and longitude look swapped",
+    ),
     Bad(
         "above-ceiling",
         req(altitude_m=150.0),
@@ -327,6 +356,15 @@ SURVEY_CASES = [
         "must be > 0",
     ),
     Bad("shutter-5-s", req(shutter_s=5.0), "invalid", "shutter_s", "must be <= 1 s"),
+    # v_blur = blur x GSD / shutter was inf: accepted, then the planner refused it
+    Bad("shutter-denormal", req(shutter_s=5e-324), "invalid", "shutter_s", "must be >= 1e-06 s"),
+    Bad(
+        "camera-shutter-1-ns",
+        req(camera={**SENSOR_CAMERA, "shutter_s": 1e-9}, shutter_s=...),
+        "invalid",
+        "camera.shutter_s",
+        "must be >= 1e-06 s",
+    ),
     Bad(
         "hfov-180",
         req(camera={**FOV_CAMERA, "hfov_deg": 180.0}),
@@ -381,6 +419,13 @@ SURVEY_CASES = [
     Bad("u-max-zero", req(limits={"u_max": 0.0}), "invalid", "limits.u_max", "must be > 0"),
     Bad("v-max-zero", req(limits={"v_max": 0.0}), "invalid", "limits.v_max", "must be > 0"),
     Bad("v-max-negative", req(limits={"v_max": -3.0}), "invalid", "limits.v_max", "must be > 0"),
+    Bad(  # accepted, then refused by the planner (before its bound: planned for centuries)
+        "v-max-nanometre-per-second",
+        req(limits={"v_max": 1e-9}),
+        "invalid",
+        "limits.v_max",
+        "must be >= 0.001 m/s",
+    ),
     Bad(
         "u-max-above-config",
         req(limits={"u_max": 30.0}),
@@ -449,6 +494,13 @@ COMMAND_CASES = [
         "missing-command", b'{"mission_id": "x"}', "malformed", "command", "required field missing"
     ),
     Bad("empty", b"", "malformed", "command", "no payload"),
+    Bad(  # the last of a repeated key won: a status query aborted the mission
+        "command-twice",
+        b'{"command": "status", "command": "abort"}',
+        "malformed",
+        "command",
+        "given twice",
+    ),
     Bad(
         "mission-id-too-long",
         json.dumps({"command": "abort", "mission_id": "m" * 500}).encode(),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -312,3 +313,156 @@ def test_bad_drag_in_a_plan_json_is_refused():
                 "drag_per_s": -1.0,
             }
         )
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        # u_max**2 overflowed in the SOCP's time estimate: a traceback, not a refusal
+        ({"u_max": 1e155}, "u_max: must be <= 1000 N/kg"),
+        # the SOCP and stop-and-go lost the path: exit 1, "waypoint missed by 22.36 m"
+        ({"v_max": 1e20}, "v_max: must be in [0.001, 1000] m/s"),
+        # stop-and-go's durations overflowed: exit 1 with NaN in every failure
+        ({"v_max": 1e-200}, "v_max: must be in [0.001, 1000] m/s"),
+        ({"v_max_up": 1e-200}, "v_max_up: must be in [0.001, 1000] m/s"),
+        ({"v_max_horizontal": 1e-200}, "v_max_horizontal: must be in [0.001, 1000] m/s"),
+        (
+            {"v_max_horizontal_legs": [None] * 11 + [1e-200]},
+            "v_max_horizontal_legs[11]: must be in [0.001, 1000] m/s",
+        ),
+        # zero gravity was refused as "min_thrust_up: must be in [0, 0.00)", a field not given
+        ({"gravity_ned": [0, 0, 0]}, "gravity_ned: must point down"),
+        # ENU's gravity (a frame mix-up) was planned as if the vehicle hung from the ceiling
+        ({"gravity_ned": [0, 0, -9.81]}, "gravity_ned: must point down"),
+        ({"gravity_ned": [9.81, 0, 0]}, "gravity_ned: must point down"),
+        # another overflow traceback, and a 300-digit "u_max: must be > 1000000...0.00"
+        ({"gravity_ned": [0, 0, 1e200], "u_max": 1e201}, "gravity_ned: must point down"),
+        ({"gravity_ned": [0, 0, 1e300]}, "gravity_ned: must point down"),
+    ],
+)
+def test_implausible_magnitudes_are_refused_before_the_solvers(tmp_path, capsys, changes, message):
+    """Finite numbers beyond any multicopter are typos; each once crashed a solver, lost the
+    path or was refused under another field's name."""
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, {**GRID, **changes})), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"error: {message}" in err[0], err
+    assert not out.exists()
+
+
+def test_the_plausible_extremes_still_plan():
+    """The ends of the ranges plan and verify: a 1 km/s, 1000 N/kg vehicle, a 1 mm/s climb,
+    Mars' gravity; v_blur has no upper end (a short shutter makes it huge and harmless)."""
+    from onboard.planning.pipeline import plan
+
+    points = [[0.0, 0.0, -10.0], [20.0, 0.0, -12.0], [20.0, 10.0, -10.0]]
+    for changes in (
+        {"u_max": 1000.0, "v_max": 1000.0, "v_blur": 1e6},
+        {"u_max": 12.0, "v_max": 8.0, "v_max_up": 1e-3},
+        {"u_max": 5.0, "v_max": 8.0, "gravity_ned": [0.0, 0.0, 3.71]},
+    ):
+        result = plan(problem_from_json({"waypoints_ned": points, **changes}))
+        assert result.verification.ok, changes
+
+
+@pytest.mark.parametrize("where", ["missing-parent", "a-directory", "read-only"])
+def test_an_unwritable_out_is_one_line_and_no_plan(tmp_path, capsys, where):
+    """A PLAN.json that cannot be written was a Python traceback (FileNotFoundError,
+    IsADirectoryError, PermissionError) after the whole solve."""
+    if where == "missing-parent":
+        blocker = tmp_path / "file"
+        blocker.write_text("")
+        out = blocker / "plan.json"  # a parent that is a file: mkdir and mkstemp fail
+    elif where == "a-directory":
+        out = tmp_path / "plans"
+        out.mkdir()
+    else:
+        locked = tmp_path / "locked"
+        locked.mkdir()
+        locked.chmod(0o500)
+        out = locked / "plan.json"
+        if os.access(locked, os.W_OK):  # root writes anywhere
+            pytest.skip("running as root: no directory is read-only")
+    problem = _write(tmp_path, GRID)
+    assert main(["plan", str(problem), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"onboard plan: error: --out: cannot write {out}")
+    assert not out.is_file()
+    if out.parent.is_dir():  # no temporary file left behind either
+        assert [p.name for p in out.parent.iterdir() if p.name.endswith(".tmp")] == []
+
+
+def test_an_unwritable_plot_is_one_line_and_no_plan(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    out = tmp_path / "plan.json"
+    args = [
+        "plan",
+        str(_write(tmp_path, GRID)),
+        "--out",
+        str(out),
+        "--plot",
+        str(blocker / "p.png"),
+    ]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error: --plot: cannot write" in err[0], err
+    assert not out.exists()
+
+
+def test_no_verified_trajectory_is_said_once(tmp_path, capsys):
+    """Exit 1, one line, the reason said once (it was "no verified trajectory: no verified
+    trajectory: ..."): an end speed the thrust cannot hold against this much drag."""
+    problem = {**GRID, "drag_per_s": 5.0, "end_velocity_ned": [8.0, 0.0, 0.0]}
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("onboard plan: no verified trajectory: "), err
+    assert err[0].count("no verified trajectory") == 1 and "end_velocity_ned" in err[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "line"),
+    [
+        (
+            '{"waypoints_ned": [[0,0,-10],[20,0,-10]], "u_max": 12, "v_max": 8, "v_max": 2}',
+            "onboard plan: error: v_max: field 'v_max' given twice (say it once)",
+        ),
+        (
+            '{"waypoints_ned": [[0,0,-10],[20,0,-10]], "u_max": 12, "v_max": 8,'
+            ' "start": {"velocity_ned": [0,0,0], "velocity_ned": [1,0,0]}}',
+            "onboard plan: error: velocity_ned: field 'velocity_ned' given twice (say it once)",
+        ),
+    ],
+)
+def test_a_field_given_twice_is_refused(tmp_path, capsys, text, line):
+    """json keeps the last of a repeated key: the first v_max was dropped without a word."""
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(_write(tmp_path, text)), "--out", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == line
+    assert not out.exists()
+
+
+def test_an_endless_problem_file_is_refused_not_swallowed(tmp_path, capsys):
+    """/dev/zero was read until a MemoryError traceback (or the OOM killer)."""
+    out = tmp_path / "plan.json"
+    assert main(["plan", "/dev/zero", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "onboard plan: error: problem: cannot read /dev/zero: more than 67108864 bytes (64 MiB)"
+    ]
+    assert not out.exists()
+
+
+def test_a_plan_of_days_plots_and_smooths_in_bounded_memory(tmp_path):
+    """10 km at 1 cm/s (1e6 s): --plot asked for 5e7 samples (1.1 GiB, a MemoryError
+    traceback), --smooth for 2e8."""
+    problem = {"waypoints_ned": [[0, 0, -10], [10000, 0, -10]], "u_max": 12.0, "v_max": 0.01}
+    out, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    args = ["plan", str(_write(tmp_path, problem)), "--out", str(out), "--plot", str(png)]
+    assert main([*args, "--smooth"]) == 0
+    data = json.loads(out.read_text())
+    assert data["duration_s"] > 9.9e5 and data["verification"]["ok"] is True
+    assert math.isfinite(data["smoothing"]["thrust_needed_ratio"])  # a fit, reported, not flown
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

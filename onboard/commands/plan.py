@@ -13,6 +13,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from onboard.commands._files import read_input
 from onboard.planning.pipeline import METHODS, Plan, PlanningFailed, plan
 from onboard.planning.planfile import plan_to_json, problem_from_json
 from onboard.planning.problem import ProblemError
@@ -21,7 +22,7 @@ from onboard.planning.trajectory import SampledTrajectory
 PROBLEM_HELP = """\
 PROBLEM.json fields (SI units, PX4 local NED: north, east, down):
   waypoints_ned       [[n, e, d], ...], flown in order (required)
-  u_max               specific thrust bound, N/kg (required, > |g|)
+  u_max               specific thrust bound, N/kg (required, > |g|, <= 1000)
   v_max               north and east speed bound, m/s (required); also vertical by default
   v_max_up            climb-rate bound (-v_d), m/s; null or absent: v_max
                       (PX4 MPC_Z_VEL_MAX_UP, 3 m/s by default)
@@ -43,9 +44,14 @@ PROBLEM.json fields (SI units, PX4 local NED: north, east, down):
   start               {"position_ned", "velocity_ned"} (default: at rest on waypoint 0)
   end_velocity_ned    (default [0, 0, 0])
   min_thrust_up       keep -u_z >= this, N/kg (default 0)
-  gravity_ned         (default [0, 0, 9.81])
+  gravity_ned         [0, 0, g], down (default [0, 0, 9.81])
+Every speed limit (v_max, v_max_up, v_max_down, v_max_horizontal, a leg's own bound) is
+in [0.001, 1000] m/s; a field given twice is refused.
 PLAN.json echoes the problem it solved under "problem", and the drag its pieces integrate
 under "drag_per_s"."""
+
+
+PLOT_SAMPLES = 20_000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -102,7 +108,9 @@ def _plot(result: Plan, path: Path, smoothed: SampledTrajectory | None) -> None:
     import numpy as np
 
     traj = result.trajectory
-    times = np.linspace(0.0, traj.duration, max(200, int(traj.duration * 50)))
+    # 50 per second, but a PNG shows no more than PLOT_SAMPLES: a 10 km leg at 1 cm/s (1e6 s)
+    # asked for 5e7 samples, a MemoryError traceback
+    times = np.linspace(0.0, traj.duration, min(max(200, int(traj.duration * 50)), PLOT_SAMPLES))
     s = traj.sample(times)
     fig, (ax_path, ax_speed, ax_thrust) = plt.subplots(3, 1, figsize=(8, 11))
     ax_path.plot(s.position[:, 1], s.position[:, 0], lw=1.2, label=result.method)
@@ -147,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     if args.time_limit is not None and not args.time_limit > 0.0:
         return _fail("--time-limit: must be > 0 seconds")
     try:
-        raw = args.problem.read_bytes()
+        raw = read_input(args.problem)
     except OSError as exc:
         return _fail(f"problem: cannot read {args.problem}: {exc.strerror}")
     try:
@@ -157,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = plan(problem, method=args.method, time_limit_s=args.time_limit)
     except PlanningFailed as exc:
-        print(f"onboard plan: no verified trajectory: {exc}", file=sys.stderr)
+        print(f"onboard plan: {exc}", file=sys.stderr)  # it says "no verified trajectory"
         return 1
     except ImportError as exc:  # the bang-singular-bang baseline lives in another module
         return _fail(f"--method: {args.method} unavailable ({exc})")
@@ -171,9 +179,15 @@ def run(args: argparse.Namespace) -> int:
             "verification": report.to_json(),
             "thrust_needed_ratio": report.max_thrust_ratio,
         }
-    _write_atomic(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
-    if args.plot is not None:
-        _plot(result, args.plot, smoothed)
+    if args.plot is not None:  # first: a plot that cannot be written leaves no PLAN.json
+        try:
+            _plot(result, args.plot, smoothed)
+        except OSError as exc:
+            return _fail(f"--plot: cannot write {args.plot}: {exc.strerror}")
+    try:
+        _write_atomic(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
+    except OSError as exc:  # a read-only or missing place, a directory: nothing is written
+        return _fail(f"--out: cannot write {args.out}: {exc.strerror}")
     print(
         f"{result.method} ({result.status}): {result.duration_s:.3f} s through "
         f"{problem.n_waypoints} waypoints, computed in {result.timings_s['total']:.3f} s; "
