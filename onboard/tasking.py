@@ -21,6 +21,7 @@ from shapely.geometry import Polygon
 from onboard.comms.messages import CameraSpec, SurveyRequest
 from onboard.config import Config
 from onboard.constants import GRAVITY as G
+from onboard.planning.problem import MIN_SPEED_M_S
 from onboard.survey.camera import Camera, check_blur, check_shutter
 from onboard.survey.coverage import (
     MAX_COORDINATE_M,
@@ -35,10 +36,6 @@ from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.survey.geo import Home, check_home, latlon_ring_to_ne, ne_to_latlon
 
 Ring = list[tuple[float, float]]
-# m/s: the planner's least speed limit (onboard.planning.problem.MIN_SPEED_M_S); a request's
-# limits.v_max under it was accepted, then refused by the planner (or, before that bound, planned
-# into a flight of days)
-MIN_SPEED_M_S = 1.0e-3
 
 
 @dataclass(frozen=True)
@@ -124,7 +121,7 @@ def _limits(request: SurveyRequest, config: Config) -> tuple[float, float]:
             )
         u_max = u
     if v is not None:
-        if v < MIN_SPEED_M_S:
+        if v < MIN_SPEED_M_S:  # the planner's least speed limit: refused here, not after admission
             raise SurveyError("limits.v_max", f"must be >= {MIN_SPEED_M_S:g} m/s, got {v:g}")
         if v > v_max:
             raise SurveyError(
