@@ -19,6 +19,7 @@ from typing import Any, Literal
 import msgspec
 
 from onboard.constants import GRAVITY as G
+from onboard.constants import MIN_SPEED_M_S
 from onboard.decoding import field_problem, join_path
 from onboard.resources import Traversable, resource
 from onboard.vehicle.trigger_rules import TriggerRules
@@ -112,10 +113,14 @@ class Limits(_Section, frozen=True):
         _finite(("u_max", self.u_max), ("v_max", self.v_max), ("min_thrust_up", self.min_thrust_up))
         for key in ("v_max_up", "v_max_down"):
             value = getattr(self, key)
-            _require(math.isfinite(value) and 0.0 < value <= 40.0, key, "must be in (0, 40] m/s")
+            _require(
+                math.isfinite(value) and MIN_SPEED_M_S <= value <= 40.0,
+                key,
+                f"must be in [{MIN_SPEED_M_S:g}, 40] m/s",
+            )
         _require(self.u_max > G, "u_max", f"must be > {G} (the vehicle could not hover)")
         _require(self.u_max <= 60.0, "u_max", "must be <= 60 N/kg (no multicopter has that)")
-        _require(self.v_max > 0.0, "v_max", "must be > 0 m/s")
+        _require(self.v_max >= MIN_SPEED_M_S, "v_max", f"must be >= {MIN_SPEED_M_S:g} m/s")
         _require(self.v_max <= 40.0, "v_max", "must be <= 40 m/s")
         _require(0.0 <= self.min_thrust_up < G, "min_thrust_up", f"must be in [0, {G})")
 

@@ -12,3 +12,6 @@ from typing import Final
 
 GRAVITY: Final[float] = 9.81  # m/s²
 GRAVITY_NED: Final[tuple[float, float, float]] = (0.0, 0.0, GRAVITY)
+# m/s: the least speed limit anything takes (the configuration, a vehicle profile, a request,
+# PROBLEM.json): below a millimetre per second a typo, and the planner's durations overflow.
+MIN_SPEED_M_S: Final[float] = 1.0e-3

@@ -21,7 +21,7 @@ from shapely.geometry import Polygon
 from onboard.comms.messages import CameraSpec, SurveyRequest
 from onboard.config import Config
 from onboard.constants import GRAVITY as G
-from onboard.planning.problem import MIN_SPEED_M_S
+from onboard.constants import MIN_SPEED_M_S
 from onboard.survey.camera import Camera, check_blur, check_shutter
 from onboard.survey.coverage import (
     MAX_COORDINATE_M,

@@ -15,6 +15,7 @@ from typing import Any
 
 from onboard.config import Config, ConfigError, read_library
 from onboard.constants import GRAVITY as G
+from onboard.constants import MIN_SPEED_M_S
 from onboard.resources import Traversable, resource
 
 DEFAULT_VEHICLE_LIBRARY_PATH = resource("vehicles.toml")
@@ -106,8 +107,8 @@ def profile_from_mapping(name: str, entry: Mapping[str, Any]) -> VehicleProfile:
             f"< {G})"
         )
     for key in ("v_max_horizontal", "v_max_up", "v_max_down"):
-        if not 0.0 < values[key] <= 40.0:
-            raise ValueError(f"{key}: must be in (0, 40] m/s")
+        if not MIN_SPEED_M_S <= values[key] <= 40.0:
+            raise ValueError(f"{key}: must be in [{MIN_SPEED_M_S:g}, 40] m/s")
     if lag is not None and not 0.0 <= lag <= 2.0:
         raise ValueError("tracking_lag_s: must be in [0, 2] s")
     return VehicleProfile(name=name, model=model, tracking_lag_s=lag, **values)

@@ -44,7 +44,10 @@ def test_user_file_merges_key_by_key(tmp_path: Path) -> None:
     [
         ({"limits": {"u_max": 9.0}}, "limits.u_max: must be > 9.81 (the vehicle could not hover)"),
         ({"limits": {"u_max": "fast"}}, "limits.u_max: Expected `float`, got `str`"),
-        ({"limits": {"v_max": 0.0}}, "limits.v_max: must be > 0 m/s"),
+        ({"limits": {"v_max": 0.0}}, "limits.v_max: must be >= 0.001 m/s"),
+        # under the planner's least speed limit: refused at start, not by the planner in flight
+        ({"limits": {"v_max": 1e-4}}, "limits.v_max: must be >= 0.001 m/s"),
+        ({"limits": {"v_max_down": 1e-4}}, "limits.v_max_down: must be in [0.001, 40] m/s"),
         ({"limits": {"vmax": 3.0}}, "limits.vmax: unknown key"),
         ({"colour": "red"}, "colour: unknown key"),
         ({"survey": {"overlap_front": 0.99}}, "survey.overlap_front: must be in [0, 0.95]"),

@@ -168,7 +168,7 @@ def test_configured_limits_may_not_be_heavier_than_the_profile(tmp_path: Path) -
             ("max_specific_thrust_n_per_kg = 25.0", "max_specific_thrust_n_per_kg = 9.0"),
             "test-quad.max_specific_thrust_n_per_kg: must be in",
         ),
-        (("v_max_up = 2.0", "v_max_up = 0.0"), "test-quad.v_max_up: must be in (0, 40]"),
+        (("v_max_up = 2.0", "v_max_up = 0.0"), "test-quad.v_max_up: must be in [0.001, 40]"),
         (("mass_kg = 2.0", 'mass_kg = "heavy"'), "test-quad.mass_kg: must be a number"),
         (("mass_kg = 2.0", "weight_kg = 2.0"), "test-quad.weight_kg: unknown key"),
         (("v_max_down = 1.0", ""), "test-quad.v_max_down: missing"),

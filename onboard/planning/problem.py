@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.constants import GRAVITY_NED
+from onboard.constants import GRAVITY_NED, MIN_SPEED_M_S
 from onboard.decoding import FieldError
 
 # The one gravity of the code base (m/s^2, standard value rounded as PX4 SIH uses it), and as a
@@ -24,10 +24,10 @@ MAX_DRAG_PER_S = 10.0  # 1/s: a multicopter with more would not reach 1 m/s per 
 # too: u_max**2 overflows a float from 1.4e154 on (a traceback, not a plan).
 MAX_THRUST_N_PER_KG = 1000.0
 # m/s, every speed limit (v_max, climb, descent, horizontal, per leg; not v_blur, below):
-# below a millimetre per second or above a kilometre per second, a typo. Measured on a 3-point
-# path: from v_max 1e20 the SOCP and stop-and-go lose the path (exit 1, "missed by 22 m"),
-# below 1e-200 the durations overflow to NaN; a few in between fall back to stop-and-go.
-MIN_SPEED_M_S = 1.0e-3
+# below a millimetre per second (MIN_SPEED_M_S) or above a kilometre per second, a typo.
+# Measured on a 3-point path: from v_max 1e20 the SOCP and stop-and-go lose the path (exit 1,
+# "missed by 22 m"), below 1e-200 the durations overflow to NaN; a few in between fall back
+# to stop-and-go.
 MAX_SPEED_M_S = 1000.0
 
 FloatArray = NDArray[np.float64]
