@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:  # only named here; the planner's FieldError users need no msgspec
     import msgspec
@@ -28,6 +28,25 @@ class FieldError(ValueError):
         super().__init__(f"{field}: {message}")
         self.field = field
         self.message = message
+
+
+class RepeatedKey(FieldError):
+    """A JSON object that gives one key twice (:func:`unique_object`); ``field`` is the key."""
+
+    def __init__(self, key: str) -> None:
+        super().__init__(key, f"field {key!r} given twice (say it once)")
+
+
+def unique_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``json.loads``'s ``object_pairs_hook`` for input refused by name: json and msgspec keep
+    the last of a repeated key, so ``"v_max": 8, "v_max": 2`` planned at 2 m/s and
+    ``"altitude_m": 8, "altitude_m": 100`` flew at 100 m without a word."""
+    obj: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in obj:
+            raise RepeatedKey(key)
+        obj[key] = value
+    return obj
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from onboard.comms.messages import (
     SurveyRequest,
 )
 from onboard.config import Config
-from onboard.decoding import field_problem, join_path
+from onboard.decoding import RepeatedKey, field_problem, join_path, unique_object
 from onboard.survey.camera import Camera
 from onboard.survey.errors import GeofenceError, SurveyError
 from onboard.tasking import SurveyTask, resolve_task
@@ -240,22 +240,14 @@ def decode_request(
     return request
 
 
-def _unique_pairs(pairs: list[tuple[str, object]]) -> None:
-    seen: set[str] = set()
-    for key, _ in pairs:
-        if key in seen:
-            raise RequestError("malformed", key or None, f"field {key!r} given twice (say it once)")
-        seen.add(key)
-
-
 def _check_unique_keys(payload: bytes | bytearray | memoryview | str) -> None:
     """Every object's keys once: msgspec, like every JSON decoder, keeps the last of a
     repeated key, so ``"altitude_m": 10, "altitude_m": 100`` flew at 100 m without a word."""
     text = payload if isinstance(payload, str) else bytes(payload)
     try:
-        json.loads(text, object_pairs_hook=_unique_pairs)
-    except RequestError:
-        raise
+        json.loads(text, object_pairs_hook=unique_object)
+    except RepeatedKey as repeated:
+        raise RequestError("malformed", repeated.field or None, repeated.message) from None
     except (ValueError, RecursionError):  # msgspec decoded it: its word on the syntax stands
         return
 

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from onboard.constants import GRAVITY_NED
+from onboard.decoding import RepeatedKey, unique_object
 from onboard.planning.problem import PlanningProblem, ProblemError, make_problem
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
 
@@ -42,23 +43,12 @@ LEG_BOUND_FIELDS = ("v_max_horizontal_legs", "v_max_vertical_legs")
 START_FIELDS = ("position_ned", "velocity_ned")
 
 
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    """An object whose keys are each given once: json keeps the last of a repeated key, so
-    ``"v_max": 8, "v_max": 2`` planned at 2 m/s without a word."""
-    obj: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in obj:
-            raise ProblemError(key or "problem", f"field {key!r} given twice (say it once)")
-        obj[key] = value
-    return obj
-
-
 def _load(data: bytes | str | dict[str, Any], what: str) -> dict[str, Any]:
     if isinstance(data, (bytes, bytearray, str)):
         try:
-            data = json.loads(data, object_pairs_hook=_unique_keys)
-        except ProblemError:
-            raise
+            data = json.loads(data, object_pairs_hook=unique_object)
+        except RepeatedKey as repeated:
+            raise ProblemError(repeated.field or "problem", repeated.message) from None
         except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError, a 5000-digit int
             raise ProblemError(what, f"not valid JSON ({exc})") from None
         except RecursionError:  # json's C scanner recurses once per nesting level
