@@ -442,22 +442,22 @@ def _bangbang(
     problem: PlanningProblem, attempts: _Attempts, notes: list[str]
 ) -> tuple[str, _Verified, str, str]:
     from onboard.planning.baselines import bang_singular_bang_result
-    from onboard.planning.reference import ReferenceSolveError
+    from onboard.planning.reference import ReferenceSolveError, ShootingResult
 
     t0 = time.perf_counter()
+    result: ShootingResult | None = None
     try:  # IPOPT failing on the box (a leg it cannot fly in time) left plan() as a traceback
         result = bang_singular_bang_result(problem, time_limit_s=attempts.remaining())
     except ReferenceSolveError as exc:
         attempts.failures.append(f"bangbang: {exc}")
         attempts.timed_out = exc.status == "Maximum_WallTime_Exceeded"
-    else:
+    attempts.timings["bangbang"] = time.perf_counter() - t0
+    if result is not None:
         report = verify(problem, result.trajectory)
         if report.ok:
-            attempts.timings["bangbang"] = time.perf_counter() - t0
             why = "bang-singular-bang baseline (thrust box), as requested"
             return "bangbang", (result.trajectory, report), "optimal", why
         attempts.failures.append("bangbang: " + "; ".join(report.failures))
-    attempts.timings["bangbang"] = time.perf_counter() - t0
     name, trajectory, report = _fallback(problem, attempts, None, notes)
     status = "time_limit" if attempts.timed_out else "fallback"
     return name, (trajectory, report), status, "; ".join(attempts.failures)
