@@ -2,6 +2,11 @@
 
 Order of attempts (each one re-shot exactly and verified; the first verified NLP wins):
 
+0. ``nlp-lanes``: a survey with :data:`~onboard.planning.lane_plan.LANES_MIN_CUTS` or more
+   mid-lane viewpoints is cut there, at the lanes' periodic velocity, into a few short
+   problems, each planned by the steps below (:mod:`onboard.planning.lane_plan`); at 800
+   viewpoints 0.2-0.6 s instead of 1.1-4.4 s. Where a short problem finds no NLP plan or
+   the stitched plan does not verify, the whole problem goes on to step 1.
 1. ``nlp-ball``: free steps, ``|u| <= u_max``. Measured against the 16-pieces-per-leg limit
    it is within 1e-5 on lawnmowers where ``v_max`` binds, where the paper's sphere
    ``|u| = u_max`` is 0.2-0.9 % slower (a cruise piece needs ``u = -g``, inside the ball);
@@ -28,6 +33,9 @@ from typing import Literal
 import numpy as np
 
 from onboard.planning.dynamics import ThrustBall, propagate
+from onboard.planning.lane_parts import WarmSlice
+from onboard.planning.lane_plan import ShortPlan, plan_by_lanes
+from onboard.planning.lanes import tightened
 from onboard.planning.legs import LegLayout, make_layout
 from onboard.planning.nlp import (
     PROBING_MIN_LEGS,
@@ -92,7 +100,8 @@ class Plan:
     """A verified trajectory and the story of how it was found."""
 
     trajectory: PiecewiseThrustTrajectory
-    method: str  # "nlp-ball", "nlp-sphere", "nlp-ball-K7", "socp", "bangbang", "stop-and-go"
+    # "nlp-lanes", "nlp-ball", "nlp-sphere", "nlp-ball-K7", "socp", "bangbang", "stop-and-go"
+    method: str
     status: str  # "optimal", "fallback", "time_limit"
     reason: str
     notes: tuple[str, ...]
@@ -117,6 +126,8 @@ class _Attempts:
     timings: dict[str, float] = field(default_factory=lambda: {"socp": 0.0, "nlp": 0.0})
     iterations: int = 0
     timed_out: bool = False
+    refine: bool = True  # the K = 2K + 1 refinement of a short path's answer (_refine)
+    socp_scale: float | None = None  # the warm start's time scale, once solved
 
     @classmethod
     def starting(cls, time_limit_s: float | None) -> _Attempts:
@@ -324,6 +335,7 @@ def _warm_start(
         attempts.timed_out = attempts.out_of_time()
     attempts.timings["socp"] = time.perf_counter() - t0
     if socp is not None:
+        attempts.socp_scale = socp.scale
         notes.append(f"socp: {socp.mode}, {socp.solves} Clarabel solve(s), scale {socp.scale:.4g}")
     return socp, _SocpFallback(problem, socp, attempts)
 
@@ -378,10 +390,82 @@ def _nlp_chain(
             )
             continue
         notes.append(f"{name}: IPOPT {result.return_status}, {result.iterations} iterations")
-        if name == "nlp-ball":
+        if name == "nlp-ball" and attempts.refine:
             return name, _refine(problem, lay, (trajectory, report), attempts, notes)
         return name, (trajectory, report)
     return None
+
+
+def _by_lanes(problem: PlanningProblem, attempts: _Attempts, notes: list[str]) -> _Verified | None:
+    """The survey cut at its mid-lane viewpoints (:mod:`onboard.planning.lane_plan`), each
+    short problem planned by :func:`_attempt` itself; None where that does not apply, or
+    (and why, in the failures) does not verify."""
+    t0 = time.perf_counter()
+    found = plan_by_lanes(
+        tightened(problem),
+        lambda sub: _segment(sub, attempts),
+        lambda exact, warm: _segment_exact(exact, warm, attempts),
+    )
+    if found is None:
+        return None
+    attempts.timings["lanes"] = time.perf_counter() - t0
+    if isinstance(found, str):
+        attempts.failures.append(f"nlp-lanes: {found}")
+        return None
+    report = verify(problem, found.trajectory)
+    if not report.ok:
+        attempts.failures.append("nlp-lanes: verification failed: " + "; ".join(report.failures))
+        return None
+    notes.append(
+        f"nlp-lanes: {found.cuts} mid-lane viewpoints at the periodic velocity of "
+        f"{found.lanes} lane(s), {found.solves} short problem(s) solved"
+    )
+    return found.trajectory, report
+
+
+def _segment(sub: PlanningProblem, attempts: _Attempts) -> ShortPlan | None:
+    """One short problem of :func:`_by_lanes` within what is left of the time: its NLP
+    plan, or None where only a fallback was found."""
+    if attempts.out_of_time():
+        attempts.timed_out = True
+        return None
+    inner = replace(_Attempts.starting(attempts.remaining()), refine=False)
+    try:
+        name, (trajectory, _), status, _ = _attempt(sub, "nlp", inner, [], by_lanes=False)
+    except PlanningFailed:
+        return None
+    finally:
+        attempts.iterations += inner.iterations
+        for key, seconds in inner.timings.items():
+            attempts.timings[key] = attempts.timings.get(key, 0.0) + seconds
+        attempts.timed_out = attempts.timed_out or inner.timed_out
+    if not (name.startswith("nlp") and status == "optimal"):
+        return None
+    return ShortPlan(trajectory, inner.socp_scale)
+
+
+def _segment_exact(
+    exact: PlanningProblem, warm: WarmSlice, attempts: _Attempts
+) -> PiecewiseThrustTrajectory | None:
+    """The NLP of one segment held at its cuts' velocities, from the warm slice; its
+    re-shot trajectory if that verifies."""
+    if attempts.out_of_time():
+        attempts.timed_out = True
+        return None
+    t0 = time.perf_counter()
+    layout = make_layout(exact, warm.pieces_per_leg - 1)
+    result = solve_nlp(
+        exact,
+        layout,
+        WarmStart(warm.dt, warm.thrust, warm.knot_velocities),
+        time_limit_s=attempts.remaining(),
+    )
+    attempts.iterations += result.iterations
+    attempts.timings["nlp"] = attempts.timings.get("nlp", 0.0) + time.perf_counter() - t0
+    if not result.success:
+        return None
+    trajectory, report = _finish_nlp(exact, layout, result, attempts, [])
+    return trajectory if report.ok else None
 
 
 def _sharpest_turn_deg(layout: LegLayout) -> float:
@@ -464,11 +548,20 @@ def _bangbang(
 
 
 def _attempt(
-    problem: PlanningProblem, method: Method, attempts: _Attempts, notes: list[str]
+    problem: PlanningProblem,
+    method: Method,
+    attempts: _Attempts,
+    notes: list[str],
+    *,
+    by_lanes: bool = True,
 ) -> tuple[str, _Verified, str, str]:
     """(method reached, verified trajectory, status, reason) for :func:`plan`."""
     if method == "bangbang":
         return _bangbang(problem, attempts, notes)
+    if method == "nlp" and by_lanes:
+        stitched = _by_lanes(problem, attempts, notes)
+        if stitched is not None:
+            return "nlp-lanes", stitched, "optimal", "mid-lane viewpoints at the periodic velocity"
     # 0. the NLP solver's build needs only the problem's shape: overlap it with the SOCP
     if method == "nlp":
         shape = make_layout(problem)
