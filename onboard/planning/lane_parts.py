@@ -76,7 +76,8 @@ def cruise_leg(problem: PlanningProblem, lane: Lane) -> PeriodicLeg:
 
 def chunk_problem(problem: PlanningProblem, lane: Lane, at: FloatArray) -> PlanningProblem:
     """A run of ``2 LANE_CHUNK_HALF`` legs of the lane from ``at``, from rest to rest; its
-    middle leg is the periodic one (:func:`periodic_leg`)."""
+    middle viewpoint's passage is the periodic one (:func:`chunk_velocity`), and its middle
+    leg the warm start of :func:`periodic_problem`."""
     n = 2 * LANE_CHUNK_HALF
     start = np.asarray(at, dtype=float)
     points = start + np.outer(np.arange(n + 1), lane.leg_length_m * lane.unit)
@@ -104,8 +105,8 @@ def periodic_problem(
 ) -> PlanningProblem:
     """One leg of the lane from ``at``, in and out at ``velocity``: solved from the middle of
     a :func:`chunk_problem`, it is the periodic leg exactly. Read off the chunk as it is,
-    its end velocity was 1e-4 m/s off its start, and the re-shoot that absorbs that on every
-    interior leg pushed cruise pieces 3e-5 over ``v_max``."""
+    its end velocity was ~1e-4 m/s off its start, and the re-shoot that absorbs that on every
+    interior leg pushed cruise pieces 2.7e-5 over ``v_max``."""
     start = np.asarray(at, dtype=float)
     return replace(
         chunk_problem(problem, lane, start),
@@ -165,8 +166,9 @@ def extended_problem(problem: PlanningProblem, segment: Segment) -> tuple[Planni
     Rest to rest is the start the pipeline's warm start handles best; held at a cut's
     passage velocity, a short turn between lanes got an SOCP 4.3 times too slow and an NLP
     answer in its basin (the paper's flight: 71 % slower than the whole NLP). The extra legs
-    fly the lane as it is flown between cuts, so the answer passes the cut viewpoints at
-    close to their periodic velocity, and the re-shoot of :func:`stitch` makes it exact.
+    fly the lane as it is flown between cuts, so the answer passes the cut viewpoints close
+    to their periodic velocity, and its part between them (:func:`warm_slice`) starts the
+    exact segment's NLP in the basin the whole NLP finds.
     """
     margin = LANE_MARGIN_LEGS
     last_waypoint = problem.n_waypoints - 1

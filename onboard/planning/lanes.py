@@ -19,8 +19,8 @@ the lane's speed cap (:func:`cruise_leg`): no average velocity along the lane ca
 Both the whole NLP and the stitched plan are local optima. Measured against the whole NLP
 on the bench's four 800-viewpoint surveys, 200-viewpoint lawnmowers and a farm block, the
 stitched plan was from 4.8e-4 faster to 4.8e-4 slower, and at 800 viewpoints it took
-0.4-1.0 s instead of 1.1-4.4 s. It is re-shot against the whole problem and verified like
-every plan.
+0.2-0.6 s instead of 1.1-4.6 s (bench/planner.py). It is re-shot against the whole problem
+and verified like every plan.
 """
 
 from __future__ import annotations
