@@ -11,7 +11,9 @@ ends). Prints figures and never asserts: a missed target prints ``target ... MIS
     ONBOARD_PX4_BUILD=... unshare -n sh -c 'ip link set lo up && .venv/bin/python bench/streamer.py --px4'
 
 The simulator runs in its own process so the CPU figure is the daemon side only (event
-loop + MAVSDK threads). Targets: p99 within 2 ms of 20 ms, no gap above 40 ms, 100 %
+loop + MAVSDK threads); like the daemon, this process freezes its startup heap out of the
+garbage collector's full passes before streaming (with 40 plans of 800 viewpoints arriving
+in a run, each full pass over the unfrozen heap held the loop 20-35 ms). Targets: p99 within 2 ms of 20 ms, no gap above 40 ms, 100 %
 received, in both runs. "Received" counts distinct setpoints of ours that reached the
 simulator; MAVSDK's own 20 Hz re-sends of an unchanged setpoint are not counted.
 "Skipped" counts deadlines dropped because the loop (or the link) was held up by more than a
@@ -46,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import contextlib
 
 from onboard.mission.planner import PlanningJob, WorkerError, run_in_worker, run_planning_job
+from onboard.service.serve import freeze_startup_heap
 from onboard.vehicle.link import MavsdkVehicle, route_mavsdk_logs
 from onboard.vehicle.protocol import FlightMode
 from onboard.vehicle.streamer import SetpointStreamer, StreamedSetpoint, StreamResult
@@ -320,6 +323,7 @@ async def px4_main_async(duration: float) -> int:
         await vehicle.wait_healthy()
         await vehicle.arm()
         await vehicle.takeoff(5.0)
+        freeze_startup_heap()  # as the daemon does once it is up (onboard.service.serve)
         print(f"streaming {duration:g} s at 50 Hz to PX4 SITL (cores: {os.cpu_count()})")
         report(await stream_once(vehicle, None, duration, "PX4 idle", load=False), misses)
         # PX4 reports the mode at 1 Hz: wait for the HOLD that ended the first run to show.
@@ -495,6 +499,7 @@ async def main_async(duration: float, live_only: bool = False) -> int:
         await vehicle.wait_healthy()
         await vehicle.arm()
         await vehicle.takeoff(5.0)
+        freeze_startup_heap()  # as the daemon does once it is up (onboard.service.serve)
         print(f"streaming {duration:g} s at 50 Hz to the simulator (cores: {os.cpu_count()})")
         quiet = await stream_once(vehicle, sim, duration, "idle", load=False)
         report(quiet, misses)

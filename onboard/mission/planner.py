@@ -153,9 +153,18 @@ CHILD_NICE = 10
 CHILD_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _child(conn: Connection, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
+def _child_niceness() -> int:
+    """The child's niceness: :data:`CHILD_NICE` above this process's, at most 19."""
+    return min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE)
+
+
+def _lower_priority(pid: int, niceness: int) -> None:
     with contextlib.suppress(OSError):
-        os.nice(CHILD_NICE)
+        os.setpriority(os.PRIO_PROCESS, pid, niceness)
+
+
+def _child(conn: Connection, fn: Callable[..., Any], args: tuple[Any, ...], niceness: int) -> None:
+    _lower_priority(0, niceness)  # the parent did too, unless this ran first
     for name in CHILD_THREAD_ENV:  # before the job imports numpy / casadi
         os.environ[name] = "1"
     try:
@@ -176,8 +185,14 @@ async def run_in_worker(fn: Callable[..., Any], *args: Any, time_limit_s: float)
     """
     context = mp.get_context("spawn")
     parent_conn, child_conn = context.Pipe(duplex=False)
-    process = context.Process(target=_child, args=(child_conn, fn, args), daemon=True)
+    niceness = _child_niceness()
+    process = context.Process(target=_child, args=(child_conn, fn, args, niceness), daemon=True)
     process.start()
+    # at once, not only in _child: the spawned interpreter first imports this module and numpy
+    # (~0.3 s of CPU) at the parent's priority; with plans arriving every second beside the
+    # stream that starved it (bench/streamer.py: gaps of 80 ms during machine stalls)
+    if process.pid is not None:
+        _lower_priority(process.pid, niceness)
     child_conn.close()
     loop = asyncio.get_running_loop()
     ready = asyncio.Event()

@@ -46,7 +46,7 @@ async def _connect(vehicle: MavsdkVehicle, notifier: SystemdNotifier, retry_s: f
             await asyncio.sleep(retry_s)
 
 
-def _freeze_startup_heap() -> None:
+def freeze_startup_heap() -> None:
     """Keep the garbage collector's full passes short once everything is loaded.
 
     A full (generation 2) collection walks every tracked object: with numpy, MAVSDK, Zenoh
@@ -211,7 +211,7 @@ async def _serve(
     """Serve until ``stop`` or a daemon service fails; then end the mission safely."""
     loop = asyncio.get_running_loop()
     daemon.bus.start(loop, daemon.on_survey, daemon.on_command)
-    _freeze_startup_heap()
+    freeze_startup_heap()
     daemon.publish_status("daemon up")
     notifier.ready(f"IDLE: autopilot on {config.vehicle.connection_url}, zenoh up")
     log.info("onboard daemon %s ready", config.vehicle_id)
