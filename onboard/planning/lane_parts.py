@@ -74,30 +74,38 @@ def cruise_leg(problem: PlanningProblem, lane: Lane) -> PeriodicLeg:
     return PeriodicLeg(velocity, dt, thrust)
 
 
+def _lane_run(
+    problem: PlanningProblem,
+    lane: Lane,
+    at: FloatArray,
+    n_legs: int,
+    velocity: FloatArray,
+) -> PlanningProblem:
+    """``n_legs`` legs of the lane from ``at``, in and out at ``velocity``."""
+    start = np.asarray(at, dtype=float)
+    n = n_legs + 1  # waypoints, the start among them
+
+    def own(bound: float, legs: FloatArray | None) -> FloatArray | None:
+        return None if legs is None else np.full(n, bound)
+
+    return replace(
+        problem,
+        waypoints=start + np.outer(np.arange(n), lane.leg_length_m * lane.unit),
+        v_blur=lane.v_blur,
+        start_position=start,
+        start_velocity=np.asarray(velocity, dtype=float),
+        end_velocity=np.asarray(velocity, dtype=float),
+        notes=(),
+        v_max_horizontal_legs=own(lane.horizontal_leg_bound, problem.v_max_horizontal_legs),
+        v_max_vertical_legs=own(lane.vertical_leg_bound, problem.v_max_vertical_legs),
+    )
+
+
 def chunk_problem(problem: PlanningProblem, lane: Lane, at: FloatArray) -> PlanningProblem:
     """A run of ``2 LANE_CHUNK_HALF`` legs of the lane from ``at``, from rest to rest; its
     middle viewpoint's passage is the periodic one (:func:`chunk_velocity`), and its middle
     leg the warm start of :func:`periodic_problem`."""
-    n = 2 * LANE_CHUNK_HALF
-    start = np.asarray(at, dtype=float)
-    points = start + np.outer(np.arange(n + 1), lane.leg_length_m * lane.unit)
-    return replace(
-        problem,
-        waypoints=points,
-        v_blur=lane.v_blur,
-        start_position=start,
-        start_velocity=np.zeros(3),
-        end_velocity=np.zeros(3),
-        notes=(),
-        v_max_horizontal_legs=(
-            None
-            if problem.v_max_horizontal_legs is None
-            else np.full(n + 1, lane.horizontal_leg_bound)
-        ),
-        v_max_vertical_legs=(
-            None if problem.v_max_vertical_legs is None else np.full(n + 1, lane.vertical_leg_bound)
-        ),
-    )
+    return _lane_run(problem, lane, at, 2 * LANE_CHUNK_HALF, np.zeros(3))
 
 
 def periodic_problem(
@@ -107,19 +115,7 @@ def periodic_problem(
     a :func:`chunk_problem`, it is the periodic leg exactly. Read off the chunk as it is,
     its end velocity was ~1e-4 m/s off its start, and the re-shoot that absorbs that on every
     interior leg pushed cruise pieces 2.7e-5 over ``v_max``."""
-    start = np.asarray(at, dtype=float)
-    return replace(
-        chunk_problem(problem, lane, start),
-        waypoints=np.vstack([start, start + lane.leg_length_m * lane.unit]),
-        start_velocity=np.asarray(velocity, dtype=float),
-        end_velocity=np.asarray(velocity, dtype=float),
-        v_max_horizontal_legs=(
-            None if problem.v_max_horizontal_legs is None else np.full(2, lane.horizontal_leg_bound)
-        ),
-        v_max_vertical_legs=(
-            None if problem.v_max_vertical_legs is None else np.full(2, lane.vertical_leg_bound)
-        ),
-    )
+    return _lane_run(problem, lane, at, 1, velocity)
 
 
 def chunk_velocity(chunk: PiecewiseThrustTrajectory, lane: Lane) -> FloatArray | None:
@@ -158,6 +154,33 @@ def segments(
     return out
 
 
+def _stretch(
+    problem: PlanningProblem,
+    lo: int,
+    hi: int,
+    start: tuple[FloatArray, FloatArray],
+    end_velocity: FloatArray,
+) -> PlanningProblem:
+    """Waypoints ``lo..hi`` of the problem, from ``start`` (position, velocity) to
+    ``end_velocity``, with their own bounds."""
+    keep = slice(lo, hi + 1)
+
+    def part(values: FloatArray | None) -> FloatArray | None:
+        return None if values is None else np.asarray(values, dtype=float)[keep]
+
+    return replace(
+        problem,
+        waypoints=problem.waypoints[keep],
+        v_blur=part(problem.waypoint_v_blur),
+        start_position=np.asarray(start[0], dtype=float),
+        start_velocity=np.asarray(start[1], dtype=float),
+        end_velocity=np.asarray(end_velocity, dtype=float),
+        notes=(),
+        v_max_horizontal_legs=part(problem.v_max_horizontal_legs),
+        v_max_vertical_legs=part(problem.v_max_vertical_legs),
+    )
+
+
 def extended_problem(problem: PlanningProblem, segment: Segment) -> tuple[PlanningProblem, int]:
     """The segment with :data:`LANE_MARGIN_LEGS` more lane legs on each side that ends at a
     cut, from rest and to rest there (the problem's own start and end states elsewhere), and
@@ -170,28 +193,13 @@ def extended_problem(problem: PlanningProblem, segment: Segment) -> tuple[Planni
     to their periodic velocity, and its part between them (:func:`warm_slice`) starts the
     exact segment's NLP in the basin the whole NLP finds.
     """
-    margin = LANE_MARGIN_LEGS
     last_waypoint = problem.n_waypoints - 1
-    lo = segment.first - 1 - margin if segment.first > 0 else 0
-    hi = segment.last + margin if segment.last < last_waypoint else last_waypoint
-    keep = slice(lo, hi + 1)
+    after_cut, to_cut = segment.first > 0, segment.last < last_waypoint
+    lo = segment.first - 1 - LANE_MARGIN_LEGS if after_cut else 0
+    hi = segment.last + LANE_MARGIN_LEGS if to_cut else last_waypoint
     rest = np.zeros(3)
-
-    def part(values: FloatArray | None) -> FloatArray | None:
-        return None if values is None else np.asarray(values, dtype=float)[keep]
-
-    sub = replace(
-        problem,
-        waypoints=problem.waypoints[keep],
-        v_blur=part(problem.waypoint_v_blur),
-        start_position=problem.waypoints[lo] if segment.first > 0 else problem.r0,
-        start_velocity=rest if segment.first > 0 else problem.v0,
-        end_velocity=rest if segment.last < last_waypoint else problem.v_end,
-        notes=(),
-        v_max_horizontal_legs=part(problem.v_max_horizontal_legs),
-        v_max_vertical_legs=part(problem.v_max_vertical_legs),
-    )
-    return sub, segment.first - lo
+    start = (problem.waypoints[lo], rest) if after_cut else (problem.r0, problem.v0)
+    return _stretch(problem, lo, hi, start, rest if to_cut else problem.v_end), segment.first - lo
 
 
 def segment_key(problem: PlanningProblem) -> bytes:
@@ -211,24 +219,11 @@ def segment_problem(
 ) -> PlanningProblem:
     """The segment exactly: from its cut viewpoint (its first waypoint, so that it flies at
     least one leg) or the start, to its end cut or the end, at the cuts' periodic velocity."""
-    lo = segment.first - 1 if segment.first > 0 else 0
-    keep = slice(lo, segment.last + 1)
-
-    def part(values: FloatArray | None) -> FloatArray | None:
-        return None if values is None else np.asarray(values, dtype=float)[keep]
-
     after_cut = segment.first > 0
-    return replace(
-        problem,
-        waypoints=problem.waypoints[keep],
-        v_blur=part(problem.waypoint_v_blur),
-        start_position=problem.waypoints[lo] if after_cut else problem.r0,
-        start_velocity=velocities[lo] if after_cut else problem.v0,
-        end_velocity=velocities.get(segment.last, problem.v_end),
-        notes=(),
-        v_max_horizontal_legs=part(problem.v_max_horizontal_legs),
-        v_max_vertical_legs=part(problem.v_max_vertical_legs),
-    )
+    lo = segment.first - 1 if after_cut else 0
+    start = (problem.waypoints[lo], velocities[lo]) if after_cut else (problem.r0, problem.v0)
+    end_velocity = velocities.get(segment.last, problem.v_end)
+    return _stretch(problem, lo, segment.last, start, end_velocity)
 
 
 @dataclass(frozen=True)
@@ -275,10 +270,10 @@ def segment_flight(trajectory: PiecewiseThrustTrajectory, after_cut: bool) -> Fl
 def stitch(problem: PlanningProblem, flights: Sequence[Flight]) -> PiecewiseThrustTrajectory:
     """The stretches end to end, re-shot against the whole problem so that each leg lands on
     its waypoint from the state the one before really reached."""
-    offsets = np.cumsum([0] + [len(f.dt) for f in flights])
+    offsets = np.cumsum([0] + [len(f.dt) for f in flights])[:-1]
     index = tuple(
         i + int(offset) if i >= 0 else -1
-        for f, offset in zip(flights, offsets, strict=False)
+        for f, offset in zip(flights, offsets, strict=True)
         for i in f.waypoint_piece_index
     )
     dt = np.concatenate([f.dt for f in flights])

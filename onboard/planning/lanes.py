@@ -30,8 +30,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from onboard.planning.dynamics import line_acceleration, line_speed_cap
-from onboard.planning.legs import TERMINAL_FRACTION
+from onboard.planning.dynamics import line_speed_cap
+from onboard.planning.legs import axis_acceleration, cruise_speed_cap, make_layout
 from onboard.planning.problem import FloatArray, PlanningProblem
 
 # A viewpoint is cut only with this many identical legs on each side, where the turns hardly
@@ -94,13 +94,6 @@ def tightened(problem: PlanningProblem) -> PlanningProblem:
     )
 
 
-def _path(problem: PlanningProblem) -> tuple[FloatArray, int]:
-    """The path points (start, then the waypoints) and the path index of waypoint 0."""
-    if problem.starts_on_first_waypoint:
-        return problem.waypoints, 0
-    return np.vstack([problem.r0, problem.waypoints]), 1
-
-
 def _leg_bounds(problem: PlanningProblem, n_legs: int, offset: int) -> FloatArray:
     """(2, legs): each path leg's own horizontal and vertical bound (inf: none)."""
     out = np.full((2, n_legs), math.inf)
@@ -114,8 +107,9 @@ def _leg_bounds(problem: PlanningProblem, n_legs: int, offset: int) -> FloatArra
 def find_cuts(problem: PlanningProblem) -> dict[int, Lane]:
     """The waypoints (by index) with :data:`LANE_MARGIN_LEGS` identical legs on each side,
     each with its lane."""
-    points, offset = _path(problem)
-    disp = np.diff(points, axis=0)
+    layout = make_layout(problem)
+    offset = 0 if layout.starts_on_first_waypoint else 1  # path point of waypoint 0
+    disp = layout.leg_displacements
     length = np.linalg.norm(disp, axis=1)
     n_legs = len(length)
     margin = LANE_MARGIN_LEGS
@@ -167,10 +161,10 @@ def _lane(
     v_blur = None if blur < 0.0 else float(blur)
     cruise = v_blur is None or v_blur >= cap
     speed = cap if cruise else float(blur)
-    if problem.drag_per_s > 0.0:
-        accel = float(line_acceleration(problem, unit[None, :])[0])
-        if speed > TERMINAL_FRACTION * accel / problem.drag_per_s:
-            return None
+    if problem.drag_per_s > 0.0 and speed > cruise_speed_cap(
+        problem, unit, axis_acceleration(problem, unit)
+    ):
+        return None
     if not (math.isfinite(speed) and speed > 0.0):
         return None
     direction = (float(unit[0]), float(unit[1]), float(unit[2]))
