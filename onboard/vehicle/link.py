@@ -18,6 +18,7 @@ import logging
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from dataclasses import dataclass
+from functools import partialmethod
 from typing import Any, TypeVar
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
@@ -287,27 +288,17 @@ class MavsdkVehicle:
 
     # -- telemetry streams: async iterators, one per consumer -------------------------------
 
-    def positions(self) -> AsyncIterator[TelemetrySnapshot]:
-        return self._stream("positions")
-
-    def attitudes(self) -> AsyncIterator[Vector3]:
-        return self._stream("attitudes")
-
-    def flight_modes(self) -> AsyncIterator[FlightMode]:
-        return self._stream("flight_modes")
-
-    def armed_states(self) -> AsyncIterator[bool]:
-        return self._stream("armed")
-
-    def batteries(self) -> AsyncIterator[float]:
-        return self._stream("batteries")
-
-    def status_texts(self) -> AsyncIterator[StatusText]:
-        return self._stream("status_texts")
-
     def _stream(self, name: str) -> AsyncIterator[Any]:
         need(self._telemetry)
         return self._pumps.subscribe(name)
+
+    # the Vehicle protocol's streams, each what TelemetryPumps publishes under that name
+    positions = partialmethod(_stream, "positions")
+    attitudes = partialmethod(_stream, "attitudes")
+    flight_modes = partialmethod(_stream, "flight_modes")
+    armed_states = partialmethod(_stream, "armed")
+    batteries = partialmethod(_stream, "batteries")
+    status_texts = partialmethod(_stream, "status_texts")
 
     # -- health and actions ---------------------------------------------------------------
 
