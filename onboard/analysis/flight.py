@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.analysis import metrics as mx
-from onboard.analysis.load import FlightData, Samples, load_flight
+from onboard.analysis.load import FlightData, Samples, SetpointSamples, load_flight
 from onboard.analysis.metrics import BatteryUse, ErrorStats, FloatArray, LagEstimate, StreamHealth
 from onboard.comms.messages import PlanRecord, TriggerRecord, ViewpointsRecord
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
@@ -357,7 +357,8 @@ def _series(data: FlightData, origin: float) -> Series:
     sp_vel = mx.zero_order_hold(t_win, sp.send_time, sp.velocity)
     e_plan, e_plan_vel = _errors_vs_plan(data.trajectory, t_win - origin, pos[window], vel[window])
     t_plan, plan_pos, plan_vel = _plan_samples(data.trajectory)
-    send = np.sort(sp.send_time[np.isfinite(sp.send_time)])
+    sends = _send_clock(sp)
+    send = np.sort(sends[np.isfinite(sends)])
     return Series(
         t_telemetry=tel_t - origin,
         position=pos,
@@ -834,6 +835,17 @@ def _without_survey(data: FlightData, file: FileReport, origin: float) -> Flight
     )
 
 
+def _send_clock(setpoints: SetpointSamples) -> FloatArray:
+    """The send times the stream's intervals are judged by: the daemon's monotonic clock where
+    every setpoint carries it, since a wall-clock step during the flight (NTP or GPS time
+    setting the companion computer's clock) would otherwise read as a gap or a burst;
+    ``send_time`` (UNIX s) in recordings from before the field."""
+    monotonic = setpoints.send_monotonic_s
+    if monotonic.size and bool(np.all(np.isfinite(monotonic))):
+        return monotonic
+    return setpoints.send_time
+
+
 def analyze_flight(
     data: FlightData, *, validate: bool = True
 ) -> tuple[FlightAnalysis, Series | None]:
@@ -853,7 +865,7 @@ def analyze_flight(
     viewpoints, totals = _viewpoints(data, survey, origin)
     stream = None
     if len(data.setpoints):
-        stream = mx.stream_health(data.setpoints.send_time, data.setpoints.late_s)
+        stream = mx.stream_health(_send_clock(data.setpoints), data.setpoints.late_s)
     if not file.complete:
         notes.append(
             f"truncated recording: analysis covers the first {file.usable_bytes} of "

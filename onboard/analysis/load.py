@@ -65,6 +65,7 @@ class SetpointSamples:
     position: FloatArray
     velocity: FloatArray
     late_s: FloatArray
+    send_monotonic_s: FloatArray  # NaN in recordings from before the field
 
     def __len__(self) -> int:
         return int(self.send_time.size)
@@ -168,6 +169,7 @@ SETPOINT_FIELDS: Fields = (
     ("position_ned", 3),
     ("velocity_ned", 3),
     ("late_s", 1),
+    ("send_monotonic_s", 1),
 )
 POSITION_VELOCITY_FIELDS: Fields = (("time", 1), ("position_ned", 3), ("velocity_ned", 3))
 YAW_FIELDS: Fields = (("time", 1), ("yaw_deg", 1))
@@ -293,7 +295,7 @@ def _trajectory(plan: PlanRecord | None, notes: list[str]) -> PiecewiseThrustTra
 
 def _setpoints(recording: Recording, undecodable: dict[str, int]) -> SetpointSamples:
     sp = _sorted_rows(recording, Topic.SETPOINT, SETPOINT_FIELDS, undecodable, column=1)
-    return SetpointSamples(sp[:, 0], sp[:, 1], sp[:, 2:5], sp[:, 5:8], sp[:, 8])
+    return SetpointSamples(sp[:, 0], sp[:, 1], sp[:, 2:5], sp[:, 5:8], sp[:, 8], sp[:, 9])
 
 
 def _log_warnings(recording: Recording) -> list[tuple[float, int, str]]:

@@ -289,7 +289,10 @@ class ViewpointsRecord(_Outbound, kw_only=True):
 
 class SetpointRecord(_Outbound, kw_only=True):
     """Every setpoint sent: ``t`` on the trajectory (s), NED position/velocity and the
-    kinematic acceleration u + g; ``send_time`` UNIX s; ``late_s`` behind its deadline."""
+    kinematic acceleration u + g; ``send_time`` UNIX s; ``late_s`` behind its deadline;
+    ``send_monotonic_s`` the daemon's monotonic clock at the send (s, arbitrary origin),
+    which a step of the wall clock (NTP, GPS time) does not move. Recordings from before
+    it read it as absent (null)."""
 
     t: float
     position_ned: Vec3
@@ -297,6 +300,7 @@ class SetpointRecord(_Outbound, kw_only=True):
     acceleration_ned: Vec3
     send_time: float
     late_s: float | None = None
+    send_monotonic_s: float | None = None
 
 
 class PositionVelocityNedRecord(_Outbound, kw_only=True):

@@ -111,6 +111,7 @@ def setpoint_record(record: StreamedSetpoint) -> SetpointRecord:
         acceleration_ned=record.acceleration,
         send_time=record.sent_utc_s,
         late_s=record.sent_monotonic_s - record.deadline_s,
+        send_monotonic_s=record.sent_monotonic_s,
     )
 
 
