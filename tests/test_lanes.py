@@ -4,6 +4,7 @@ stitched plan is verified and no slower than the whole NLP's."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -60,11 +61,56 @@ def test_a_leg_that_differs_breaks_the_run_around_it():
     assert {2, 3, 4, 5, 6, 7, 13, 14} <= set(cuts)
 
 
-def test_a_lane_that_drag_holds_under_its_speed_cap_is_not_cut():
+def _terminal_speed(problem: PlanningProblem) -> float:
+    """The level lanes' terminal speed: the thrust's full horizontal share against drag."""
+    horizontal = (problem.u_max**2 - problem.gravity[2] ** 2) ** 0.5
+    return float(horizontal / problem.drag_per_s)
+
+
+def test_a_lane_that_drag_holds_under_its_speed_cap_cruises_just_under_its_terminal_speed():
     # no v_blur: the lane would cruise at v_max, but 10 m/s is beyond what the thrust holds
-    # against drag 2/s, so the cruise only ever approaches its terminal speed
-    assert find_cuts(_survey(v_blur=None, drag_per_s=2.0)) == {}
-    assert len(find_cuts(_survey(v_blur=None))) == LANES * (PER_LANE - 2 * LANE_MARGIN_LEGS)
+    # against drag 2/s (5.0 m/s); the cruise only ever approaches that terminal speed
+    problem = _survey(v_blur=None, drag_per_s=2.0)
+    cuts = find_cuts(problem)
+    terminal = _terminal_speed(problem)
+    speed = lanes.DRAG_CRUISE_FRACTION * terminal
+    # the climb to it from rest at full thrust, integrated (v' = a - k v, 1 ms steps)
+    k, v, x = problem.drag_per_s, 0.0, 0.0
+    while v < speed:
+        v += (k * terminal - k * v) * 1e-3
+        x += v * 1e-3
+    ramp = lanes.drag_ramp_m(k * terminal, k, speed)
+    assert ramp == pytest.approx(x, abs=0.05)
+    margin = LANE_MARGIN_LEGS + math.ceil(ramp / 20.0)  # 20 m legs: 17.8 m, one more leg
+    expected = {
+        lane * PER_LANE + i for lane in range(LANES) for i in range(margin, PER_LANE - margin)
+    }
+    assert set(cuts) == expected
+    assert all(lane.cruise and lane.margin_legs == margin for lane in cuts.values())
+    (cut_speed,) = {lane.speed for lane in cuts.values()}
+    assert cut_speed == pytest.approx(speed, rel=1e-9)
+
+
+def test_a_v_blur_that_binds_just_under_the_terminal_speed_is_not_cut():
+    # passing at v_blur = 0.97 of the terminal speed, the vehicle would be faster between the
+    # viewpoints, and a run of six legs from rest cannot say how much: no passage is known
+    drag = {"drag_per_s": 2.0}
+    terminal = _terminal_speed(_survey(v_blur=None, **drag))
+    assert find_cuts(_survey(v_blur=0.97 * terminal, **drag)) == {}
+    # at 0.9 it is the periodic passage of a chunk, as without drag
+    assert find_cuts(_survey(v_blur=0.9 * terminal, **drag))
+
+
+def test_a_survey_held_by_drag_is_stitched_as_fast_as_the_whole_nlp(monkeypatch):
+    problem = _survey(v_blur=None, drag_per_s=2.0)
+    whole = _whole(problem, monkeypatch)
+    monkeypatch.setattr(lane_plan, "LANES_MIN_CUTS", 100)  # 8 lanes x 17 = 136 cuts
+    result = plan(problem)
+    assert result.method == "nlp-lanes" and result.status == "optimal", result.reason
+    assert verify(problem, result.trajectory).ok
+    # the lanes cruise at 0.9997 of the terminal speed the whole NLP approaches (measured
+    # 2.4e-4 over its time)
+    assert result.duration_s <= whole * (1.0 + 1e-3)
 
 
 @pytest.mark.parametrize(

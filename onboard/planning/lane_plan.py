@@ -29,7 +29,7 @@ from onboard.planning.lane_parts import (
     stitch,
     warm_slice,
 )
-from onboard.planning.lanes import Lane, find_cuts
+from onboard.planning.lanes import LANE_MARGIN_LEGS, Lane, find_cuts
 from onboard.planning.problem import FloatArray, PlanningProblem
 from onboard.planning.socp import SocpFailed, solve_socp
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
@@ -107,12 +107,25 @@ def plan_by_lanes(
         exact = segment_problem(problem, segment, velocities)
         key = segment_key(exact)
         if key not in solved:
-            flight = _segment_flight(problem, segment, exact, counted, counted_exact)
+            both = _next_to_drag_held(segment, cuts)
+            flight = _segment_flight(problem, segment, exact, counted, counted_exact, both)
             if flight is None:
                 return f"waypoints {segment.first}..{segment.last} found no NLP plan"
             solved[key] = flight
         flights.append(solved[key])
     return LanePlan(stitch(problem, flights), len(velocities), len(periodic), solves[0])
+
+
+def _next_to_drag_held(segment: Segment, cuts: dict[int, Lane]) -> bool:
+    """Whether the segment starts or ends at a cut of a lane that drag holds
+    (:data:`lanes.DRAG_CRUISE_FRACTION`). Held there just under the terminal speed, the
+    direct SOCP's phase estimates (a cruise at legs.TERMINAL_FRACTION of it, ramps without
+    drag) needed a time scale of 6.8 and its NLP landed 44 % slower than the whole NLP's
+    stretch (a lawnmower at drag 1/s), where the extended problem, from rest to rest, starts
+    at 1.14; at drag 2/s the direct answer was the faster of the two (by 2.4e-4 overall).
+    Both are solved there."""
+    ends = (cuts.get(segment.first - 1), cuts.get(segment.last))
+    return any(lane is not None and lane.margin_legs > LANE_MARGIN_LEGS for lane in ends)
 
 
 def _segment_flight(
@@ -121,15 +134,17 @@ def _segment_flight(
     exact: PlanningProblem,
     solve: SegmentSolver,
     solve_exact: ExactSolver,
+    both: bool = False,
 ) -> Flight | None:
     """The pipeline on the exact segment; where its warm start was far slower than the
-    extended problem's, also the exact NLP from the extended answer, and the faster."""
+    extended problem's (or ``both``), also the exact NLP from the extended answer, and the
+    faster."""
     candidates: list[PiecewiseThrustTrajectory] = []
     direct = solve(exact)
     if direct is not None:
         candidates.append(direct.trajectory)
     extended, first = extended_problem(problem, segment)
-    if _slow_start(direct, extended):
+    if both or _slow_start(direct, extended):
         answer = solve(extended)
         count = segment.last - segment.first + 1
         warm = None if answer is None else warm_slice(answer.trajectory, first, count)
