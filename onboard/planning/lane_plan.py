@@ -8,6 +8,7 @@ answers fit together.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -39,6 +40,14 @@ from onboard.planning.trajectory import PiecewiseThrustTrajectory
 # 0.20-0.28 s from 30 to 1000 viewpoints, against the whole NLP's 0.16 s at 100, 0.27 s at
 # 200 and 1.95 s at 1000 (a cut every 0.6 viewpoints there).
 LANES_MIN_CUTS = 150
+# With the airframe model (drag, tilt cone) the whole NLP costs more per viewpoint, so the
+# lanes pay from fewer cuts: this fraction of LANES_MIN_CUTS. Measured on the daemon's own job
+# for a thermal survey (DJI H20T, 120 m x 80 m at 40 m, 216 viewpoints, PX4's SIH profile):
+# its prediction re-plans have 122-144 cuts and took 5-11 s each with the whole NLP (270-400
+# IPOPT iterations), 1.4-3.2 s by lanes, 35 s against 13-16 s for the job, for 0.06 % less
+# flight time; on 200-viewpoint lawnmowers under the airframe 2-3.5x faster, 3e-4 under to
+# 5e-4 over the whole NLP's time.
+AIRFRAME_MIN_CUTS_FRACTION = 2.0 / 3.0
 # A stretch is planned by the pipeline as it is. Held at a cut's passage velocity, its SOCP
 # warm start needs one time scale that fits its slowest leg, and where that scale is far above
 # the one the same stretch needs from rest to rest (lane_parts.extended_problem), the NLP can
@@ -78,9 +87,10 @@ def plan_by_lanes(
     problem: PlanningProblem, solve: SegmentSolver, solve_exact: ExactSolver
 ) -> LanePlan | str | None:
     """The stitched plan, why there is none (a short solve that failed), or None where the
-    survey has fewer than :data:`LANES_MIN_CUTS` mid-lane viewpoints."""
+    survey has fewer mid-lane viewpoints than make them pay (:func:`_min_cuts`)."""
     cuts = find_cuts(problem)
-    if len(cuts) < LANES_MIN_CUTS:
+    min_cuts = _min_cuts(problem)
+    if len(cuts) < min_cuts:
         return None
     solves = [0]
 
@@ -96,7 +106,7 @@ def plan_by_lanes(
     velocities: dict[int, FloatArray] = {
         i: periodic[lane].velocity for i, lane in cuts.items() if lane in periodic
     }
-    if len(velocities) < LANES_MIN_CUTS:
+    if len(velocities) < min_cuts:
         return f"the periodic leg of {len(set(cuts.values())) - len(periodic)} lane(s) failed"
     flights: list[Flight] = []
     solved: dict[bytes, Flight] = {}
@@ -114,6 +124,12 @@ def plan_by_lanes(
             solved[key] = flight
         flights.append(solved[key])
     return LanePlan(stitch(problem, flights), len(velocities), len(periodic), solves[0])
+
+
+def _min_cuts(problem: PlanningProblem) -> int:
+    """How many cuts make the lanes pay (:data:`LANES_MIN_CUTS`)."""
+    fraction = AIRFRAME_MIN_CUTS_FRACTION if problem.has_airframe else 1.0
+    return math.ceil(LANES_MIN_CUTS * fraction)
 
 
 def _next_to_drag_held(segment: Segment, cuts: dict[int, Lane]) -> bool:

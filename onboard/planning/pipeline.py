@@ -3,10 +3,11 @@
 Order of attempts (each one re-shot exactly and verified; the first verified NLP wins):
 
 0. ``nlp-lanes``: a survey with :data:`~onboard.planning.lane_plan.LANES_MIN_CUTS` or more
-   mid-lane viewpoints is cut there, at the lanes' periodic velocity, into a few short
-   problems, each planned by the steps below (:mod:`onboard.planning.lane_plan`); at 800
-   viewpoints 0.2-0.6 s instead of 1.1-4.6 s. Where a short problem finds no NLP plan or
-   the stitched plan does not verify, the whole problem goes on to step 1.
+   mid-lane viewpoints (two thirds of that with the airframe model) is cut there, at the
+   lanes' periodic velocity, into a few short problems, each planned by the steps below
+   (:mod:`onboard.planning.lane_plan`); at 800 viewpoints 0.2-0.6 s instead of 1.1-4.6 s.
+   Where a short problem finds no NLP plan or the stitched plan does not verify, the whole
+   problem goes on to step 1.
 1. ``nlp-ball``: free steps, ``|u| <= u_max``. Measured against the 16-pieces-per-leg limit
    it is within 1e-5 on lawnmowers where ``v_max`` binds, where the paper's sphere
    ``|u| = u_max`` is 0.2-0.9 % slower (a cruise piece needs ``u = -g``, inside the ball);
