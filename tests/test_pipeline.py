@@ -12,7 +12,8 @@ from onboard.planning import pipeline
 from onboard.planning.baselines import bang_singular_bang
 from onboard.planning.nlp import NlpResult
 from onboard.planning.pipeline import PlanningFailed, plan
-from onboard.planning.problem import make_problem
+from onboard.planning.planfile import plan_to_json, problem_from_json
+from onboard.planning.problem import ProblemError, make_problem
 from onboard.planning.reference import limit_result
 from onboard.planning.socp import SocpFailed
 from onboard.planning.trajectory import PiecewiseThrustTrajectory
@@ -74,6 +75,35 @@ def test_moving_start_off_the_first_waypoint():
     assert np.allclose(
         result.trajectory.sample(result.duration_s - 1e-9).velocity, [0.0, 1.0, 0.0], atol=1e-3
     )
+
+
+def test_one_viewpoint_away_from_the_start_is_a_one_leg_plan():
+    """An area smaller than one picture is one viewpoint: its leg runs from the start."""
+    problem = make_problem(
+        [[30.0, 30.0, -40.0]],
+        v_blur=3.0,
+        start_position=[0.0, 0.0, -10.0],
+        **SIH_LIMITS,
+        **SIH_AIRFRAME,
+    )
+    result = plan(problem)
+    assert result.verification.ok and result.method == "nlp-ball", result.reason
+    assert result.status == "optimal", result.reason
+    end = result.trajectory.sample(result.duration_s - 1e-9)
+    assert np.allclose(end.position, [30.0, 30.0, -40.0], atol=1e-2)
+    baseline = plan(problem, method="bangbang")
+    assert baseline.verification.ok and result.duration_s <= baseline.duration_s
+    # PLAN.json's echo decodes back, as for any plan
+    echo = problem_from_json(plan_to_json(result)["problem"])
+    assert echo.n_waypoints == 1 and np.allclose(echo.r0, [0.0, 0.0, -10.0])
+
+
+def test_one_viewpoint_on_the_start_is_refused_by_name():
+    for start in (None, [30.0, 30.0, -40.0]):
+        with pytest.raises(ProblemError, match="waypoints_ned: needs at least 2 distinct"):
+            make_problem([[30.0, 30.0, -40.0]], u_max=12.0, v_max=10.0, start_position=start)
+    with pytest.raises(ProblemError, match="waypoints_ned: must be N x 3, N >= 1"):
+        make_problem(np.zeros((0, 3)), u_max=12.0, v_max=10.0, start_position=[0, 0, -10])
 
 
 def test_time_limit_returns_a_verified_fallback():

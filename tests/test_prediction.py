@@ -204,3 +204,24 @@ def test_the_profile_in_px4_parameter_names() -> None:
     assert params["SIH_KDV"] == pytest.approx(1.0)
     assert params["MPC_TILTMAX_AIR"] == 45.0 and params["MPC_XY_VEL_MAX"] == 12.0
     assert (params["MPC_Z_VEL_MAX_UP"], params["MPC_Z_VEL_MAX_DN"]) == (3.0, 1.5)
+
+
+def test_an_area_smaller_than_one_picture_is_planned_by_the_daemons_job() -> None:
+    """A 2 m x 2 m area is one picture: accepted, it must plan (it failed in the worker with
+    "needs at least 2 distinct waypoints" after the request had been accepted)."""
+    from onboard.cameras import load_camera_library
+    from onboard.config import config_from_dict
+    from onboard.mission.flight import planning_job
+    from onboard.mission.request import decode_request, task_for_request
+
+    config = config_from_dict({})
+    request = decode_request(
+        '{"area_ned": [[30, 30], [32, 30], [32, 32], [30, 32]], "altitude_m": 40,'
+        ' "camera": "dji-mavic3e-wide", "shutter_s": 0.001}'
+    )
+    task = task_for_request(request, config, load_camera_library())
+    assert task.grid.n_viewpoints == 1
+    encoded = run_planning_job(planning_job(config, task, (0.0, 0.0, -10.0)))
+    assert encoded["verification"]["ok"] and encoded["method"].startswith("nlp")
+    assert encoded["waypoint_times_s"][-1] == pytest.approx(encoded["duration_s"])
+    assert len(encoded["prediction"]["viewpoints"]) == 1

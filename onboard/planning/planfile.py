@@ -122,8 +122,8 @@ def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
     if not isinstance(waypoints, list):
         raise ProblemError("waypoints_ned", "must be a list of [n, e, d] triples")
     points = [_triple(w, f"waypoints_ned[{i}]") for i, w in enumerate(waypoints)]
-    if len(points) < 2:
-        raise ProblemError("waypoints_ned", "needs at least 2 waypoints")
+    if not points:
+        raise ProblemError("waypoints_ned", "needs at least 1 waypoint")
     kwargs: dict[str, Any] = {"u_max": _number(obj, "u_max"), "v_max": _number(obj, "v_max")}
     blur = obj.get("v_blur")
     if isinstance(blur, list):  # one bound per waypoint

@@ -189,8 +189,8 @@ def _waypoints(waypoints: object) -> FloatArray:
         points = np.asarray(waypoints, dtype=float)
     except (TypeError, ValueError, OverflowError):
         raise ProblemError("waypoints_ned", "must be a list of [n, e, d] triples") from None
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ProblemError("waypoints_ned", f"must be N x 3, got shape {points.shape}")
+    if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
+        raise ProblemError("waypoints_ned", f"must be N x 3, N >= 1, got shape {points.shape}")
     if not np.all(np.isfinite(points)):
         raise ProblemError("waypoints_ned", "must be finite (no NaN or inf)")
     _within_reach(points, "waypoints_ned")
@@ -295,14 +295,23 @@ def _merge_duplicates(
             keep.append(i)
     if isinstance(v_blur, np.ndarray):
         v_blur = _tightest(v_blur, points.shape[0], keep)
-    if len(keep) < 2:
-        raise ProblemError("waypoints_ned", "needs at least 2 distinct waypoints")
     return points[keep], v_blur, notes, keep
 
 
+def _check_something_to_fly(points: FloatArray, start: FloatArray) -> None:
+    """One viewpoint is a survey too (an area smaller than one picture): its one leg runs
+    from the start, so only a start on it leaves nothing to fly."""
+    if points.shape[0] < 2 and _norm(start - points[0]) < MERGE_TOLERANCE_M:
+        raise ProblemError(
+            "waypoints_ned",
+            "needs at least 2 distinct waypoints, or one and a start.position_ned away from it",
+        )
+
+
 def _checked_end_states(problem: PlanningProblem) -> PlanningProblem:
-    """``problem``, once its start and end velocities are inside the speed bounds (each
-    refused by its own field otherwise)."""
+    """``problem``, once it has a leg to fly and its start and end velocities are inside the
+    speed bounds (each refused by its own field otherwise)."""
+    _check_something_to_fly(problem.waypoints, problem.r0)
     v_xy = problem.v_max_horizontal
     up_name = "v_max" if problem.v_max_up is None else "v_max_up"
     down_name = "v_max" if problem.v_max_down is None else "v_max_down"
