@@ -274,6 +274,14 @@ class _Attempts:
     started: float
     time_limit_s: float | None
 
+    def out_of_time(self) -> bool:
+        """The limit has passed: whoever set it (the daemon kills its planner worker there)
+        needs the answer now, not after more re-plans at 0.1 s each."""
+        return (
+            self.time_limit_s is not None
+            and time.perf_counter() - self.started >= self.time_limit_s
+        )
+
     def __call__(
         self, variant: PlanningProblem, bounds: FloatArray | None, replans: int, cap: float | None
     ) -> FlyablePlan:
@@ -310,7 +318,8 @@ def _tighten(
     current, replans = best, 0
     previous: tuple[FloatArray, FloatArray] | None = None
     transits = ~lane_legs(problem)
-    while replans < max_replans:
+    # past the limit, only a plan outside the target is worth another (fallback) attempt
+    while replans < max_replans and not (attempt.out_of_time() and best.blur_ok):
         step = _next_bounds(current, previous, target, camera, transits, cap)
         if step is None:
             break

@@ -3,6 +3,9 @@ viewpoints that would blur re-planned slower (onboard/prediction.py)."""
 
 from __future__ import annotations
 
+import time
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -225,3 +228,29 @@ def test_an_area_smaller_than_one_picture_is_planned_by_the_daemons_job() -> Non
     assert encoded["verification"]["ok"] and encoded["method"].startswith("nlp")
     assert encoded["waypoint_times_s"][-1] == pytest.approx(encoded["duration_s"])
     assert len(encoded["prediction"]["viewpoints"]) == 1
+
+
+def test_past_the_time_limit_a_plan_within_the_target_is_not_re_planned() -> None:
+    """The daemon kills its planner worker at the limit: re-plans after it (each given
+    0.1 s, then a fallback, a prediction and a verification) made the worker miss it, and a
+    survey that had a flyable plan was rejected as "planner exceeded its time limit"."""
+    from onboard.prediction import _Attempts, _next_bounds, _tighten
+
+    problem = _lane_problem()
+    camera = np.full(len(LANE), V_BLUR)
+    target = 0.84 * camera
+    now = time.perf_counter()
+    untimed = _Attempts(problem.waypoints, SIH.px4_params(), target, now, None)
+    # bounds and legs far under the target: every passage within it, and room to relax
+    slow = 0.5 * camera
+    legs = np.full(len(LANE), 2.5)
+    best = untimed(replace(problem, v_blur=slow, v_max_horizontal_legs=legs), slow, 0, None)
+    assert best.blur_ok  # within the target
+    transits = ~lane_legs(problem)
+    assert _next_bounds(best, None, target, camera, transits, None) is not None  # relaxable
+    expired = _Attempts(problem.waypoints, SIH.px4_params(), target, now - 100.0, 1.0)
+    kept, replans = _tighten(expired, problem, best, target, camera, None, 3)
+    assert replans == 0 and kept is best
+    # with time left the same plan is relaxed (the loop is otherwise unchanged)
+    _, replans = _tighten(untimed, problem, best, target, camera, None, 1)
+    assert replans == 1

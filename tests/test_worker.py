@@ -8,7 +8,12 @@ import time
 
 import pytest
 
-from onboard.mission.planner import WorkerError, run_in_worker
+from onboard.mission.planner import (
+    MIN_PLANNING_S,
+    WorkerError,
+    planning_budget,
+    run_in_worker,
+)
 
 
 def _square(x: int) -> int:
@@ -63,3 +68,15 @@ async def test_worker_yields_the_cpu_to_the_stream() -> None:
     nice, blas_threads = await run_in_worker(_priority_and_threads, time_limit_s=30.0)
     assert nice >= min(19, parent_nice + 10)
     assert blas_threads == "1"
+
+
+def test_the_planner_gets_what_the_workers_start_up_leaves() -> None:
+    """The worker is killed at the limit, and its start-up (a spawned interpreter, numpy,
+    CasADi: 5 s on a loaded machine) came out of it: a job that planned for the whole limit
+    was killed before it could answer (a 216-viewpoint thermal survey, rejected)."""
+    assert planning_budget(60.0, None) == 60.0  # in-process callers keep the whole limit
+    now = time.monotonic()
+    assert planning_budget(60.0, now + 60.0) <= 54.0  # a tenth kept for what follows
+    assert planning_budget(60.0, now + 10.0) <= 8.0  # at least 2 s kept
+    assert planning_budget(10.0, now + 100.0) == 10.0  # never more than the job's own
+    assert planning_budget(60.0, now - 1.0) == MIN_PLANNING_S  # late: the fallback

@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import multiprocessing as mp
 import os
+import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -60,11 +61,38 @@ class PlanningJob:
     smoothing: bool = False
 
 
-def run_planning_job(job: PlanningJob) -> dict[str, Any]:
-    """Plan, verify and encode; raises only if no verified trajectory exists."""
+#: What a worker keeps of its time limit for the work after the last plan (the flight
+#: prediction, the encoding, the smoothing, the pipe back): a share of the limit, at least
+#: the seconds below. The rest, less the worker's start-up, is the planner's.
+FINISH_RESERVE_FRACTION = 0.1
+FINISH_RESERVE_MIN_S = 2.0
+#: The least time a plan is given, however late it starts: the pipeline's time-limit
+#: fallback (stop-and-go), which is always verified.
+MIN_PLANNING_S = 0.1
+
+
+def planning_budget(time_limit_s: float, deadline_s: float | None) -> float:
+    """The planner's own time limit: ``time_limit_s``, or what is left before the worker's
+    ``deadline_s`` (``time.monotonic()``) after the reserve, whichever is less."""
+    if deadline_s is None:
+        return time_limit_s
+    reserve = max(FINISH_RESERVE_MIN_S, FINISH_RESERVE_FRACTION * time_limit_s)
+    left = deadline_s - time.monotonic() - reserve
+    return max(min(time_limit_s, left), MIN_PLANNING_S)
+
+
+def run_planning_job(job: PlanningJob, deadline_s: float | None = None) -> dict[str, Any]:
+    """Plan, verify and encode; raises only if no verified trajectory exists.
+
+    ``deadline_s`` is when the caller stops waiting (``time.monotonic()``, one clock for
+    every process on Linux): the worker's start-up and the solver imports came out of the
+    same limit, so the planner gets what is left (:func:`planning_budget`), not all of it.
+    """
     from onboard.planning.pipeline import plan
     from onboard.planning.planfile import plan_to_json
     from onboard.planning.problem import make_problem
+
+    time_limit_s = planning_budget(job.time_limit_s, deadline_s)
 
     problem = make_problem(
         job.waypoints_ned,
@@ -81,7 +109,7 @@ def run_planning_job(job: PlanningJob) -> dict[str, Any]:
         v_max_horizontal=job.v_max_horizontal,
     )
     if job.predictor_params is None:
-        return _with_smoothing(job, plan_to_json(plan(problem, time_limit_s=job.time_limit_s)))
+        return _with_smoothing(job, plan_to_json(plan(problem, time_limit_s=time_limit_s)))
     from onboard.prediction import plan_flyable
 
     flyable = plan_flyable(
@@ -89,7 +117,7 @@ def run_planning_job(job: PlanningJob) -> dict[str, Any]:
         params=job.predictor_params,
         target_fraction=job.passage_speed_target,
         max_replans=job.max_replans,
-        time_limit_s=job.time_limit_s,
+        time_limit_s=time_limit_s,
         speed_cap=job.speed_cap,
     )
     encoded = plan_to_json(flyable.plan)
@@ -223,6 +251,10 @@ async def run_in_worker(fn: Callable[..., Any], *args: Any, time_limit_s: float)
 
 
 async def plan_in_worker(job: PlanningJob, time_limit_s: float) -> dict[str, Any]:
-    """The daemon's planner: :func:`run_planning_job` in a worker process."""
-    result: dict[str, Any] = await run_in_worker(run_planning_job, job, time_limit_s=time_limit_s)
+    """The daemon's planner: :func:`run_planning_job` in a worker process, which answers
+    before it is killed (the job's planning is held to what the start-up leaves)."""
+    deadline = time.monotonic() + time_limit_s
+    result: dict[str, Any] = await run_in_worker(
+        run_planning_job, job, deadline, time_limit_s=time_limit_s
+    )
     return result
