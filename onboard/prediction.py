@@ -431,10 +431,23 @@ def lane_legs(problem: PlanningProblem) -> np.ndarray:
     return np.concatenate([[False], lane])
 
 
+def _horizontal_reach(problem: PlanningProblem) -> float:
+    """The fastest horizontal speed the problem allows anyway: its norm bound, else the
+    diagonal of its per-axis box."""
+    if problem.v_max_horizontal is not None:
+        return problem.v_max_horizontal
+    return math.hypot(problem.v_max, problem.v_max)
+
+
 def _lane_capped(problem: PlanningProblem, cap: float) -> PlanningProblem:
-    """The lanes capped at ``cap``, the transits between them left to the airframe's limits."""
+    """The lanes capped at ``cap``, the transits between them left to the airframe's limits.
+
+    A cap above what the airframe may fly binds nothing and is put at its reach: a shutter
+    of 1/100 000 s makes ``v_blur`` 2000 m/s, and a leg bound of 1680 m/s in PLAN.json's
+    ``problem`` made the echo one that ``onboard plan`` refuses (at most 1000 m/s).
+    """
     lanes = lane_legs(problem)
-    legs = np.where(lanes, cap, np.inf)
+    legs = np.where(lanes, min(cap, _horizontal_reach(problem)), np.inf)
     if problem.v_max_horizontal_legs is not None:
         legs = np.minimum(legs, problem.v_max_horizontal_legs)
     # a level lane is flown level: no climb shed between its pictures (the minimum-time plan
@@ -449,8 +462,7 @@ def _lane_capped(problem: PlanningProblem, cap: float) -> PlanningProblem:
 
 
 def _capped(problem: PlanningProblem, cap: float) -> PlanningProblem:
-    current = problem.v_max_horizontal
-    return replace(problem, v_max_horizontal=cap if current is None else min(current, cap))
+    return replace(problem, v_max_horizontal=min(cap, _horizontal_reach(problem)))
 
 
 def _better(candidate: FlyablePlan, best: FlyablePlan) -> bool:

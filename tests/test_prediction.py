@@ -164,15 +164,16 @@ def test_without_a_blur_bound_nothing_is_replanned() -> None:
     assert flyable.replans == 0 and flyable.v_blur_bounds is None and flyable.blur_ok
 
 
-def test_the_planning_job_carries_the_prediction_in_plan_json() -> None:
-    job = PlanningJob(
+def _lane_job(v_blur: float = V_BLUR) -> PlanningJob:
+    """The daemon's job for :data:`LANE` on the SIH airframe, with the flight prediction."""
+    return PlanningJob(
         waypoints_ned=LANE,
         start_position_ned=[0.0, 0.0, -20.0],
         u_max=16.0,
         v_max=10.0,
         v_max_up=3.0,
         v_max_down=1.5,
-        v_blur=V_BLUR,
+        v_blur=v_blur,
         switching_points=3,
         min_thrust_up=0.0,
         time_limit_s=60.0,
@@ -181,6 +182,10 @@ def test_the_planning_job_carries_the_prediction_in_plan_json() -> None:
         v_max_horizontal=12.0,
         predictor_params=SIH.px4_params(),
     )
+
+
+def test_the_planning_job_carries_the_prediction_in_plan_json() -> None:
+    job = _lane_job()
     encoded = run_planning_job(job)
     prediction = encoded["prediction"]
     assert prediction["replans"] >= 1 and prediction["blur_ok"] is True
@@ -254,3 +259,15 @@ def test_past_the_time_limit_a_plan_within_the_target_is_not_re_planned() -> Non
     # with time left the same plan is relaxed (the loop is otherwise unchanged)
     _, replans = _tighten(untimed, problem, best, target, camera, None, 1)
     assert replans == 1
+
+
+def test_a_blur_speed_beyond_the_airframe_leaves_a_plan_json_that_decodes() -> None:
+    """1/100 000 s at 2 cm/px is v_blur = 2000 m/s: the lanes' cap (0.84 of it) binds nothing,
+    and as a leg bound of 1680 m/s it made PLAN.json's echo one ``onboard plan`` refuses."""
+    from onboard.planning.planfile import problem_from_json
+
+    encoded = run_planning_job(_lane_job(v_blur=2000.0))
+    assert encoded["verification"]["ok"] and encoded["prediction"]["blur_ok"]
+    echo = problem_from_json(encoded["problem"])
+    assert echo.v_max_horizontal_legs is not None
+    assert np.all(echo.v_max_horizontal_legs[lane_legs(echo)] == 12.0)  # the airframe's reach
