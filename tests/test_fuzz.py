@@ -454,7 +454,9 @@ def check_problem(result: PlanningProblem) -> None:
     """What "validated once at the door" promises everything downstream."""
     assert isinstance(result, PlanningProblem)
     points = result.waypoints
-    assert points.ndim == 2 and points.shape[1] == 3 and points.shape[0] >= 2
+    assert points.ndim == 2 and points.shape[1] == 3 and points.shape[0] >= 1
+    # a leg to fly: two waypoints, or one away from the start (an area under one picture)
+    assert points.shape[0] >= 2 or np.linalg.norm(points[0] - result.r0) >= MERGE_TOLERANCE_M
     assert np.isfinite(points).all()
     legs = np.linalg.norm(np.diff(points, axis=0), axis=1)
     assert (legs >= MERGE_TOLERANCE_M).all()
