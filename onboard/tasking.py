@@ -224,6 +224,25 @@ def _check_viewpoints(grid: SurveyGrid, field: str, fence: float) -> None:
         )
 
 
+def _check_endurance(grid: SurveyGrid, v_max: float, config: Config, field: str) -> None:
+    """A survey no full battery could fly is refused now, not after a minute of planning and
+    a preflight refusal: its viewpoints' path at the fastest horizontal speed the per-axis
+    limit allows (the diagonal) is a lower bound on any plan's time."""
+    battery = config.battery
+    usable_s = battery.endurance_s * (1.0 - battery.reserve_percent / 100.0)
+    path_m = float(np.sum(np.hypot(*np.diff(grid.viewpoints[:, :2], axis=0).T)))
+    fastest = math.hypot(v_max, v_max)
+    least_s = path_m / fastest
+    if least_s > usable_s:
+        raise SurveyError(
+            field,
+            f"needs at least {least_s:.0f} s of flight ({path_m / 1000:.1f} km between "
+            f"{grid.n_viewpoints} viewpoints at {fastest:.1f} m/s at most), more than a full "
+            f"battery gives ({usable_s:.0f} s: battery.endurance_s less battery.reserve_percent)"
+            ": split the area, or fly higher (coarser gsd_m)",
+        )
+
+
 class _PatternOptions(TypedDict):
     """What of the picture pattern comes from the request or, failing that, the config."""
 
@@ -292,6 +311,7 @@ def resolve_task(
         **options,
     )
     _check_viewpoints(grid, area.field, fence)
+    _check_endurance(grid, v_max, config, area.field)
     return SurveyTask(
         grid=grid,
         limits=PlanLimits(u_max=u_max, v_max=v_max, v_blur=grid.v_blur),

@@ -250,3 +250,21 @@ def test_decode_request_names_the_field() -> None:
     assert caught.value.field is None and "not JSON" in caught.value.message
     request = decode_request(msgspec.json.encode(_request()))
     assert request.gsd_m == 0.02
+
+
+def test_a_survey_no_full_battery_can_fly_is_refused_at_once() -> None:
+    """1 km x 1 km at 80 m is 1080 viewpoints on 24 lanes, 22.9 km of path: at 14.1 m/s at
+    most (10 m/s a side), 1618 s against the 1125 s a full battery gives (1500 s, 25 %
+    reserve). It was accepted, planned for a minute (killed at the time limit, or answered
+    with a 57-minute plan) and refused only at preflight."""
+    km2 = [(0.0, -500.0), (1000.0, -500.0), (1000.0, 500.0), (0.0, 500.0)]
+    request = _request(area_ned=km2, gsd_m=None, altitude_m=80.0)
+    error = _refused(request, "area_ned", "more than a full battery gives")
+    assert error.code == "invalid"
+    assert "1618 s of flight" in error.message and "battery.endurance_s" in error.message
+    # a battery that could: the same survey is admitted, its grid as before
+    long_battery = config_from_dict({"battery": {"endurance_s": 3000.0}})
+    assert task_for_request(request, long_battery, CAMERAS).grid.n_viewpoints == 1080
+    # a request's lower speed limit lengthens the least time: refused on the long battery too
+    slow = msgspec.structs.replace(request, limits=RequestLimits(v_max=4.0))
+    _refused(slow, "area_ned", "at 5.7 m/s at most", config=long_battery)
