@@ -419,8 +419,13 @@ def _lowered_bounds(
 def lane_legs(problem: PlanningProblem) -> np.ndarray:
     """(N,) bool: is the leg into viewpoint ``i`` part of a lane (see :data:`LANE_HEADING_DEG`)?
 
-    Entry 0, the leg from the start position, is never one.
+    Entry 0, the leg from the start position, is never one, except in a survey of one
+    viewpoint (an area under one picture): it ends there at rest, PX4 overshoots the
+    plan's stop and the camera fires as the vehicle passes (measured on the simulator:
+    4.28 m/s against a v_blur of 1.90), at the approach's speed, so it is flown as a lane.
     """
+    if problem.n_waypoints == 1:
+        return np.array([True])
     legs = np.diff(problem.waypoints, axis=0)
     length = np.linalg.norm(legs, axis=1)
     unit = legs / np.maximum(length, 1e-9)[:, None]

@@ -271,3 +271,25 @@ def test_a_blur_speed_beyond_the_airframe_leaves_a_plan_json_that_decodes() -> N
     echo = problem_from_json(encoded["problem"])
     assert echo.v_max_horizontal_legs is not None
     assert np.all(echo.v_max_horizontal_legs[lane_legs(echo)] == 12.0)  # the airframe's reach
+
+
+def test_a_survey_of_one_viewpoint_approaches_it_at_the_lanes_speed() -> None:
+    """The plan stops at the one viewpoint; PX4 brakes late and the camera fires as the
+    vehicle passes it. From a sprint that pass was 4.97 m/s in the model (4.28 flown in the
+    simulator) against a v_blur of 1.90, while the prediction's closest approach, after
+    the overshoot had settled, said 0.12."""
+    viewpoint = np.array([11.0, 11.0, -8.0])
+    v_blur = 1.9
+    problem = _sih_problem([viewpoint.tolist()], v_blur, start=[0.0, 0.0, -5.0])
+    assert lane_legs(problem).tolist() == [True]
+    flyable = plan_flyable(problem, params=SIH.px4_params(), target_fraction=0.84)
+    assert flyable.plan.verification.ok and flyable.blur_ok
+    legs = flyable.plan.problem.v_max_horizontal_legs
+    assert legs is not None and legs[0] == pytest.approx(0.84 * v_blur)
+    t, position, velocity, acceleration = setpoint_stream(flyable.plan.trajectory)
+    flown = predict_flight(
+        t, position, velocity, acceleration, params=SIH.px4_params(), start_position=position[0]
+    )
+    distance = np.linalg.norm(flown.position - viewpoint, axis=1)
+    first_pass = int(np.flatnonzero((np.diff(distance) > 0.0) & (distance[:-1] < 0.5))[0])
+    assert np.linalg.norm(flown.velocity[first_pass]) <= v_blur
