@@ -52,6 +52,10 @@ TRANSIT_PASSAGE_SLOPE = 0.5
 #: altitude is GSD, but not 0, which fixes every knot's v_d and leaves IPOPT a singular step
 #: at zero-length pieces (measured: Error_In_Step_Computation on the demo survey).
 LANE_VERTICAL_M_S = 0.2
+#: The share of the time left that a plan may take: its flight prediction comes after it
+#: within the same limit (7.3 s after a plan of 4028 viewpoints held to 50 s: the daemon's
+#: worker was killed at its 60 s before it could answer).
+PLAN_SHARE_OF_TIME_LEFT = 0.85
 
 
 @dataclass(frozen=True)
@@ -288,7 +292,11 @@ class _Attempts:
         limit = (
             None
             if self.time_limit_s is None
-            else max(self.time_limit_s - (time.perf_counter() - self.started), 0.1)
+            else max(
+                PLAN_SHARE_OF_TIME_LEFT
+                * (self.time_limit_s - (time.perf_counter() - self.started)),
+                0.1,
+            )
         )
         result = plan(variant, time_limit_s=limit)
         prediction = predict_passages(result.trajectory, self.waypoints, self.params)

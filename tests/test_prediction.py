@@ -293,3 +293,28 @@ def test_a_survey_of_one_viewpoint_approaches_it_at_the_lanes_speed() -> None:
     distance = np.linalg.norm(flown.position - viewpoint, axis=1)
     first_pass = int(np.flatnonzero((np.diff(distance) > 0.0) & (distance[:-1] < 0.5))[0])
     assert np.linalg.norm(flown.velocity[first_pass]) <= v_blur
+
+
+def test_a_plan_leaves_its_flight_prediction_time_within_the_limit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The prediction runs after the plan within the same limit: a plan given all that was
+    left (50 s for 4028 viewpoints) left its 7.3 s prediction past the worker's limit."""
+    import onboard.prediction as prediction
+    from onboard.planning.pipeline import Plan
+    from onboard.planning.problem import PlanningProblem
+
+    given: list[float | None] = []
+
+    def recorded(problem: PlanningProblem, *, time_limit_s: float | None = None) -> Plan:
+        given.append(time_limit_s)
+        return plan(problem, time_limit_s=time_limit_s)  # the real solve, its limit noted
+
+    monkeypatch.setattr(prediction, "plan", recorded)
+    started = time.perf_counter()
+    flyable = plan_flyable(_lane_problem(), params=SIH.px4_params(), time_limit_s=30.0)
+    assert flyable.plan.verification.ok
+    first = given[0]
+    assert first is not None and all(limit is not None for limit in given)
+    assert first <= prediction.PLAN_SHARE_OF_TIME_LEFT * 30.0
+    assert first >= prediction.PLAN_SHARE_OF_TIME_LEFT * (30.0 - (time.perf_counter() - started))
