@@ -52,6 +52,10 @@ TRANSIT_PASSAGE_SLOPE = 0.5
 #: altitude is GSD, but not 0, which fixes every knot's v_d and leaves IPOPT a singular step
 #: at zero-length pieces (measured: Error_In_Step_Computation on the demo survey).
 LANE_VERTICAL_M_S = 0.2
+#: The share of the time left that a plan may take: its flight prediction comes after it
+#: within the same limit (7.3 s after a plan of 4028 viewpoints held to 50 s: the daemon's
+#: worker was killed at its 60 s before it could answer).
+PLAN_SHARE_OF_TIME_LEFT = 0.85
 
 
 @dataclass(frozen=True)
@@ -274,13 +278,25 @@ class _Attempts:
     started: float
     time_limit_s: float | None
 
+    def out_of_time(self) -> bool:
+        """The limit has passed: whoever set it (the daemon kills its planner worker there)
+        needs the answer now, not after more re-plans at 0.1 s each."""
+        return (
+            self.time_limit_s is not None
+            and time.perf_counter() - self.started >= self.time_limit_s
+        )
+
     def __call__(
         self, variant: PlanningProblem, bounds: FloatArray | None, replans: int, cap: float | None
     ) -> FlyablePlan:
         limit = (
             None
             if self.time_limit_s is None
-            else max(self.time_limit_s - (time.perf_counter() - self.started), 0.1)
+            else max(
+                PLAN_SHARE_OF_TIME_LEFT
+                * (self.time_limit_s - (time.perf_counter() - self.started)),
+                0.1,
+            )
         )
         result = plan(variant, time_limit_s=limit)
         prediction = predict_passages(result.trajectory, self.waypoints, self.params)
@@ -310,7 +326,8 @@ def _tighten(
     current, replans = best, 0
     previous: tuple[FloatArray, FloatArray] | None = None
     transits = ~lane_legs(problem)
-    while replans < max_replans:
+    # past the limit, only a plan outside the target is worth another (fallback) attempt
+    while replans < max_replans and not (attempt.out_of_time() and best.blur_ok):
         step = _next_bounds(current, previous, target, camera, transits, cap)
         if step is None:
             break
@@ -410,8 +427,13 @@ def _lowered_bounds(
 def lane_legs(problem: PlanningProblem) -> np.ndarray:
     """(N,) bool: is the leg into viewpoint ``i`` part of a lane (see :data:`LANE_HEADING_DEG`)?
 
-    Entry 0, the leg from the start position, is never one.
+    Entry 0, the leg from the start position, is never one, except in a survey of one
+    viewpoint (an area under one picture): it ends there at rest, PX4 overshoots the
+    plan's stop and the camera fires as the vehicle passes (measured on the simulator:
+    4.28 m/s against a v_blur of 1.90), at the approach's speed, so it is flown as a lane.
     """
+    if problem.n_waypoints == 1:
+        return np.array([True])
     legs = np.diff(problem.waypoints, axis=0)
     length = np.linalg.norm(legs, axis=1)
     unit = legs / np.maximum(length, 1e-9)[:, None]
@@ -422,10 +444,23 @@ def lane_legs(problem: PlanningProblem) -> np.ndarray:
     return np.concatenate([[False], lane])
 
 
+def _horizontal_reach(problem: PlanningProblem) -> float:
+    """The fastest horizontal speed the problem allows anyway: its norm bound, else the
+    diagonal of its per-axis box."""
+    if problem.v_max_horizontal is not None:
+        return problem.v_max_horizontal
+    return math.hypot(problem.v_max, problem.v_max)
+
+
 def _lane_capped(problem: PlanningProblem, cap: float) -> PlanningProblem:
-    """The lanes capped at ``cap``, the transits between them left to the airframe's limits."""
+    """The lanes capped at ``cap``, the transits between them left to the airframe's limits.
+
+    A cap above what the airframe may fly binds nothing and is put at its reach: a shutter
+    of 1/100 000 s makes ``v_blur`` 2000 m/s, and a leg bound of 1680 m/s in PLAN.json's
+    ``problem`` made the echo one that ``onboard plan`` refuses (at most 1000 m/s).
+    """
     lanes = lane_legs(problem)
-    legs = np.where(lanes, cap, np.inf)
+    legs = np.where(lanes, min(cap, _horizontal_reach(problem)), np.inf)
     if problem.v_max_horizontal_legs is not None:
         legs = np.minimum(legs, problem.v_max_horizontal_legs)
     # a level lane is flown level: no climb shed between its pictures (the minimum-time plan
@@ -440,8 +475,7 @@ def _lane_capped(problem: PlanningProblem, cap: float) -> PlanningProblem:
 
 
 def _capped(problem: PlanningProblem, cap: float) -> PlanningProblem:
-    current = problem.v_max_horizontal
-    return replace(problem, v_max_horizontal=cap if current is None else min(current, cap))
+    return replace(problem, v_max_horizontal=min(cap, _horizontal_reach(problem)))
 
 
 def _better(candidate: FlyablePlan, best: FlyablePlan) -> bool:

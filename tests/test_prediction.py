@@ -3,6 +3,9 @@ viewpoints that would blur re-planned slower (onboard/prediction.py)."""
 
 from __future__ import annotations
 
+import time
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -161,15 +164,16 @@ def test_without_a_blur_bound_nothing_is_replanned() -> None:
     assert flyable.replans == 0 and flyable.v_blur_bounds is None and flyable.blur_ok
 
 
-def test_the_planning_job_carries_the_prediction_in_plan_json() -> None:
-    job = PlanningJob(
+def _lane_job(v_blur: float = V_BLUR) -> PlanningJob:
+    """The daemon's job for :data:`LANE` on the SIH airframe, with the flight prediction."""
+    return PlanningJob(
         waypoints_ned=LANE,
         start_position_ned=[0.0, 0.0, -20.0],
         u_max=16.0,
         v_max=10.0,
         v_max_up=3.0,
         v_max_down=1.5,
-        v_blur=V_BLUR,
+        v_blur=v_blur,
         switching_points=3,
         min_thrust_up=0.0,
         time_limit_s=60.0,
@@ -178,6 +182,10 @@ def test_the_planning_job_carries_the_prediction_in_plan_json() -> None:
         v_max_horizontal=12.0,
         predictor_params=SIH.px4_params(),
     )
+
+
+def test_the_planning_job_carries_the_prediction_in_plan_json() -> None:
+    job = _lane_job()
     encoded = run_planning_job(job)
     prediction = encoded["prediction"]
     assert prediction["replans"] >= 1 and prediction["blur_ok"] is True
@@ -204,3 +212,109 @@ def test_the_profile_in_px4_parameter_names() -> None:
     assert params["SIH_KDV"] == pytest.approx(1.0)
     assert params["MPC_TILTMAX_AIR"] == 45.0 and params["MPC_XY_VEL_MAX"] == 12.0
     assert (params["MPC_Z_VEL_MAX_UP"], params["MPC_Z_VEL_MAX_DN"]) == (3.0, 1.5)
+
+
+def test_an_area_smaller_than_one_picture_is_planned_by_the_daemons_job() -> None:
+    """A 2 m x 2 m area is one picture: accepted, it must plan (it failed in the worker with
+    "needs at least 2 distinct waypoints" after the request had been accepted)."""
+    from onboard.cameras import load_camera_library
+    from onboard.config import config_from_dict
+    from onboard.mission.flight import planning_job
+    from onboard.mission.request import decode_request, task_for_request
+
+    config = config_from_dict({})
+    request = decode_request(
+        '{"area_ned": [[30, 30], [32, 30], [32, 32], [30, 32]], "altitude_m": 40,'
+        ' "camera": "dji-mavic3e-wide", "shutter_s": 0.001}'
+    )
+    task = task_for_request(request, config, load_camera_library())
+    assert task.grid.n_viewpoints == 1
+    encoded = run_planning_job(planning_job(config, task, (0.0, 0.0, -10.0)))
+    assert encoded["verification"]["ok"] and encoded["method"].startswith("nlp")
+    assert encoded["waypoint_times_s"][-1] == pytest.approx(encoded["duration_s"])
+    assert len(encoded["prediction"]["viewpoints"]) == 1
+
+
+def test_past_the_time_limit_a_plan_within_the_target_is_not_re_planned() -> None:
+    """The daemon kills its planner worker at the limit: re-plans after it (each given
+    0.1 s, then a fallback, a prediction and a verification) made the worker miss it, and a
+    survey that had a flyable plan was rejected as "planner exceeded its time limit"."""
+    from onboard.prediction import _Attempts, _next_bounds, _tighten
+
+    problem = _lane_problem()
+    camera = np.full(len(LANE), V_BLUR)
+    target = 0.84 * camera
+    now = time.perf_counter()
+    untimed = _Attempts(problem.waypoints, SIH.px4_params(), target, now, None)
+    # bounds and legs far under the target: every passage within it, and room to relax
+    slow = 0.5 * camera
+    legs = np.full(len(LANE), 2.5)
+    best = untimed(replace(problem, v_blur=slow, v_max_horizontal_legs=legs), slow, 0, None)
+    assert best.blur_ok  # within the target
+    transits = ~lane_legs(problem)
+    assert _next_bounds(best, None, target, camera, transits, None) is not None  # relaxable
+    expired = _Attempts(problem.waypoints, SIH.px4_params(), target, now - 100.0, 1.0)
+    kept, replans = _tighten(expired, problem, best, target, camera, None, 3)
+    assert replans == 0 and kept is best
+    # with time left the same plan is relaxed (the loop is otherwise unchanged)
+    _, replans = _tighten(untimed, problem, best, target, camera, None, 1)
+    assert replans == 1
+
+
+def test_a_blur_speed_beyond_the_airframe_leaves_a_plan_json_that_decodes() -> None:
+    """1/100 000 s at 2 cm/px is v_blur = 2000 m/s: the lanes' cap (0.84 of it) binds nothing,
+    and as a leg bound of 1680 m/s it made PLAN.json's echo one ``onboard plan`` refuses."""
+    from onboard.planning.planfile import problem_from_json
+
+    encoded = run_planning_job(_lane_job(v_blur=2000.0))
+    assert encoded["verification"]["ok"] and encoded["prediction"]["blur_ok"]
+    echo = problem_from_json(encoded["problem"])
+    assert echo.v_max_horizontal_legs is not None
+    assert np.all(echo.v_max_horizontal_legs[lane_legs(echo)] == 12.0)  # the airframe's reach
+
+
+def test_a_survey_of_one_viewpoint_approaches_it_at_the_lanes_speed() -> None:
+    """The plan stops at the one viewpoint; PX4 brakes late and the camera fires as the
+    vehicle passes it. From a sprint that pass was 4.97 m/s in the model (4.28 flown in the
+    simulator) against a v_blur of 1.90, while the prediction's closest approach, after
+    the overshoot had settled, said 0.12."""
+    viewpoint = np.array([11.0, 11.0, -8.0])
+    v_blur = 1.9
+    problem = _sih_problem([viewpoint.tolist()], v_blur, start=[0.0, 0.0, -5.0])
+    assert lane_legs(problem).tolist() == [True]
+    flyable = plan_flyable(problem, params=SIH.px4_params(), target_fraction=0.84)
+    assert flyable.plan.verification.ok and flyable.blur_ok
+    legs = flyable.plan.problem.v_max_horizontal_legs
+    assert legs is not None and legs[0] == pytest.approx(0.84 * v_blur)
+    t, position, velocity, acceleration = setpoint_stream(flyable.plan.trajectory)
+    flown = predict_flight(
+        t, position, velocity, acceleration, params=SIH.px4_params(), start_position=position[0]
+    )
+    distance = np.linalg.norm(flown.position - viewpoint, axis=1)
+    first_pass = int(np.flatnonzero((np.diff(distance) > 0.0) & (distance[:-1] < 0.5))[0])
+    assert np.linalg.norm(flown.velocity[first_pass]) <= v_blur
+
+
+def test_a_plan_leaves_its_flight_prediction_time_within_the_limit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The prediction runs after the plan within the same limit: a plan given all that was
+    left (50 s for 4028 viewpoints) left its 7.3 s prediction past the worker's limit."""
+    import onboard.prediction as prediction
+    from onboard.planning.pipeline import Plan
+    from onboard.planning.problem import PlanningProblem
+
+    given: list[float | None] = []
+
+    def recorded(problem: PlanningProblem, *, time_limit_s: float | None = None) -> Plan:
+        given.append(time_limit_s)
+        return plan(problem, time_limit_s=time_limit_s)  # the real solve, its limit noted
+
+    monkeypatch.setattr(prediction, "plan", recorded)
+    started = time.perf_counter()
+    flyable = plan_flyable(_lane_problem(), params=SIH.px4_params(), time_limit_s=30.0)
+    assert flyable.plan.verification.ok
+    first = given[0]
+    assert first is not None and all(limit is not None for limit in given)
+    assert first <= prediction.PLAN_SHARE_OF_TIME_LEFT * 30.0
+    assert first >= prediction.PLAN_SHARE_OF_TIME_LEFT * (30.0 - (time.perf_counter() - started))
