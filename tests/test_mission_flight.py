@@ -30,7 +30,7 @@ from onboard.mission.survey_run import SurveyRun
 from onboard.record.writer import RecordingSummary
 from onboard.testing.fake_vehicle import FakeVehicle
 from onboard.testing.recorder import MemoryRecorder
-from onboard.vehicle.protocol import CommandRefused, FlightMode
+from onboard.vehicle.protocol import ArmRefused, CommandRefused, FlightMode
 
 S = MissionState
 
@@ -319,3 +319,32 @@ async def test_telemetry_pumps_feed_the_recording_and_the_ground_with_the_home(
     # the request was resolved about the autopilot's home, so the one record carries it
     (viewpoints,) = r.recorders[0].topic("/survey/viewpoints")
     assert viewpoints.home_lat_deg == 47.397742  # type: ignore[attr-defined]
+
+
+class _Px4Disarmed(FakeVehicle):
+    """PX4 on the ground after a landed survey: back in OFFBOARD (Commander's onDisarm),
+    where arming is refused without a setpoint stream; HOLD arms."""
+
+    armed_in: tuple[FlightMode, ...] = ()
+
+    async def arm(self) -> None:
+        if self.mode is not FlightMode.HOLD:
+            raise ArmRefused(f"arm refused: TEMPORARILY_REJECTED (in {self.mode.value})")
+        await super().arm()
+        self.armed_in = (*self.armed_in, self.mode)
+
+
+async def test_a_second_mission_after_a_landing_in_offboard_holds_before_arming(
+    tmp_path: Path,
+) -> None:
+    clock = VirtualClock()
+    vehicle = ground_vehicle(clock, _Px4Disarmed, mode=FlightMode.OFFBOARD)
+    r = rig(tmp_path, clock=clock, vehicle_fake=vehicle)
+    assert (await r.daemon.on_survey(request(end_action="hold"))).accepted
+    await r.finished()
+    assert r.states == SURVEY_PATH, r.daemon.last_error
+    assert r.daemon.last_error is None
+    assert isinstance(vehicle, _Px4Disarmed) and vehicle.armed_in == (FlightMode.HOLD,)
+    assert any(
+        e.message == "HOLD commanded before arming (the mode was OFFBOARD)" for e in r.bus.events
+    )

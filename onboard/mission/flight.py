@@ -28,13 +28,15 @@ from onboard.planning.trajectory import SampledTrajectory
 from onboard.record import foxglove
 from onboard.tasking import SurveyTask
 from onboard.vehicle.camera import PlannedViewpoint, planned_viewpoints
-from onboard.vehicle.protocol import Health, Vector3, VehicleError
+from onboard.vehicle.protocol import FlightMode, Health, Vector3, VehicleError
 from onboard.vehicles import planner_airframe, vehicle_profile
 
 if TYPE_CHECKING:
     from onboard.mission.daemon import Daemon
 
 PREFLIGHT_HEALTH_WAIT_S = 10.0
+#: PX4's heartbeat, which carries the mode, is 1 Hz: two periods and a margin.
+HOLD_SEEN_S = 2.5
 #: samples of the planned path drawn in Foxglove's 3D panel
 PLANNED_PATH_SAMPLES = 500
 
@@ -225,11 +227,33 @@ class FlightSequence:
     async def arm(self, mission: Mission) -> bool:
         self.d.transition(MissionState.ARMING, "preflight passed")
         try:
+            await self._hold_before_arming()
             await self.d.vehicle.arm()
         except VehicleError as error:
             await self.abort_flight(mission, f"arming failed: {error}")
             return False
         return True
+
+    async def _hold_before_arming(self) -> None:
+        """PX4 arms only in a mode that can run and does not prevent arming, and after a
+        landing it is back in the user's last mode that did not (Commander's onDisarm):
+        OFFBOARD after a survey, which cannot run without a setpoint stream, so the next
+        mission's arming was refused (measured on PX4 v1.16 SITL). HOLD, always accepted
+        on the ground, is commanded first and awaited as the heartbeat shows it (1 Hz on
+        PX4); if it does not show in time, arming's own answer says why."""
+        vehicle, clock = self.d.vehicle, self.d.clock
+
+        def mode() -> FlightMode:
+            return vehicle.telemetry.flight_mode
+
+        if mode() is FlightMode.HOLD:
+            return
+        was = mode().value
+        await vehicle.hold()
+        self.d.event("info", f"HOLD commanded before arming (the mode was {was})")
+        deadline = clock.monotonic() + HOLD_SEEN_S
+        while mode() is not FlightMode.HOLD and clock.monotonic() < deadline:
+            await clock.sleep(0.05)
 
     async def takeoff(self, mission: Mission) -> bool:
         altitude = self.d.config.vehicle.takeoff_altitude_m
