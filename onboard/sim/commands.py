@@ -121,6 +121,8 @@ class CommandHandler:
                 return mav.MAV_RESULT_DENIED
             if not (ctx.armable() or force):
                 return mav.MAV_RESULT_TEMPORARILY_REJECTED
+            if not (self.flight.mode_allows_arming() or force):
+                return mav.MAV_RESULT_TEMPORARILY_REJECTED
             self.flight.set_armed(True)
             return mav.MAV_RESULT_ACCEPTED
         if not f.armed:
@@ -135,18 +137,23 @@ class CommandHandler:
         name = px4modes.mode_from_custom(main, sub)
         if name is None or name not in px4modes.FLOWN_MODES:
             return mav.MAV_RESULT_DENIED
-        if name == "OFFBOARD":
-            if ctx.faults.refuse_offboard:
-                return mav.MAV_RESULT_DENIED
-            if ctx.t - self.offboard.last_rx_s > ctx.p("COM_OF_LOSS_T"):
-                return mav.MAV_RESULT_TEMPORARILY_REJECTED
-        if name == "POSCTL" and not ctx.flight.rc_present:
-            return mav.MAV_RESULT_TEMPORARILY_REJECTED  # no manual control input
-        if name in ("RTL", "HOLD", "LAND", "TAKEOFF") and not ctx.global_ok():
+        if name == "OFFBOARD" and ctx.faults.refuse_offboard:
+            return mav.MAV_RESULT_DENIED
+        # UserModeIntention::change: always allowed while disarmed (arming is refused
+        # later if the mode cannot run); when armed, only a mode that can run.
+        if ctx.flight.armed and not self._can_run(name):
             return mav.MAV_RESULT_TEMPORARILY_REJECTED
         if name == "TAKEOFF":
             ctx.flight.takeoff_target_z = -max(ctx.p("MIS_TAKEOFF_ALT"), 1.0)
         return self._enter(name)
+
+    def _can_run(self, name: str) -> bool:
+        ctx = self.ctx
+        if name == "OFFBOARD":
+            return ctx.t - self.offboard.last_rx_s <= ctx.p("COM_OF_LOSS_T")
+        if name == "POSCTL":
+            return ctx.flight.rc_present  # no manual control input
+        return name not in ("RTL", "HOLD", "LAND", "TAKEOFF") or ctx.global_ok()
 
     def _enter(self, mode: str) -> int:
         self.flight.set_mode(mode, user=True)

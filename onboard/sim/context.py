@@ -23,6 +23,9 @@ class Flight:
     """Mutable flight-logic state: PX4's commander and navigator as far as a test sees."""
 
     mode: str = "HOLD"
+    # PX4's _nav_state_after_disarming: the last mode the user chose that does not
+    # prevent arming (LAND and RTL do), taken again when the vehicle disarms.
+    mode_after_disarm: str = "HOLD"
     armed: bool = False
     landed: bool = True
     armed_at_s: float = 0.0

@@ -42,6 +42,8 @@ class FlightLogic:
         if user:
             f.offboard_failsafe = False
             f.regain_since_s = None
+            if name not in px4modes.PREVENT_ARMING:
+                f.mode_after_disarm = name
         if name == f.mode and name != "TAKEOFF":
             return
         f.mode = name
@@ -71,7 +73,23 @@ class FlightLogic:
             f.took_off = False
         else:
             f.landed_at_s = None
+            # Commander's onDisarm: the failsafe lets go and the user's last mode that does
+            # not prevent arming comes back (after a LAND from OFFBOARD: OFFBOARD).
+            f.offboard_failsafe = False
+            f.regain_since_s = None
+            self.set_mode(f.mode_after_disarm, user=False)
         ctx.vehicle.reset_controllers()
+
+    def mode_allows_arming(self) -> bool:
+        """PX4's canArm(nav_state) as far as the mode goes: not in a mode that prevents
+        arming, nor in one that could not run (OFFBOARD without a recent setpoint,
+        position mode without manual control)."""
+        ctx, f = self._ctx, self._ctx.flight
+        if f.mode in px4modes.PREVENT_ARMING:
+            return False
+        if f.mode == "OFFBOARD":
+            return ctx.t - self._offboard.last_rx_s <= ctx.p("COM_OF_LOSS_T")
+        return f.mode != "POSCTL" or f.rc_present
 
     def _braking_point(self) -> Vec3:
         st = self._ctx.vehicle
@@ -108,7 +126,7 @@ class FlightLogic:
         ctx, f = self._ctx, self._ctx.flight
         last_rx = self._offboard.last_rx_s
         loss_t = ctx.p("COM_OF_LOSS_T") + ctx.params.offboard_loss_detect_s
-        if f.mode == "OFFBOARD" and t - last_rx > loss_t:
+        if f.mode == "OFFBOARD" and f.armed and t - last_rx > loss_t:
             action = int(ctx.p("COM_OBL_RC_ACT"))
             self._send_event(offboard_loss_event(px4modes.custom_mode("OFFBOARD"), action))
             self.set_mode(px4modes.OFFBOARD_LOSS_ACTIONS.get(action, "POSCTL"), user=False)
@@ -150,17 +168,16 @@ class FlightLogic:
             f.landed = False
             f.took_off = True
             f.ground_contact_since_s = None
-        elif (
+            return
+        never_took_off = (
             not f.took_off
             and f.mode != "TAKEOFF"
             and t - f.armed_at_s > ctx.p("COM_DISARM_PRFLT") > 0
             and (f.mode != "OFFBOARD" or self._offboard.applied is None)
-        ):
+        )
+        landed = f.landed_at_s is not None and t - f.landed_at_s >= ctx.p("COM_DISARM_LAND")
+        if never_took_off or landed:
             self.set_armed(False)
-        elif f.landed_at_s is not None and t - f.landed_at_s >= ctx.p("COM_DISARM_LAND"):
-            self.set_armed(False)
-            if f.mode in ("LAND", "RTL"):
-                self.set_mode("HOLD", user=False)
 
     # ------------------------------------------------------------------ mode setpoints
 
@@ -236,6 +253,7 @@ class FlightLogic:
         if abs(st.position[2] - f.takeoff_target_z) < 0.5:
             reference = (self._gen.position, self._gen.velocity)
             self.set_mode("HOLD", user=False)
+            f.mode_after_disarm = "HOLD"  # Commander's own change of the user's intention
             f.hold_target = target
             # keep the generator's reference so HOLD continues smoothly to the altitude
             self._gen.reset(*reference)

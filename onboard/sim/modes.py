@@ -23,6 +23,10 @@ PX4_MODES: dict[str, tuple[int, int]] = {
 # Modes the simulator flies; the others are refused like an unsupported request.
 FLOWN_MODES = frozenset({"POSCTL", "TAKEOFF", "HOLD", "RTL", "LAND", "OFFBOARD"})
 
+# Modes PX4 will not arm in (mode_requirements.cpp: mode_req_prevent_arming); a user's
+# choice of one of them is not the mode taken again after disarming.
+PREVENT_ARMING = frozenset({"LAND", "RTL"})
+
 # COM_OBL_RC_ACT (offboard loss with RC... and, in v1.16, also without) -> mode name.
 OFFBOARD_LOSS_ACTIONS: dict[int, str] = {
     0: "POSCTL",

@@ -1,0 +1,96 @@
+"""The simulator's mode selection and arming on the ground, as PX4 v1.16's Commander does it
+(UserModeIntention, ModeChecks), measured on PX4 SITL through MAVSDK:
+
+- disarmed, every mode is accepted (ack 0), OFFBOARD without a setpoint stream and
+  position mode without RC included; arming is then refused (TEMPORARILY_REJECTED) in a
+  mode that cannot run or that prevents arming (LAND, RTL), and accepted in HOLD;
+- after disarming, PX4 takes the user's last mode that does not prevent arming: after a
+  LAND from OFFBOARD it is OFFBOARD again, and refuses to arm until HOLD.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import AsyncIterator
+
+import pytest
+from waiting import wait_for
+
+from onboard.sim import SimParams, SimulatedAutopilot
+from onboard.testing.ports import free_port
+from onboard.vehicle.link import MavsdkVehicle
+from onboard.vehicle.protocol import ArmRefused, FlightMode
+
+QUICK_BOOT = SimParams(local_position_after_s=0.5, global_position_after_s=1.0)
+DO_SET_MODE = 176
+ARM_DISARM = 400
+ACCEPTED, TEMPORARILY_REJECTED = 0, 1
+#: (main, sub) custom modes of PX4
+MODES = {"OFFBOARD": (6, 0), "POSCTL": (3, 0), "LAND": (4, 6), "RTL": (4, 5), "HOLD": (4, 3)}
+
+
+@contextlib.asynccontextmanager
+async def linked() -> AsyncIterator[tuple[SimulatedAutopilot, MavsdkVehicle]]:
+    sim = SimulatedAutopilot(QUICK_BOOT, local_port=0, target=("127.0.0.1", free_port()))
+    vehicle = MavsdkVehicle(
+        sim.mavsdk_url, connect_timeout_s=10.0, health_timeout_s=20.0, command_timeout_s=5.0
+    )
+    sim.start()
+    try:
+        await vehicle.connect()
+        await vehicle.wait_healthy()
+        await wait_for(lambda: sim.snapshot().armable, 10.0, "armable")
+        yield sim, vehicle
+    finally:
+        await vehicle.close()
+        sim.stop()
+
+
+async def _set_mode(vehicle: MavsdkVehicle, name: str) -> int:
+    main, sub = MODES[name]
+    return (await vehicle.command_long(DO_SET_MODE, (1.0, float(main), float(sub)))).result
+
+
+async def _arm(vehicle: MavsdkVehicle) -> int:
+    return (await vehicle.command_long(ARM_DISARM, (1.0,))).result
+
+
+async def test_disarmed_every_mode_is_taken_but_arming_only_where_it_can_run() -> None:
+    async with linked() as (sim, vehicle):
+        for name in ("OFFBOARD", "POSCTL", "LAND", "RTL"):
+            assert await _set_mode(vehicle, name) == ACCEPTED, name
+            assert sim.snapshot().mode == name
+            assert await _arm(vehicle) == TEMPORARILY_REJECTED, name
+            assert not sim.snapshot().armed, name
+        # disarmed, the OFFBOARD without setpoints is no offboard loss: no failsafe
+        assert not sim.snapshot().offboard_failsafe
+        assert await _set_mode(vehicle, "HOLD") == ACCEPTED
+        assert await _arm(vehicle) == ACCEPTED
+        assert sim.snapshot().armed
+        # armed, a mode that cannot run is refused: OFFBOARD with no setpoint stream
+        assert await _set_mode(vehicle, "OFFBOARD") == TEMPORARILY_REJECTED
+        assert sim.snapshot().mode == "HOLD"
+
+
+@pytest.mark.slow
+async def test_after_landing_from_offboard_it_is_offboard_again_and_arms_after_hold() -> None:
+    async with linked() as (sim, vehicle):
+        await vehicle.arm()
+        await vehicle.takeoff(2.0)
+        position = vehicle.telemetry.position_ned
+        await vehicle.send_setpoint(position, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+        await vehicle.start_offboard()
+        assert sim.snapshot().mode == "OFFBOARD"
+        await vehicle.release_offboard()
+        await vehicle.land(wait=True)  # LAND, touchdown, auto-disarm (COM_DISARM_LAND)
+        await wait_for(lambda: not sim.snapshot().armed, 10.0, "disarmed")
+        assert sim.snapshot().mode == "OFFBOARD"
+        assert [name for _t, name in sim.mode_log][-3:] == ["OFFBOARD", "LAND", "OFFBOARD"]
+        await wait_for(
+            lambda: vehicle.telemetry.flight_mode is FlightMode.OFFBOARD, 3.0, "OFFBOARD seen"
+        )
+        with pytest.raises(ArmRefused):
+            await vehicle.arm()
+        await vehicle.hold()
+        await vehicle.arm()
+        assert sim.snapshot().armed and sim.snapshot().mode == "HOLD"
