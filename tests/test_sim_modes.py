@@ -5,11 +5,13 @@
   position mode without RC included; arming is then refused (TEMPORARILY_REJECTED) in a
   mode that cannot run or that prevents arming (LAND, RTL), and accepted in HOLD;
 - after disarming, PX4 takes the user's last mode that does not prevent arming: after a
-  LAND from OFFBOARD it is OFFBOARD again, and refuses to arm until HOLD.
+  LAND from OFFBOARD it is OFFBOARD again, and refuses to arm until HOLD;
+- HOLD at speed stops where navigator's stop point is.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 from collections.abc import AsyncIterator
 
@@ -94,3 +96,47 @@ async def test_after_landing_from_offboard_it_is_offboard_again_and_arms_after_h
         await vehicle.hold()
         await vehicle.arm()
         assert sim.snapshot().armed and sim.snapshot().mode == "HOLD"
+
+
+@pytest.mark.slow
+async def test_hold_at_speed_stops_at_navigators_stop_point() -> None:
+    """HOLD from 6 m/s (the daemon's abort): 12 s on, PX4 v1.16 SITL was 19.0 m on from 8.8 m/s
+    and 6.2 m from 4.3 m/s, at Navigator::preproject_stop_point's v (v / 2a + 0.6 s), at
+    the altitude it was commanded at, where v^2 / 2a had the simulator stop at 13.8 m and
+    3.7 m."""
+    async with linked() as (sim, vehicle):
+        await vehicle.arm()
+        await vehicle.takeoff(3.0)
+        here = vehicle.telemetry.position_ned
+        nan = float("nan")
+        await vehicle.send_setpoint(here, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+        await vehicle.start_offboard()
+        steady_since: float | None = None
+        for _ in range(600):  # at most 12 s of 50 Hz setpoints
+            await vehicle.send_setpoint((nan, nan, here[2]), (6.0, 0.0, 0.0), (nan,) * 3, 0.0)
+            snap = sim.snapshot()
+            if snap.velocity_ned[0] > 5.5 and steady_since is None:
+                steady_since = snap.time_s
+            if steady_since is not None and snap.time_s - steady_since > 1.5:
+                break
+            await asyncio.sleep(0.02)
+        await vehicle.release_offboard()
+        start = sim.snapshot()
+        await vehicle.hold()
+        v = start.velocity_ned[0]
+        assert v > 5.5, start
+        expected = v * (v / (2 * 3.0) + 0.6)  # MPC_ACC_HOR 3 m/s^2
+        north: list[float] = []
+
+        def twelve_seconds_on() -> bool:  # the probe's window on PX4, on the sim's clock
+            snap = sim.snapshot()
+            north.append(snap.position_ned[0] - start.position_ned[0])
+            return snap.time_s - start.time_s >= 12.0
+
+        await wait_for(twelve_seconds_on, 30.0, "12 s of HOLD", poll_s=0.05)
+        end = sim.snapshot()
+        assert end.mode == "HOLD"
+        # PX4: past the stop point by 0.5 / 0.8 m after 12 s, by 1.6 / 2.3 m at most
+        assert abs(north[-1] - expected) < 1.0, (north[-1], expected, v)
+        assert expected < max(north) < expected + 2.5, (max(north), expected, v)
+        assert abs(end.position_ned[2] - start.position_ned[2]) < 0.3

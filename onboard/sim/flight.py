@@ -17,6 +17,9 @@ from onboard.sim.events import Event, offboard_loss_event
 from onboard.sim.offboard import OffboardInput
 from onboard.sim.physics import AutoGenerator, Setpoint, Vec3
 
+#: navigator's braking delay in preproject_stop_point: 0.6 MPC_JERK_AUTO / MPC_JERK_AUTO
+STOP_ACCEL_DELAY_S = 0.6
+
 
 class FlightLogic:
     """Modes, arming and failsafes over a ``SimContext`` (see the module docstring)."""
@@ -49,11 +52,13 @@ class FlightLogic:
         f.mode = name
         self.mode_log.append((ctx.t, name))
         self._gen.reset(st.position, st.velocity)
-        if name in ("HOLD", "POSCTL"):
+        if name == "HOLD":
+            n, e = self._stop_point()
+            f.hold_target = (n, e, st.position[2])
+        elif name == "POSCTL":
             f.hold_target = self._braking_point()
         elif name == "LAND":
-            brake = self._braking_point()
-            f.land_target_xy = (brake[0], brake[1])
+            f.land_target_xy = self._stop_point()
         elif name == "RTL":
             f.rtl_phase = "climb"
             f.rtl_alt_z = min(st.position[2], -ctx.p("RTL_RETURN_ALT"))
@@ -90,6 +95,20 @@ class FlightLogic:
         if f.mode == "OFFBOARD":
             return ctx.t - self._offboard.last_rx_s <= ctx.p("COM_OF_LOSS_T")
         return f.mode != "POSCTL" or f.rc_present
+
+    def _stop_point(self) -> tuple[float, float]:
+        """Where navigator puts HOLD's and LAND's point from speed (Navigator::
+        preproject_stop_point): along the course, ``v (v / (2 MPC_ACC_HOR) + 0.6 s)``; the
+        0.6 s is the acceleration's delay (0.6 MPC_JERK_AUTO over MPC_JERK_AUTO). HOLD keeps
+        the altitude it was commanded at."""
+        st = self._ctx.vehicle
+        a = max(self._ctx.p("MPC_ACC_HOR"), 0.5)
+        vx, vy = st.velocity[0], st.velocity[1]
+        speed = math.hypot(vx, vy)
+        if speed < 1e-6:
+            return (st.position[0], st.position[1])
+        reach = speed / (2 * a) + STOP_ACCEL_DELAY_S
+        return (st.position[0] + vx * reach, st.position[1] + vy * reach)
 
     def _braking_point(self) -> Vec3:
         st = self._ctx.vehicle
