@@ -322,8 +322,9 @@ async def test_telemetry_pumps_feed_the_recording_and_the_ground_with_the_home(
 
 
 class _Px4Disarmed(FakeVehicle):
-    """PX4 on the ground after a landed survey: back in OFFBOARD (Commander's onDisarm),
-    where arming is refused without a setpoint stream; HOLD arms."""
+    """PX4 on the ground after its failsafe landed the vehicle out of OFFBOARD: back in
+    OFFBOARD (Commander's onDisarm), where arming is refused without a setpoint stream;
+    HOLD arms."""
 
     armed_in: tuple[FlightMode, ...] = ()
 
@@ -334,7 +335,7 @@ class _Px4Disarmed(FakeVehicle):
         self.armed_in = (*self.armed_in, self.mode)
 
 
-async def test_a_second_mission_after_a_landing_in_offboard_holds_before_arming(
+async def test_a_second_mission_after_a_failsafe_landing_holds_before_arming(
     tmp_path: Path,
 ) -> None:
     clock = VirtualClock()

@@ -236,11 +236,13 @@ class FlightSequence:
 
     async def _hold_before_arming(self) -> None:
         """PX4 arms only in a mode that can run and does not prevent arming, and after a
-        landing it is back in the user's last mode that did not (Commander's onDisarm):
-        OFFBOARD after a survey, which cannot run without a setpoint stream, so the next
-        mission's arming was refused (measured on PX4 v1.16 SITL). HOLD, always accepted
-        on the ground, is commanded first and awaited as the heartbeat shows it (1 Hz on
-        PX4); if it does not show in time, arming's own answer says why."""
+        landing it is back in the user's last mode that did not (Commander's onDisarm).
+        Where PX4's failsafe landed the vehicle out of OFFBOARD (offboard loss, a link that
+        never carried our HOLD, a daemon restarted in flight) that is OFFBOARD, which cannot
+        run without a setpoint stream: the next mission's arming was refused (measured on
+        PX4 v1.16 SITL). HOLD, always accepted on the ground, is commanded first and awaited
+        as the heartbeat shows it (1 Hz on PX4); if it does not show in time, arming's own
+        answer says why."""
         vehicle, clock = self.d.vehicle, self.d.clock
 
         def mode() -> FlightMode:
