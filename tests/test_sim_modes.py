@@ -140,3 +140,34 @@ async def test_hold_at_speed_stops_at_navigators_stop_point() -> None:
         assert abs(north[-1] - expected) < 1.0, (north[-1], expected, v)
         assert expected < max(north) < expected + 2.5, (max(north), expected, v)
         assert abs(end.position_ned[2] - start.position_ned[2]) < 0.3
+
+
+@pytest.mark.parametrize(
+    ("north_m", "altitude_m", "cone_deg", "return_m"),
+    [
+        (6.0, 5.0, 45, 6.0),  # PX4 SITL: 6.3 m (estimate) from 6 m north at 5 m
+        (3.0, 8.0, 45, 8.0),  # PX4 SITL: 8.1 m: no climb within the cone
+        (1.5, 1.0, 45, 3.0),  # inside NAV_ACC_RAD (2 m): twice the distance
+        (20.0, 10.0, 45, 30.0),  # beyond RTL_MIN_DIST: RTL_RETURN_ALT (PX4 SITL: 30.0 m)
+        (3.0, 8.0, 0, 30.0),  # no cone: always RTL_RETURN_ALT
+        (20.0, 40.0, 45, 40.0),  # above RTL_RETURN_ALT already: returns where it is
+    ],
+)
+def test_rtl_return_altitude_is_px4s_cone(
+    north_m: float, altitude_m: float, cone_deg: int, return_m: float
+) -> None:
+    """RTL's climb (RTL::calculate_return_alt_from_cone_half_angle): the simulator climbed
+    to RTL_RETURN_ALT from anywhere, 30 m from 6 m north of home where PX4 v1.16 SITL
+    stayed at 6 m, and took 47.7 s to disarm against PX4's 25.1 s."""
+    sim = SimulatedAutopilot(
+        QUICK_BOOT,
+        local_port=0,
+        target=("127.0.0.1", free_port()),
+        boot_params={"RTL_CONE_ANG": cone_deg},
+    )
+    try:
+        sim._state.body.position = (north_m, 0.0, -altitude_m)
+        sim._flight.set_mode("RTL", user=True)
+        assert sim._ctx.flight.rtl_alt_z == pytest.approx(-return_m)
+    finally:
+        sim.stop()

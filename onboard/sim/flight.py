@@ -61,7 +61,7 @@ class FlightLogic:
             f.land_target_xy = self._stop_point()
         elif name == "RTL":
             f.rtl_phase = "climb"
-            f.rtl_alt_z = min(st.position[2], -ctx.p("RTL_RETURN_ALT"))
+            f.rtl_alt_z = -self._rtl_return_altitude()
         elif name == "TAKEOFF":
             f.takeoff_started_s = ctx.t
         elif name == "OFFBOARD":
@@ -95,6 +95,28 @@ class FlightLogic:
         if f.mode == "OFFBOARD":
             return ctx.t - self._offboard.last_rx_s <= ctx.p("COM_OF_LOSS_T")
         return f.mode != "POSCTL" or f.rc_present
+
+    def _rtl_return_altitude(self) -> float:
+        """RTL's return altitude above home (RTL::calculate_return_alt_from_cone_half_angle,
+        rtl.cpp): within NAV_ACC_RAD of home twice the distance; within RTL_MIN_DIST under
+        the RTL_CONE_ANG cone, at least 2 NAV_ACC_RAD; beyond it RTL_RETURN_ALT; never below
+        the altitude it started at, never above RTL_RETURN_ALT (unless already higher)."""
+        p, st = self._ctx.p, self._ctx.vehicle
+        current, top = -st.position[2], p("RTL_RETURN_ALT")
+        cone_deg, acc_rad = p("RTL_CONE_ANG"), p("NAV_ACC_RAD")
+        if cone_deg <= 0:
+            return max(current, top)
+        dist = math.hypot(st.position[0], st.position[1])
+        if dist <= acc_rad:
+            alt = 2.0 * dist
+        else:
+            alt = top
+            if dist <= p("RTL_MIN_DIST"):
+                cone = math.radians(min(max(cone_deg, 1.0), 89.0))
+                alt = min(dist / math.tan(cone), alt)
+            alt = max(alt, 2.0 * acc_rad)
+        # math::constrain(alt, current, top), lower bound first as PX4's does
+        return current if alt < current else min(alt, top)
 
     def _stop_point(self) -> tuple[float, float]:
         """Where navigator puts HOLD's and LAND's point from speed (Navigator::
