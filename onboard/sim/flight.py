@@ -17,6 +17,9 @@ from onboard.sim.events import Event, offboard_loss_event
 from onboard.sim.offboard import OffboardInput
 from onboard.sim.physics import AutoGenerator, Setpoint, Vec3
 
+#: navigator's braking delay in preproject_stop_point: 0.6 MPC_JERK_AUTO / MPC_JERK_AUTO
+STOP_ACCEL_DELAY_S = 0.6
+
 
 class FlightLogic:
     """Modes, arming and failsafes over a ``SimContext`` (see the module docstring)."""
@@ -42,19 +45,23 @@ class FlightLogic:
         if user:
             f.offboard_failsafe = False
             f.regain_since_s = None
+            if name not in px4modes.PREVENT_ARMING:
+                f.mode_after_disarm = name
         if name == f.mode and name != "TAKEOFF":
             return
         f.mode = name
         self.mode_log.append((ctx.t, name))
         self._gen.reset(st.position, st.velocity)
-        if name in ("HOLD", "POSCTL"):
+        if name == "HOLD":
+            n, e = self._stop_point()
+            f.hold_target = (n, e, st.position[2])
+        elif name == "POSCTL":
             f.hold_target = self._braking_point()
         elif name == "LAND":
-            brake = self._braking_point()
-            f.land_target_xy = (brake[0], brake[1])
+            f.land_target_xy = self._stop_point()
         elif name == "RTL":
             f.rtl_phase = "climb"
-            f.rtl_alt_z = min(st.position[2], -ctx.p("RTL_RETURN_ALT"))
+            f.rtl_alt_z = -self._rtl_return_altitude()
         elif name == "TAKEOFF":
             f.takeoff_started_s = ctx.t
         elif name == "OFFBOARD":
@@ -71,7 +78,59 @@ class FlightLogic:
             f.took_off = False
         else:
             f.landed_at_s = None
+            # Commander's onDisarm: the failsafe lets go and the user's last mode that does
+            # not prevent arming comes back (after a LAND from OFFBOARD: OFFBOARD).
+            f.offboard_failsafe = False
+            f.regain_since_s = None
+            self.set_mode(f.mode_after_disarm, user=False)
         ctx.vehicle.reset_controllers()
+
+    def mode_allows_arming(self) -> bool:
+        """PX4's canArm(nav_state) as far as the mode goes: not in a mode that prevents
+        arming, nor in one that could not run (OFFBOARD without a recent setpoint,
+        position mode without manual control)."""
+        ctx, f = self._ctx, self._ctx.flight
+        if f.mode in px4modes.PREVENT_ARMING:
+            return False
+        if f.mode == "OFFBOARD":
+            return ctx.t - self._offboard.last_rx_s <= ctx.p("COM_OF_LOSS_T")
+        return f.mode != "POSCTL" or f.rc_present
+
+    def _rtl_return_altitude(self) -> float:
+        """RTL's return altitude above home (RTL::calculate_return_alt_from_cone_half_angle,
+        rtl.cpp): within NAV_ACC_RAD of home twice the distance; within RTL_MIN_DIST under
+        the RTL_CONE_ANG cone, at least 2 NAV_ACC_RAD; beyond it RTL_RETURN_ALT; never below
+        the altitude it started at, never above RTL_RETURN_ALT (unless already higher)."""
+        p, st = self._ctx.p, self._ctx.vehicle
+        current, top = -st.position[2], p("RTL_RETURN_ALT")
+        cone_deg, acc_rad = p("RTL_CONE_ANG"), p("NAV_ACC_RAD")
+        if cone_deg <= 0:
+            return max(current, top)
+        dist = math.hypot(st.position[0], st.position[1])
+        if dist <= acc_rad:
+            alt = 2.0 * dist
+        else:
+            alt = top
+            if dist <= p("RTL_MIN_DIST"):
+                cone = math.radians(min(max(cone_deg, 1.0), 89.0))
+                alt = min(dist / math.tan(cone), alt)
+            alt = max(alt, 2.0 * acc_rad)
+        # math::constrain(alt, current, top), lower bound first as PX4's does
+        return current if alt < current else min(alt, top)
+
+    def _stop_point(self) -> tuple[float, float]:
+        """Where navigator puts HOLD's and LAND's point from speed (Navigator::
+        preproject_stop_point): along the course, ``v (v / (2 MPC_ACC_HOR) + 0.6 s)``; the
+        0.6 s is the acceleration's delay (0.6 MPC_JERK_AUTO over MPC_JERK_AUTO). HOLD keeps
+        the altitude it was commanded at."""
+        st = self._ctx.vehicle
+        a = max(self._ctx.p("MPC_ACC_HOR"), 0.5)
+        vx, vy = st.velocity[0], st.velocity[1]
+        speed = math.hypot(vx, vy)
+        if speed < 1e-6:
+            return (st.position[0], st.position[1])
+        reach = speed / (2 * a) + STOP_ACCEL_DELAY_S
+        return (st.position[0] + vx * reach, st.position[1] + vy * reach)
 
     def _braking_point(self) -> Vec3:
         st = self._ctx.vehicle
@@ -108,7 +167,7 @@ class FlightLogic:
         ctx, f = self._ctx, self._ctx.flight
         last_rx = self._offboard.last_rx_s
         loss_t = ctx.p("COM_OF_LOSS_T") + ctx.params.offboard_loss_detect_s
-        if f.mode == "OFFBOARD" and t - last_rx > loss_t:
+        if f.mode == "OFFBOARD" and f.armed and t - last_rx > loss_t:
             action = int(ctx.p("COM_OBL_RC_ACT"))
             self._send_event(offboard_loss_event(px4modes.custom_mode("OFFBOARD"), action))
             self.set_mode(px4modes.OFFBOARD_LOSS_ACTIONS.get(action, "POSCTL"), user=False)
@@ -150,17 +209,16 @@ class FlightLogic:
             f.landed = False
             f.took_off = True
             f.ground_contact_since_s = None
-        elif (
+            return
+        never_took_off = (
             not f.took_off
             and f.mode != "TAKEOFF"
             and t - f.armed_at_s > ctx.p("COM_DISARM_PRFLT") > 0
             and (f.mode != "OFFBOARD" or self._offboard.applied is None)
-        ):
+        )
+        landed = f.landed_at_s is not None and t - f.landed_at_s >= ctx.p("COM_DISARM_LAND")
+        if never_took_off or landed:
             self.set_armed(False)
-        elif f.landed_at_s is not None and t - f.landed_at_s >= ctx.p("COM_DISARM_LAND"):
-            self.set_armed(False)
-            if f.mode in ("LAND", "RTL"):
-                self.set_mode("HOLD", user=False)
 
     # ------------------------------------------------------------------ mode setpoints
 
@@ -236,6 +294,7 @@ class FlightLogic:
         if abs(st.position[2] - f.takeoff_target_z) < 0.5:
             reference = (self._gen.position, self._gen.velocity)
             self.set_mode("HOLD", user=False)
+            f.mode_after_disarm = "HOLD"  # Commander's own change of the user's intention
             f.hold_target = target
             # keep the generator's reference so HOLD continues smoothly to the altitude
             self._gen.reset(*reference)
