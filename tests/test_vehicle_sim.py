@@ -275,7 +275,7 @@ async def test_pilot_mode_switch_stops_the_stream_and_leaves_the_pilot_alone() -
         assert result.reason is StopReason.MODE_LEFT_OFFBOARD
         seen_at = vehicle.telemetry.flight_mode_time_s
         assert result.stopped_at_s - seen_at <= 0.1  # stop within 100 ms of PX4 reporting it
-        assert result.stopped_at_s - switched_at <= 0.25  # 20 Hz heartbeat requested by the link
+        assert result.stopped_at_s - switched_at <= 0.25  # CURRENT_MODE, asked for at 20 Hz
         assert not result.hold.commanded
         received = len(sim.setpoint_log)
         await asyncio.sleep(1.0)  # a quiet period: nothing may arrive in it

@@ -9,6 +9,7 @@ the autopilot's lock (the caller's).
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable
 
@@ -39,6 +40,20 @@ DEFAULT_INTERVALS: dict[int, float] = {
     mav.MSG_BATTERY_STATUS: 2.0,
     mav.MSG_HOME_POSITION: 2.0,
     mav.MSG_SYSTEM_TIME: 1.0,
+    mav.MSG_CURRENT_MODE: 2.0,
+}
+# Commander publishes vehicle_status on every change and at least this often; CURRENT_MODE
+# goes out at its interval only if vehicle_status was published since the last one
+# (streams/CURRENT_MODE.hpp), so a short interval sends it on a mode change and at 2 Hz.
+STATUS_PERIOD_S = 0.5
+# MAV_STANDARD_MODE of PX4's modes (lib/modes/standard_modes.hpp, a multicopter)
+_STANDARD_MODES: dict[str, int] = {
+    "POSCTL": 1,
+    "ALTCTL": 4,
+    "RTL": 5,
+    "MISSION": 6,
+    "LAND": 7,
+    "TAKEOFF": 8,
 }
 
 # onboard_control_sensors_* bits PX4 SITL reports.
@@ -61,20 +76,18 @@ _SENSOR_RC: int = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
 _PREARM: int = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
-class _EventMessage(mavlink.MAVLink_message):  # type: ignore[misc]  # pymavlink ships no types: its base is Any
-    """MAVLink EVENT (410), which pymavlink's bundled common dialect predates."""
+class _RawMessage(mavlink.MAVLink_message):  # type: ignore[misc]  # pymavlink ships no types: its base is Any
+    """A MAVLink 2 message that pymavlink's bundled common dialect predates (EVENT,
+    CURRENT_MODE), from its id, name, CRC extra and packed payload."""
 
-    id = EVENT_MSG_ID
-    msgname = "EVENT"
-    crc_extra = EVENT_CRC_EXTRA
-
-    def __init__(self, payload: bytes) -> None:
-        mavlink.MAVLink_message.__init__(self, EVENT_MSG_ID, "EVENT")
+    def __init__(self, msg_id: int, name: str, crc_extra: int, payload: bytes) -> None:
+        mavlink.MAVLink_message.__init__(self, msg_id, name)
+        self.id, self.msgname, self.crc_extra = msg_id, name, crc_extra
         self._fieldnames: list[str] = []
         self._payload_bytes = payload
 
     def pack(self, mav: object, force_mavlink1: bool = False) -> bytes:
-        packed: bytes = self._pack(mav, EVENT_CRC_EXTRA, self._payload_bytes, force_mavlink1=False)
+        packed: bytes = self._pack(mav, self.crc_extra, self._payload_bytes, force_mavlink1=False)
         return packed
 
 
@@ -177,6 +190,20 @@ def send_heartbeat(ctx: SimContext) -> None:
     ctx.tx.heartbeat_send(
         mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, px4modes.custom_mode(f.mode), state
     )
+
+
+def current_mode_message(ctx: SimContext) -> mavlink.MAVLink_message:
+    """CURRENT_MODE: the mode flown and the one the user asked for (OFFBOARD while its
+    loss failsafe flies another)."""
+    f = ctx.flight
+    intended = "OFFBOARD" if f.offboard_failsafe else f.mode
+    payload = struct.pack(
+        "<IIB",
+        px4modes.custom_mode(f.mode),
+        px4modes.custom_mode(intended),
+        _STANDARD_MODES.get(f.mode, 0),
+    )
+    return _RawMessage(mav.MSG_CURRENT_MODE, "CURRENT_MODE", mav.CURRENT_MODE_CRC_EXTRA, payload)
 
 
 def _battery_electrics(ctx: SimContext) -> tuple[float, float]:
@@ -308,11 +335,16 @@ class TelemetryStream:
         self._home_sent_once = False
         self._event_seq = 0
         self.event_log: list[tuple[float, Event]] = []
+        # what CURRENT_MODE last reported, and when (its vehicle_status condition)
+        self._mode_sent: tuple[tuple[str, bool, bool], float] | None = None
 
     def set_interval(self, msg_id: int, interval_us: float) -> int:
-        """SET_MESSAGE_INTERVAL: < 0 stops, 0 restores the default; the MAV_RESULT."""
+        """SET_MESSAGE_INTERVAL: < 0 stops, 0 restores the default; the MAV_RESULT.
+        HEARTBEAT's own rate is refused, as PX4's mavlink_receiver.cpp does (FAILED)."""
         if math.isnan(interval_us):
             interval_us = 0.0
+        if msg_id == mav.MSG_HEARTBEAT:
+            return mav.MAV_RESULT_FAILED
         if msg_id not in DEFAULT_INTERVALS:
             return mav.MAV_RESULT_UNSUPPORTED
         if interval_us < 0:
@@ -339,14 +371,31 @@ class TelemetryStream:
                 if not math.isfinite(interval):
                     self._next_due[msg_id] = math.inf
                     continue
-                self.send_now(msg_id)
+                if msg_id != mav.MSG_CURRENT_MODE or self._status_published():
+                    self.send_now(msg_id)
                 nxt = due + interval
                 self._next_due[msg_id] = nxt if nxt > t else t + interval
+
+    def _status_published(self) -> bool:
+        """Whether Commander has published vehicle_status since the last CURRENT_MODE: on
+        every change of what it reports and every STATUS_PERIOD_S."""
+        f = self._ctx.flight
+        key = (f.mode, f.armed, f.offboard_failsafe)
+        return (
+            self._mode_sent is None
+            or self._mode_sent[0] != key
+            or self._ctx.t - self._mode_sent[1] >= STATUS_PERIOD_S - 1e-9
+        )
 
     def send_now(self, msg_id: int) -> None:
         ctx = self._ctx
         if msg_id == mav.MSG_AUTOPILOT_VERSION:
             send_autopilot_version(ctx, self._local_port)
+            return
+        if msg_id == mav.MSG_CURRENT_MODE:
+            f = ctx.flight
+            self._mode_sent = ((f.mode, f.armed, f.offboard_failsafe), ctx.t)
+            ctx.tx.send(current_mode_message(ctx))
             return
         sender = SENDERS.get(msg_id)
         if sender is None:
@@ -368,4 +417,5 @@ class TelemetryStream:
         ctx = self._ctx
         self._event_seq = (self._event_seq + 1) & 0xFFFF
         self.event_log.append((ctx.t, event))
-        ctx.tx.send(_EventMessage(event_payload(event, ctx.boot_ms(), self._event_seq)))
+        payload = event_payload(event, ctx.boot_ms(), self._event_seq)
+        ctx.tx.send(_RawMessage(EVENT_MSG_ID, "EVENT", EVENT_CRC_EXTRA, payload))

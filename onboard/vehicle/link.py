@@ -56,6 +56,7 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAVLINK_MSG_ID_CURRENT_MODE = 436
 
 
 def route_mavsdk_logs(level: int = logging.INFO) -> None:
@@ -134,7 +135,7 @@ class _LinkTiming:
     health_s: float
     takeoff_s: float
     land_s: float
-    heartbeat_hz: float | None
+    mode_hz: float | None
     position_hz: float | None
 
 
@@ -151,7 +152,7 @@ class MavsdkVehicle:
         takeoff_timeout_s: float = 40.0,
         land_timeout_s: float = 120.0,
         component_type: ComponentType = ComponentType.COMPANION_COMPUTER,
-        heartbeat_rate_hz: float | None = 20.0,
+        mode_rate_hz: float | None = 20.0,
         position_rate_hz: float | None = 50.0,
         clock: Clock | None = None,
     ) -> None:
@@ -163,7 +164,7 @@ class MavsdkVehicle:
             takeoff_timeout_s=takeoff_timeout_s,
             land_timeout_s=land_timeout_s,
         )
-        require_range("heartbeat_rate_hz", heartbeat_rate_hz, 1.0, 50.0, "Hz")
+        require_range("mode_rate_hz", mode_rate_hz, 1.0, 50.0, "Hz")
         require_range("position_rate_hz", position_rate_hz, 1.0, 100.0, "Hz")
         self.connection_url = connection_url
         self.command_timeout_s = command_timeout_s  # the Vehicle protocol's
@@ -172,7 +173,7 @@ class MavsdkVehicle:
             health_timeout_s,
             takeoff_timeout_s,
             land_timeout_s,
-            heartbeat_rate_hz,
+            mode_rate_hz,
             position_rate_hz,
         )
         self._component_type = component_type
@@ -228,25 +229,33 @@ class MavsdkVehicle:
             self.command_timeout_s,
         )
         self._pumps.start(self._telemetry)
-        await self._request_heartbeat_rate()
+        await self._request_mode_reports()
         await self._request_position_rate()
         log.info("connected to autopilot %d on %s", target_system, self.connection_url)
 
-    async def _request_heartbeat_rate(self) -> None:
-        """PX4 reports the flight mode only in HEARTBEAT, 1 Hz by default: a pilot's take-over
-        would go unseen for up to a second. MAV_CMD_SET_MESSAGE_INTERVAL raises the rate."""
-        if self._timing.heartbeat_hz is None:
+    async def _request_mode_reports(self) -> None:
+        """MAVSDK reads the flight mode from HEARTBEAT, which PX4 sends at 1 Hz and will not
+        send faster (mavlink_receiver.cpp refuses its SET_MESSAGE_INTERVAL): a pilot's
+        take-over or a failsafe would go unseen for up to a second. PX4 also streams
+        CURRENT_MODE, on its onboard link at 0.5 Hz, and at a higher interval it sends one
+        whenever the mode changes; that is asked for and read beside HEARTBEAT."""
+        if self._timing.mode_hz is None:
             return
-        interval_us = 1e6 / self._timing.heartbeat_hz
+        interval_us = 1e6 / self._timing.mode_hz
         try:
-            ack = await self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, (0.0, interval_us))
+            ack = await self.command_long(
+                MAV_CMD_SET_MESSAGE_INTERVAL, (float(MAVLINK_MSG_ID_CURRENT_MODE), interval_us)
+            )
         except VehicleError as error:
-            log.warning("HEARTBEAT rate not raised (%s): mode changes seen within 1 s", error)
+            log.warning("CURRENT_MODE not asked for (%s): mode changes seen within 1 s", error)
             return
         if not ack.accepted:
             log.warning(
-                "HEARTBEAT rate refused (MAV_RESULT %d): mode changes seen within 1 s", ack.result
+                "CURRENT_MODE refused (MAV_RESULT %d): mode changes seen within 1 s", ack.result
             )
+            return
+        raw = need(self._raw)
+        self._pumps.start_mode_reports(lambda: raw.mavlink_messages("CURRENT_MODE"))
 
     async def _request_position_rate(self) -> None:
         """PX4's onboard link sends LOCAL_POSITION_NED at 30 Hz: a picture fired on position

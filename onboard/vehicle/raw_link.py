@@ -7,7 +7,7 @@ import asyncio
 import json
 import logging
 import math
-from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
+from collections.abc import AsyncGenerator, Awaitable, Callable, Sequence
 from typing import Any
 
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkDirectError
@@ -85,7 +85,7 @@ class RawLink:
             result_param2=int(ack_fields.get("result_param2", 0)),
         )
 
-    async def mavlink_messages(self, name: str) -> AsyncIterator[MavlinkMessage]:
+    async def mavlink_messages(self, name: str) -> AsyncGenerator[MavlinkMessage, None]:
         """Every incoming MAVLink message called ``name`` (e.g. ``CAMERA_TRIGGER``)."""
         stream = self._direct.subscribe_message(name)
         try:

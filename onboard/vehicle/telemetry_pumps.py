@@ -17,7 +17,15 @@ from mavsdk.asyncio.plugins import telemetry as mt
 from mavsdk.asyncio.plugins.telemetry import FlightMode as MavsdkFlightMode
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-from onboard.vehicle.protocol import Clock, FlightMode, Health, StatusText, TelemetrySnapshot
+from onboard.vehicle.custom_mode import flight_mode_of
+from onboard.vehicle.protocol import (
+    Clock,
+    FlightMode,
+    Health,
+    MavlinkMessage,
+    StatusText,
+    TelemetrySnapshot,
+)
 
 log = logging.getLogger("onboard.vehicle.link")
 
@@ -27,6 +35,12 @@ FLIGHT_MODES: dict[MavsdkFlightMode, FlightMode] = {
 }
 
 _QUEUE_DEPTH = 256
+#: While CURRENT_MODE came this recently, HEARTBEAT's mode is not taken: MAVSDK hands over a
+#: heartbeat sent just before a mode change after the CURRENT_MODE that reports the change
+#: (two plugins, two queues), and the old mode must not come back for a moment. PX4 sends
+#: CURRENT_MODE at least every 0.5 s (Commander publishes vehicle_status at 2 Hz, and on
+#: every change), so a link that stops sending it falls back to HEARTBEAT within 1.5 s.
+MODE_REPORT_FRESH_S = 1.5
 _STATUS_KEPT = 20
 
 # MAVSDK's telemetry classes (``mt.*``) ship no type information: Any to mypy.
@@ -44,6 +58,7 @@ class TelemetryPumps:
         self.health_changed = asyncio.Event()
         self.recent_status: list[StatusText] = []
         self._tasks: list[asyncio.Task[None]] = []
+        self._mode_report_s: float | None = None  # the last CURRENT_MODE (monotonic)
         self._subscribers: dict[str, set[asyncio.Queue[Any]]] = {}
 
     def start(self, telemetry: TelemetryAsync) -> None:
@@ -112,8 +127,31 @@ class TelemetryPumps:
         self._update(attitude_euler_deg=attitude)
         self._publish("attitudes", attitude)
 
+    def start_mode_reports(
+        self, reports: Callable[[], AsyncGenerator[MavlinkMessage, None]]
+    ) -> None:
+        """Also take the flight mode from CURRENT_MODE (:mod:`onboard.vehicle.custom_mode`),
+        which PX4 sends as the mode changes; HEARTBEAT's 1 Hz goes on beside it."""
+        self._tasks.append(
+            asyncio.create_task(
+                _pump("current_mode", reports, self._on_current_mode), name="mavsdk-current-mode"
+            )
+        )
+
+    def _on_current_mode(self, message: MavlinkMessage) -> None:
+        custom = message.fields.get("custom_mode")
+        if isinstance(custom, int) and not isinstance(custom, bool):
+            self._mode_report_s = self._clock.monotonic()
+            self._set_flight_mode(flight_mode_of(custom))
+
     def _on_flight_mode(self, mode: mt.FlightMode) -> None:
-        ours = FLIGHT_MODES.get(mode, FlightMode.UNKNOWN)
+        reported = self._mode_report_s
+        if reported is not None and self._clock.monotonic() - reported < MODE_REPORT_FRESH_S:
+            self._update()
+            return
+        self._set_flight_mode(FLIGHT_MODES.get(mode, FlightMode.UNKNOWN))
+
+    def _set_flight_mode(self, ours: FlightMode) -> None:
         if ours != self.snapshot.flight_mode:
             self._update(flight_mode=ours, flight_mode_time_s=self._clock.monotonic())
             self._publish("flight_modes", ours)
