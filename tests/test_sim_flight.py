@@ -72,6 +72,10 @@ async def _on_ground(link: SimLink) -> None:
     if sim.snapshot().armed:
         await link.action.land()
         await wait_for(lambda: not sim.snapshot().armed, 40.0, "disarmed after LAND")
+    if sim.snapshot().mode != "HOLD":
+        # as PX4 does, a landing from OFFBOARD leaves it in OFFBOARD, where it cannot arm
+        await link.action.hold()
+        await wait_for(lambda: sim.snapshot().mode == "HOLD", 3.0, "HOLD on the ground")
     await wait_for(lambda: sim.snapshot().armable, 10.0, "armable on the ground")
 
 
