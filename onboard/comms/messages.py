@@ -304,6 +304,9 @@ class SetpointRecord(_Outbound, kw_only=True):
 
 
 class PositionVelocityNedRecord(_Outbound, kw_only=True):
+    """The autopilot's position and velocity estimate, PX4's local NED about home (m, m/s);
+    ``time`` the daemon's UNIX time (s) as it came."""
+
     time: float
     position_ned: Vec3
     velocity_ned: Vec3
