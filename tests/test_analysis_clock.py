@@ -25,6 +25,22 @@ MONOTONIC0 = 5000.0  # the daemon's monotonic clock at t = 0 (any origin)
 STEP_S = 0.7  # the wall clock jumps forward by this much halfway through
 
 
+def _setpoint(k: int, *, with_monotonic: bool) -> SetpointRecord:
+    """Setpoint ``k`` of a hover stream sent on time at 50 Hz, the wall clock STEP_S ahead
+    from k = 75 on."""
+    t = k * 0.02
+    late_s = 0.0005
+    return SetpointRecord(
+        send_time=T0 + t + (STEP_S if k >= 75 else 0.0),
+        send_monotonic_s=MONOTONIC0 + t + late_s if with_monotonic else None,
+        late_s=late_s,
+        t=t,
+        position_ned=(2.0, 0.0, -5.0),
+        velocity_ned=(0.0, 0.0, 0.0),
+        acceleration_ned=(0.0, 0.0, -9.81),
+    )
+
+
 def _recording(directory: Path, *, with_monotonic: bool) -> Path:
     recorder = McapRecorder(directory, "t", mission_metadata(mission_id="t"), flush_interval_s=0.1)
     recorder.write(
@@ -52,21 +68,8 @@ def _recording(directory: Path, *, with_monotonic: bool) -> Path:
             method="test",
         ),
     )
-    for k in range(151):  # 50 Hz on time, every one
-        t = k * 0.02
-        wall = T0 + t + (STEP_S if k >= 75 else 0.0)
-        recorder.write(
-            "/setpoint",
-            SetpointRecord(
-                t=t,
-                position_ned=(0.0, 0.0, -5.0),
-                velocity_ned=(0.0, 0.0, 0.0),
-                acceleration_ned=(0.0, 0.0, -9.81),
-                send_time=wall,
-                late_s=0.0005,
-                send_monotonic_s=MONOTONIC0 + t + 0.0005 if with_monotonic else None,
-            ),
-        )
+    for k in range(151):
+        recorder.write("/setpoint", _setpoint(k, with_monotonic=with_monotonic))
     summary = recorder.close()
     assert summary.path is not None
     return summary.path
