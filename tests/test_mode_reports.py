@@ -13,6 +13,7 @@ from waiting import wait_for
 
 from onboard.sim import SimParams, SimulatedAutopilot
 from onboard.testing.ports import free_port
+from onboard.vehicle.clock import ManualClock
 from onboard.vehicle.custom_mode import flight_mode_of
 from onboard.vehicle.link import MavsdkVehicle
 from onboard.vehicle.protocol import FlightMode, MavlinkMessage
@@ -38,35 +39,24 @@ def test_custom_mode_words_are_px4s_modes_in_mavsdks_names() -> None:
     assert flight_mode_of(_custom(9)) is FlightMode.UNKNOWN
 
 
-class _Clock:
-    def __init__(self) -> None:
-        self.now = 100.0
-
-    def monotonic(self) -> float:
-        return self.now
-
-    async def sleep(self, seconds: float) -> None:
-        self.now += seconds
-
-
 def _report(custom_mode: int) -> MavlinkMessage:
     return MavlinkMessage("CURRENT_MODE", 1, 1, {"custom_mode": custom_mode}, 0.0)
 
 
 def test_a_heartbeat_behind_a_mode_report_does_not_bring_the_old_mode_back() -> None:
-    clock = _Clock()
+    clock = ManualClock()
     pumps = TelemetryPumps(clock)
     pumps._on_flight_mode(MavsdkFlightMode.HOLD)
     assert pumps.snapshot.flight_mode is FlightMode.HOLD
     pumps._on_current_mode(_report(_custom(6)))
     assert pumps.snapshot.flight_mode is FlightMode.OFFBOARD
     seen_at = pumps.snapshot.flight_mode_time_s
-    clock.now += 0.1
+    clock.advance(0.1)
     pumps._on_flight_mode(MavsdkFlightMode.HOLD)  # sent just before the switch
     assert pumps.snapshot.flight_mode is FlightMode.OFFBOARD
     assert pumps.snapshot.flight_mode_time_s == seen_at
     # a link whose mode reports stopped: HEARTBEAT's mode is taken again
-    clock.now += MODE_REPORT_FRESH_S
+    clock.advance(MODE_REPORT_FRESH_S)
     pumps._on_flight_mode(MavsdkFlightMode.POSCTL)
     assert pumps.snapshot.flight_mode is FlightMode.POSCTL
 
