@@ -35,7 +35,8 @@ if TYPE_CHECKING:
     from onboard.mission.daemon import Daemon
 
 PREFLIGHT_HEALTH_WAIT_S = 10.0
-#: PX4's heartbeat, which carries the mode, is 1 Hz: two periods and a margin.
+#: How long HOLD may take to show: CURRENT_MODE shows it within ~70 ms (vehicle/link.py);
+#: where PX4 refuses that stream, HEARTBEAT's 1 Hz does, so two periods and a margin.
 HOLD_SEEN_S = 2.5
 #: samples of the planned path drawn in Foxglove's 3D panel
 PLANNED_PATH_SAMPLES = 500
@@ -241,8 +242,8 @@ class FlightSequence:
         never carried our HOLD, a daemon restarted in flight) that is OFFBOARD, which cannot
         run without a setpoint stream: the next mission's arming was refused (measured on
         PX4 v1.16 SITL). HOLD, always accepted on the ground, is commanded first and awaited
-        as the heartbeat shows it (1 Hz on PX4); if it does not show in time, arming's own
-        answer says why."""
+        as the telemetry shows it (:data:`HOLD_SEEN_S`); if it does not show in time,
+        arming's own answer says why."""
         vehicle, clock = self.d.vehicle, self.d.clock
 
         def mode() -> FlightMode:

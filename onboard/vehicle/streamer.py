@@ -160,7 +160,8 @@ def period_stats(
 @dataclass(frozen=True)
 class StopRules:
     telemetry_timeout_s: float = 0.5
-    #: PX4 sends HEARTBEAT at 1 Hz, so the OFFBOARD mode may show up to a second after the ack.
+    #: CURRENT_MODE shows OFFBOARD within ~70 ms of the ack; where PX4 refuses that stream,
+    #: HEARTBEAT's 1 Hz shows it up to a second after.
     offboard_confirm_timeout_s: float = 3.0
     #: Deadlines missed for this long stop the loop (its own stall; PX4 fails safe after 1 s).
     stall_timeout_s: float = 0.5
