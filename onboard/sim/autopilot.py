@@ -97,7 +97,7 @@ class SimulatedAutopilot:
         self._camera = SimCamera(ctx)
         self._params = ParamServer(ctx)
         self._commands = CommandHandler(
-            ctx, self._flight, self._offboard, self._telemetry, self._camera, self.local_port
+            ctx, self._flight, self._telemetry, self._camera, self.local_port
         )
         self.setpoint_log: list[ReceivedSetpoint] = self._offboard.log
         self.command_log: list[CommandRecord] = self._commands.log

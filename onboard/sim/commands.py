@@ -13,7 +13,6 @@ from onboard.sim import modes as px4modes
 from onboard.sim.camera import SimCamera
 from onboard.sim.context import SimContext
 from onboard.sim.flight import FlightLogic
-from onboard.sim.offboard import OffboardInput
 from onboard.sim.records import CommandRecord
 from onboard.sim.telemetry_out import TelemetryStream, send_autopilot_version
 
@@ -42,7 +41,6 @@ class CommandHandler:
 
     ctx: SimContext
     flight: FlightLogic
-    offboard: OffboardInput
     telemetry: TelemetryStream
     camera: SimCamera
     local_port: int
@@ -141,19 +139,11 @@ class CommandHandler:
             return mav.MAV_RESULT_DENIED
         # UserModeIntention::change: always allowed while disarmed (arming is refused
         # later if the mode cannot run); when armed, only a mode that can run.
-        if ctx.flight.armed and not self._can_run(name):
+        if ctx.flight.armed and not self.flight.mode_can_run(name):
             return mav.MAV_RESULT_TEMPORARILY_REJECTED
         if name == "TAKEOFF":
             ctx.flight.takeoff_target_z = -max(ctx.p("MIS_TAKEOFF_ALT"), 1.0)
         return self._enter(name)
-
-    def _can_run(self, name: str) -> bool:
-        ctx = self.ctx
-        if name == "OFFBOARD":
-            return ctx.t - self.offboard.last_rx_s <= ctx.p("COM_OF_LOSS_T")
-        if name == "POSCTL":
-            return ctx.flight.rc_present  # no manual control input
-        return name not in ("RTL", "HOLD", "LAND", "TAKEOFF") or ctx.global_ok()
 
     def _enter(self, mode: str) -> int:
         self.flight.set_mode(mode, user=True)

@@ -85,16 +85,21 @@ class FlightLogic:
             self.set_mode(f.mode_after_disarm, user=False)
         ctx.vehicle.reset_controllers()
 
+    def mode_can_run(self, name: str) -> bool:
+        """Whether PX4 could fly mode ``name`` now (mode_requirements.cpp): OFFBOARD needs a
+        recent setpoint, position mode manual control, the auto modes a global position."""
+        ctx = self._ctx
+        if name == "OFFBOARD":
+            return ctx.t - self._offboard.last_rx_s <= ctx.p("COM_OF_LOSS_T")
+        if name == "POSCTL":
+            return ctx.flight.rc_present  # no manual control input
+        return name not in ("RTL", "HOLD", "LAND", "TAKEOFF") or ctx.global_ok()
+
     def mode_allows_arming(self) -> bool:
         """PX4's canArm(nav_state) as far as the mode goes: not in a mode that prevents
-        arming, nor in one that could not run (OFFBOARD without a recent setpoint,
-        position mode without manual control)."""
-        ctx, f = self._ctx, self._ctx.flight
-        if f.mode in px4modes.PREVENT_ARMING:
-            return False
-        if f.mode == "OFFBOARD":
-            return ctx.t - self._offboard.last_rx_s <= ctx.p("COM_OF_LOSS_T")
-        return f.mode != "POSCTL" or f.rc_present
+        arming, nor in one that could not run (:meth:`mode_can_run`)."""
+        mode = self._ctx.flight.mode
+        return mode not in px4modes.PREVENT_ARMING and self.mode_can_run(mode)
 
     def _rtl_return_altitude(self) -> float:
         """RTL's return altitude above home (RTL::calculate_return_alt_from_cone_half_angle,
