@@ -278,26 +278,23 @@ class _Attempts:
     started: float
     time_limit_s: float | None
 
+    def _left_s(self) -> float | None:
+        """What is left of the time limit (s; negative once past it), or None without one."""
+        if self.time_limit_s is None:
+            return None
+        return self.time_limit_s - (time.perf_counter() - self.started)
+
     def out_of_time(self) -> bool:
         """The limit has passed: whoever set it (the daemon kills its planner worker there)
         needs the answer now, not after more re-plans at 0.1 s each."""
-        return (
-            self.time_limit_s is not None
-            and time.perf_counter() - self.started >= self.time_limit_s
-        )
+        left = self._left_s()
+        return left is not None and left <= 0.0
 
     def __call__(
         self, variant: PlanningProblem, bounds: FloatArray | None, replans: int, cap: float | None
     ) -> FlyablePlan:
-        limit = (
-            None
-            if self.time_limit_s is None
-            else max(
-                PLAN_SHARE_OF_TIME_LEFT
-                * (self.time_limit_s - (time.perf_counter() - self.started)),
-                0.1,
-            )
-        )
+        left = self._left_s()
+        limit = None if left is None else max(PLAN_SHARE_OF_TIME_LEFT * left, 0.1)
         result = plan(variant, time_limit_s=limit)
         prediction = predict_passages(result.trajectory, self.waypoints, self.params)
         within = self.target is None or bool(np.all(prediction.speed_m_s <= self.target))
