@@ -27,10 +27,16 @@ from onboard.planning.problem import MERGE_TOLERANCE_M, FloatArray, PlanningProb
 from onboard.planning.trajectory import SampledTrajectory
 from onboard.sim.predict import predict_flight
 from onboard.vehicle.trigger_geometry import MIN_CLOSING_SPEED_M_S
+from onboard.vehicle.trigger_rules import PASSED_STOP_FACTOR, TriggerRules
 
 SETPOINT_RATE_HZ = 50.0
 HOLD_AFTER_S = 3.0  # the streamer holds the last setpoint; the vehicle settles onto it
 STOP_SPEED_M_S = 0.5  # below this planned speed a viewpoint is a stop: closest approach
+#: The camera fires a stop at the vehicle's first closest approach within this of the
+#: viewpoint (``camera._decide_stop``: within ``miss_tolerance_m``, or up to
+#: ``PASSED_STOP_FACTOR`` of it when moving away; 2 x 0.5 m by default), not after PX4's
+#: overshoot has settled: the pass, not the return, is the picture's speed.
+STOP_PASS_M = PASSED_STOP_FACTOR * TriggerRules().miss_tolerance_m
 #: A tightened bound never goes below this fraction of the camera's v_blur: a predicted
 #: passage that far above the bound is a model failure to report, not to chase.
 MIN_BOUND_FRACTION = 0.3
@@ -114,6 +120,18 @@ def _passage_index(offsets: FloatArray, closing: FloatArray, lo: int, hi: int) -
     return k + (float(-offsets[k] / span) if span > 0.0 else 0.0)
 
 
+def _stop_index(distance: FloatArray, lo: int, hi: int) -> int:
+    """Where the camera fires a stop in ``[lo, hi)``: the first closest approach within
+    :data:`STOP_PASS_M` (the distance turns from falling to rising), else the nearest point.
+
+    A vehicle that overshoots the stop and comes back is nearest on the way back, slow;
+    the picture was taken on the way through, at the pass's speed.
+    """
+    d = distance[lo:hi]
+    turning = np.flatnonzero((d[1:] > d[:-1]) & (d[:-1] <= STOP_PASS_M))
+    return lo + int(turning[0] if turning.size else np.argmin(d))
+
+
 def _interp_row(array: FloatArray, index: float) -> FloatArray:
     k = min(math.floor(index), len(array) - 2)
     frac = index - k
@@ -130,8 +148,8 @@ def predict_passages(
 
     A viewpoint is passed where the predicted path crosses the plane through it normal to
     the planned velocity there (how the camera fires), searched in order within
-    ``window_s`` of its planned time; a stop, or a plane never crossed, takes the closest
-    approach in that window.
+    ``window_s`` of its planned time; a stop, or a plane never crossed, takes the first
+    closest approach in that window (:func:`_stop_index`).
     """
     t, position, velocity, acceleration = setpoint_stream(trajectory)
     flown = predict_flight(
@@ -160,8 +178,8 @@ def predict_passages(
                 direction if np.linalg.norm(direction) > 1e-9 else np.array([1.0, 0.0, 0.0])
             )
         by_crossing[i] = index is not None
-        if index is None:  # a stop, or never crossed: nearest point of the window
-            index = float(lo + int(np.argmin(np.linalg.norm(flown.position[lo:hi] - w, axis=1))))
+        if index is None:  # a stop, or never crossed: the closest approach, as the camera
+            index = float(_stop_index(np.linalg.norm(flown.position - w, axis=1), lo, hi))
         p = _interp_row(flown.position, index)
         out["time"][i] = index * period
         out["speed"][i] = float(np.linalg.norm(_interp_row(flown.velocity, index)))

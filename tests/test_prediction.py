@@ -80,15 +80,18 @@ def test_passages_are_where_the_predicted_path_crosses_each_viewpoints_plane() -
     # independently: the predicted flight, and where its north coordinate passes each viewpoint
     t, position, velocity, acceleration = setpoint_stream(trajectory)
     flown = predict_flight(t, position, velocity, acceleration, params=SIH.px4_params())
-    for i, viewpoint in enumerate(LANE[:-1]):  # the last one is a stop: closest approach
+    for i, viewpoint in enumerate(LANE[:-1]):
         assert passages.by_crossing[i]
         k = int(np.flatnonzero(flown.position[:, 0] >= viewpoint[0])[0])
         speed = np.linalg.norm(flown.velocity[k])
         assert passages.speed_m_s[i] == pytest.approx(speed, abs=0.15)
         assert abs(passages.along_m[i]) < 1e-6  # on the plane, by construction
         assert passages.time_s[i] == pytest.approx(t[k], abs=0.021)
+    # the last one is a stop, which PX4 brakes into late: the picture is on the way through
     assert not passages.by_crossing[-1]
-    assert passages.speed_m_s[-1] < 1.0  # the plan stops there
+    distance = np.linalg.norm(flown.position - np.asarray(LANE[-1]), axis=1)
+    first_pass = int(np.flatnonzero((np.diff(distance) > 0.0) & (distance[:-1] <= 1.0))[0])
+    assert passages.speed_m_s[-1] == pytest.approx(np.linalg.norm(flown.velocity[first_pass]))
     assert 0.0 < passages.tracking_error_rms_m <= passages.tracking_error_max_m < 2.0
 
 
@@ -318,3 +321,27 @@ def test_a_plan_leaves_its_flight_prediction_time_within_the_limit(
     assert first is not None and all(limit is not None for limit in given)
     assert first <= prediction.PLAN_SHARE_OF_TIME_LEFT * 30.0
     assert first >= prediction.PLAN_SHARE_OF_TIME_LEFT * (30.0 - (time.perf_counter() - started))
+
+
+def test_a_stop_overshot_is_predicted_at_the_pass_the_camera_fires_on() -> None:
+    """The plan sprints to a single viewpoint and stops there; PX4 brakes late, passes it
+    and comes back. The camera fires on the pass (``camera._decide_stop``), so the predicted
+    picture is there, at the pass's speed, not at the nearest point after the overshoot
+    settled (which said 0.12 m/s where the pass was 4.97 in the model)."""
+    viewpoint = np.array([11.0, 11.0, -8.0])
+    problem = _sih_problem([viewpoint.tolist()], 1.9, start=[0.0, 0.0, -5.0])
+    trajectory = plan(problem).trajectory  # uncapped: the sprint plan_flyable no longer flies
+    passages = predict_passages(trajectory, problem.waypoints, SIH.px4_params())
+    t, position, velocity, acceleration = setpoint_stream(trajectory)
+    flown = predict_flight(
+        t, position, velocity, acceleration, params=SIH.px4_params(), start_position=position[0]
+    )
+    distance = np.linalg.norm(flown.position - viewpoint, axis=1)
+    speed = np.linalg.norm(flown.velocity, axis=1)
+    first_pass = int(np.flatnonzero((np.diff(distance) > 0.0) & (distance[:-1] <= 1.0))[0])
+    nearest = int(np.argmin(distance))
+    assert nearest > first_pass and speed[nearest] < 1.0  # it came back, slowly
+    assert not passages.by_crossing[0]
+    assert passages.time_s[0] == pytest.approx(t[first_pass])
+    assert passages.speed_m_s[0] == pytest.approx(speed[first_pass])
+    assert passages.speed_m_s[0] > 1.9  # the picture blurs: what plan_flyable must see

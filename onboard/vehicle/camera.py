@@ -52,7 +52,7 @@ from onboard.vehicle import trigger_geometry as geo
 from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.listeners import notify
 from onboard.vehicle.protocol import Clock, TelemetrySnapshot, Vector3, Vehicle, VehicleError
-from onboard.vehicle.trigger_rules import TriggerRules
+from onboard.vehicle.trigger_rules import PASSED_STOP_FACTOR, TriggerRules
 
 log = logging.getLogger(__name__)
 
@@ -62,9 +62,6 @@ MAV_COMP_ID_AUTOPILOT1 = 1
 
 STOP_SPEED_M_S = 0.5
 """A viewpoint planned slower than this is a stop: fired at the closest approach."""
-#: A stop passed within this many ``miss_tolerance_m`` while moving away is fired at once
-#: (the closest approach is behind it); further off, the vehicle may still come back to it.
-PASSED_STOP_FACTOR = 2.0
 MAX_LATE_S = 0.1
 """A time-based fire (the fallback) more than this after its instant is a miss, not a
 picture: at survey speed that is already ``miss_tolerance_m`` off."""

@@ -13,6 +13,11 @@ import msgspec
 
 from onboard.vehicle.checks import require_range
 
+#: A stop passed within this many ``miss_tolerance_m`` while moving away is fired at once
+#: (the closest approach is behind it); further off, the vehicle may still come back to it.
+#: The flight prediction (``onboard.prediction``) reads a stop's picture by the same rule.
+PASSED_STOP_FACTOR = 2.0
+
 
 class TriggerRules(msgspec.Struct, frozen=True, kw_only=True):
     latency_s: float = 0.05
