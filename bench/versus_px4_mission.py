@@ -500,20 +500,22 @@ def estimate_line(seen: Observed) -> str:
 
 def prediction_line(recording: Path) -> str:
     """Flown against predicted speed at the pictures (the daemon's own telemetry at the
-    exposure against the plan's flight prediction): the scatter the blur margin must cover."""
+    exposure against the plan's flight prediction): the scatter the blur margin must cover.
+    Stops count too: the prediction reads them on the pass the camera fires on."""
     from onboard.analysis import analyze_recording
 
     pictures = [
-        (v.speed_m_s, v.predicted_speed_m_s)
+        (v.speed_m_s, v.predicted_speed_m_s, v.planned_speed_m_s < 0.5)
         for v in analyze_recording(recording)[0].viewpoints
-        if v.planned_speed_m_s >= 0.5 and math.isfinite(v.speed_m_s + v.predicted_speed_m_s)
+        if math.isfinite(v.speed_m_s + v.predicted_speed_m_s)
     ]
     if not pictures:
         return "speed at the pictures, flown - predicted: no prediction recorded"
-    flown, predicted = np.array(pictures, dtype=float).T
+    flown, predicted, stops = np.array(pictures, dtype=float).T
     residual = flown - predicted
     return (
-        f"speed at the pictures, flown - predicted ({len(residual)} in motion): mean "
+        f"speed at the pictures, flown - predicted ({len(residual)}, {int(stops.sum())} "
+        f"stop(s)): mean "
         f"{residual.mean():+.2f} sd {residual.std():.2f} max {residual.max():+.2f} m/s; "
         f"fastest predicted {predicted.max():.2f}, flown {flown.max():.2f} m/s"
     )
