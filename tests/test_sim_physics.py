@@ -16,6 +16,7 @@ The simulator flown offline (the same model the autopilot steps, 250 Hz, setpoin
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
 import math
@@ -29,6 +30,8 @@ import sys
 import pytest
 from sim_fixtures import free_udp_port
 
+from onboard.commands import sim as sim_command
+from onboard.commands.sim import DEFAULT_SENSOR_NOISE_SEED
 from onboard.sim.airframe import Airframe, G, RigidBody, step_airframe
 from onboard.sim.events import EVENT_FAILSAFE_ENTER_GENERIC, event_payload, offboard_loss_event
 from onboard.sim.manoeuvres import (
@@ -199,6 +202,28 @@ def test_bad_sim_params_name_the_field(field: str, value: float) -> None:
         SimParams(**{field: value})
 
 
+@pytest.mark.parametrize(
+    ("argv", "seed"),
+    [([], DEFAULT_SENSOR_NOISE_SEED), (["--sensor-noise", "7"], 7), (["--true-state"], None)],
+)
+def test_cli_flies_on_the_estimate_unless_told_the_true_state(
+    argv: list[str], seed: int | None
+) -> None:
+    parser = argparse.ArgumentParser()
+    sim_command.add_arguments(parser)
+    assert sim_command.sensor_noise_seed(parser.parse_args(argv)) == seed
+
+
+def test_cli_refuses_a_seed_and_the_true_state_together(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    parser = argparse.ArgumentParser()
+    sim_command.add_arguments(parser)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--true-state", "--sensor-noise", "3"])
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
 def test_cli_process_ready_line_control_socket_and_sigterm() -> None:
     """``onboard sim`` as a process: ready line, JSON control requests, clean SIGTERM."""
     target = free_udp_port()
@@ -228,6 +253,8 @@ def test_cli_process_ready_line_control_socket_and_sigterm() -> None:
         assert ready["ready"] is True
         assert ready["mavsdk_url"] == f"udpin://127.0.0.1:{target}"
         assert ready["boot_params"] == {"TRIG_MODE": 1.0}
+        # PX4 SITL flies on EKF2's estimate from noisy sensors; so does this, by default
+        assert ready["sensor_noise_seed"] == DEFAULT_SENSOR_NOISE_SEED
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.settimeout(2.0)
             ctl = ("127.0.0.1", ready["control_port"])

@@ -17,6 +17,15 @@ from onboard.sim.autopilot import SimulatedAutopilot
 from onboard.sim.control import ControlServer
 from onboard.sim.params import SimParams, parse_param_assignment
 
+# PX4 SITL always flies on EKF2's estimate from noisy sensors, and that estimate's error is
+# much of its tracking error. The demo survey flown by the daemon, `onboard analyze`'s
+# tracking RMS / largest picture error across the lane / worst blur: PX4 v1.16 SITL 0.65 m /
+# 0.70 m / 0.47 px at 4.73 m/s; this simulator on its true state 0.25 m / 0.34 m / 0.45 px at
+# 4.46 m/s, on its estimate (seed 1) 0.41 m / 0.62 m / 0.47 px at 4.73 m/s. So ``onboard sim``
+# (and ``make demo``) flies on the estimate unless told otherwise, seeded so that a run can be
+# flown again.
+DEFAULT_SENSOR_NOISE_SEED = 1
+
 
 def _host_port(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
@@ -65,18 +74,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="loopback UDP port for JSON fault-injection requests (0 = pick one)",
     )
     parser.add_argument("--home", type=str, default=None, help="home LAT,LON,ALT_M")
-    parser.add_argument(
+    state = parser.add_mutually_exclusive_group()
+    state.add_argument(
         "--sensor-noise",
         type=int,
-        default=None,
+        default=DEFAULT_SENSOR_NOISE_SEED,
         metavar="SEED",
-        help="fly on EKF2's estimate from SIH's noisy IMU and GPS, seeded (as PX4 SITL "
-        "does; without it the vehicle flies on its true state)",
+        help="the seed of SIH's noisy IMU and GPS under EKF2's estimate, which the vehicle "
+        f"flies on, as PX4 SITL does (default {DEFAULT_SENSOR_NOISE_SEED})",
+    )
+    state.add_argument(
+        "--true-state",
+        action="store_true",
+        help="fly on the true state instead: no sensor noise, no estimate error (tracks "
+        "about 2.5x better than PX4 SITL does)",
     )
 
 
+def sensor_noise_seed(args: argparse.Namespace) -> int | None:
+    """The seed the vehicle's estimate is flown with; None flies on the true state."""
+    return None if args.true_state else int(args.sensor_noise)
+
+
 def run(args: argparse.Namespace) -> int:
-    seed = getattr(args, "sensor_noise", None)
+    seed = sensor_noise_seed(args)
     params = SimParams(sensor_noise_seed=seed)
     if args.home:
         try:
@@ -122,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
         "mavsdk_url": sim.mavsdk_url,
         "control_port": control.port if control else None,
         "boot_params": dict(args.param),
+        "sensor_noise_seed": sim.params.sensor_noise_seed,
     }
     print(json.dumps(ready), flush=True)
     try:
