@@ -41,8 +41,7 @@ def hovering(
     estimator = None if noise_seed is None else GnssInsEstimator(merged, noise_seed)
     mc = Multicopter(merged, estimator=estimator)
     mc.body.position = position
-    mc.body.on_ground = False
-    mc.body.motors = [mc.airframe.hover_thrust] * 4
+    mc.start_in_air()
     return mc
 
 

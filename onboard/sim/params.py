@@ -15,6 +15,7 @@ import struct
 from dataclasses import dataclass
 
 from onboard.sim.airframe import SIH_DEFAULTS
+from onboard.sim.hover_thrust import HTE_PARAMETERS
 from onboard.sim.px4_control import CONTROL_DEFAULTS
 
 MAV_PARAM_TYPE_INT32 = 6
@@ -121,6 +122,12 @@ PX4_PARAMETERS: dict[str, tuple[int, float]] = {
     "MPC_TILTMAX_AIR": (MAV_PARAM_TYPE_REAL32, 45.0),
     "MPC_THR_HOVER": (MAV_PARAM_TYPE_REAL32, 0.5),
     "MPC_THR_MIN": (MAV_PARAM_TYPE_REAL32, 0.12),
+    "MPC_USE_HTE": (MAV_PARAM_TYPE_INT32, 1),
+    **{
+        name: (MAV_PARAM_TYPE_REAL32, value)
+        for name, value in HTE_PARAMETERS.items()
+        if name != "MPC_USE_HTE"
+    },
     "COM_OF_LOSS_T": (MAV_PARAM_TYPE_REAL32, 1.0),
     "COM_OBL_RC_ACT": (MAV_PARAM_TYPE_INT32, 0),
     "COM_DISARM_LAND": (MAV_PARAM_TYPE_REAL32, 2.0),

@@ -1,8 +1,9 @@
 """The simulated vehicle: PX4 v1.16's multicopter control cascade flying SIH's quadrotor
 (pure, no I/O).
 
-``Multicopter`` ties ``px4_control`` (position control), ``att_rate_control`` (attitude,
-rate, allocation) and ``airframe`` (SIH rigid body) together, reading PX4 parameters from
+``Multicopter`` ties ``px4_control`` (position control), ``hover_thrust`` (PX4's estimate
+of the hover thrust), ``att_rate_control`` (attitude, rate, allocation) and ``airframe`` (SIH
+rigid body) together, reading PX4 parameters from
 a live table so a PARAM_SET acts where it would on PX4. ``AutoGenerator`` stands in for
 PX4's trajectory generators in the autonomous modes (HOLD, TAKEOFF, LAND, RTL).
 
@@ -20,6 +21,7 @@ from onboard.rotation import to_euler
 from onboard.sim.airframe import Airframe, RigidBody, step_airframe
 from onboard.sim.att_rate_control import RateControl, allocate, attitude_control
 from onboard.sim.estimator import GnssInsEstimator
+from onboard.sim.hover_thrust import HoverThrustEstimator
 from onboard.sim.px4_control import PositionControl, attitude_setpoint
 
 Vec3 = tuple[float, float, float]
@@ -65,7 +67,11 @@ class Multicopter:
         self.params = params
         self.airframe = airframe if airframe is not None else Airframe.from_params(params)
         self.body = RigidBody()
-        self.position_control = PositionControl(params, self.airframe.hover_thrust)
+        # PX4 starts from MPC_THR_HOVER and, with MPC_USE_HTE (the default), learns the
+        # hover thrust in flight (onboard.sim.hover_thrust)
+        self.hover_thrust_estimator = HoverThrustEstimator(params)
+        self.position_control = PositionControl(params, self.hover_thrust_estimator.hover_thrust)
+        self._in_air = False  # the estimator's: latched above 1 m, cleared on the ground
         self.rate_control = RateControl(params)
         # With an estimator the controllers and ``position``/``velocity`` are EKF2's
         # estimate, as in PX4 SITL; without, they are the true state (a perfect estimate).
@@ -104,6 +110,16 @@ class Multicopter:
         estimator takes a few seconds, which a PARAM_SET in a test does not care about)."""
         self.airframe = airframe
         self.position_control.hover_thrust = airframe.hover_thrust
+        self.hover_thrust_estimator.converged_at(airframe.hover_thrust)
+
+    def start_in_air(self) -> None:
+        """As after a long hover: motors at the hover thrust, PX4's estimate converged."""
+        hover = self.airframe.hover_thrust
+        self.body.on_ground = False
+        self.body.motors = [hover] * 4
+        self._in_air = True
+        self.hover_thrust_estimator.converged_at(hover)
+        self.position_control.hover_thrust = hover
 
     def reset_controllers(self) -> None:
         self.position_control.reset()
@@ -130,6 +146,34 @@ class Multicopter:
             u = self._control(sp, yaw_sp, dt)
         step_airframe(self.body, self.airframe, u, dt, wind if not self.body.on_ground else ZERO)
         self._estimate(armed, dt)
+        self._estimate_hover_thrust(armed, u, dt)
+
+    def _estimate_hover_thrust(self, armed: bool, u: tuple[float, ...], dt: float) -> None:
+        """mc_hover_thrust_estimator on this step: vertical acceleration against the
+        allocated thrust turned into the local frame, in the air only."""
+        hte, b = self.hover_thrust_estimator, self.body
+        if not armed:
+            hte.reset()
+            self._in_air = False
+            return
+        if b.on_ground:
+            self._in_air = False
+        elif -b.position[2] > 1.0:
+            self._in_air = True
+        q = b.q
+        cos_tilt = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+        collective = sum(u) / len(u)
+        v = self.velocity
+        valid = hte.step(
+            dt,
+            self._in_air,
+            -b.acceleration[2],
+            collective * cos_tilt,
+            math.hypot(v[0], v[1]),
+            v[2],
+        )
+        if valid and hte.in_use:
+            self.position_control.update_hover_thrust(hte.hover_thrust)
 
     def _estimate(self, armed: bool, dt: float) -> None:
         """EKF2 runs on the ground too, but the SIH noise that makes it wander is the

@@ -16,8 +16,9 @@ setpoint rate, keeping the one non-linearity that shapes survey flight, PX4's ti
   hold over one setpoint period);
 - the airframe ``v' = a_thrust - (SIH_KDV / SIH_MASS) v``, exact over the period.
 
-Vertical thrust is taken as exact hover plus the z loop (no thrust saturation): surveys
-fly level. One Python loop over the setpoints with scalar arithmetic: a 2,000 s flight
+Vertical thrust is taken as exact hover plus the z loop (no thrust saturation, and the hover
+thrust known, where PX4 and the simulator estimate it: :mod:`onboard.sim.hover_thrust`):
+surveys fly level. One Python loop over the setpoints with scalar arithmetic: a 2,000 s flight
 (100,000 setpoints) takes about a second; see tests/test_sim_predict.py for the agreement
 with the full simulator.
 """

@@ -20,7 +20,8 @@ Followed from the PX4 v1.16.0 sources, not fitted:
   (``CA_ROTOR*`` of airframe 10040, normalised as ``ControlAllocationPseudoInverse``
   does): roll / pitch torque +-1/sqrt(2) per motor, yaw +-1, thrust 1.
 
-The hover thrust is what PX4's hover-thrust estimator (``MPC_USE_HTE`` 1) converges to.
+The hover thrust is PX4's estimate of it (:mod:`onboard.sim.hover_thrust`, ``MPC_USE_HTE`` 1),
+taken through ``updateHoverThrust``; ``MPC_THR_HOVER`` until that estimate is valid.
 """
 
 from __future__ import annotations
@@ -128,11 +129,20 @@ class PositionControl:
     vel_int: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     vel_dot: Vec3 = (0.0, 0.0, 0.0)
     _vel_prev: Vec3 | None = None
+    _acc_sp_z: float = 0.0
 
     def reset(self) -> None:
         self.vel_int = [0.0, 0.0, 0.0]
         self.vel_dot = (0.0, 0.0, 0.0)
         self._vel_prev = None
+        self._acc_sp_z = 0.0
+
+    def update_hover_thrust(self, hover_thrust: float) -> None:
+        """``updateHoverThrust``: a new hover-thrust estimate, with the vertical integrator
+        moved so that the last thrust is what the new estimate would have commanded."""
+        previous, self.hover_thrust = self.hover_thrust, hover_thrust
+        a = self._acc_sp_z
+        self.vel_int[2] += (a - G) * previous / hover_thrust + G - a
 
     def _p(self, name: str) -> float:
         return float(self.params.get(name, CONTROL_DEFAULTS[name]))
@@ -189,6 +199,7 @@ class PositionControl:
             if wanted is not None:
                 err[i] = wanted - vel[i]
                 acc[i] += kvp[i] * err[i] + self.vel_int[i] - kvd[i] * self.vel_dot[i]
+        self._acc_sp_z = acc[2]
         thr = self._thrust_from_acc(acc)
         self._saturate_and_integrate(thr, acc, err, kvi, kvp[0], dt)
         return (thr[0], thr[1], thr[2])

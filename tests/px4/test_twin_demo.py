@@ -17,7 +17,11 @@ before the turn). With EKF2's heading error modelled (onboard.sim.ins_filter; sa
 day, later): PX4 0.624 / 0.934 / 1.238 m, 0.620 / 0.242 m, 71.55 s; the simulator
 0.497 / 0.814 / 1.075 m, 0.711 / 0.343 m, 72.43 s; with the one navigation filter
 (attitude error and accelerometer bias): PX4 0.618 / 1.001 / 1.139 m, 0.715 / 0.245 m,
-71.31 s; the simulator 0.493 / 0.839 / 1.025 m, 0.641 / 0.335 m, 72.42 s.
+71.31 s; the simulator 0.493 / 0.839 / 1.025 m, 0.641 / 0.335 m, 72.42 s. With PX4's
+hover-thrust estimator modelled (onboard.sim.hover_thrust; 17 Dec, the survey as planned
+today): PX4 0.651 / 0.992 / 1.094 m, 0.800 / 0.281 m, 76.44 s; the simulator 0.554 / 0.948 /
+1.139 m, 0.694 / 0.310 m, 76.89 s (the day before, without it: PX4 0.678 / 1.107 / 1.318 m,
+picture max 1.008 m; the simulator 0.483 / 0.882 / 1.086 m, 0.679 m, outside the band).
 """
 
 from __future__ import annotations
