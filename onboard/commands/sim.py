@@ -21,9 +21,10 @@ from onboard.sim.params import SimParams, parse_param_assignment
 # much of its tracking error. The demo survey flown by the daemon, `onboard analyze`'s
 # tracking RMS / largest picture error across the lane / worst blur: PX4 v1.16 SITL 0.65 m /
 # 0.70 m / 0.47 px at 4.73 m/s; this simulator on its true state 0.25 m / 0.34 m / 0.45 px at
-# 4.46 m/s, on its estimate (seed 1) 0.41 m / 0.62 m / 0.47 px at 4.73 m/s. So ``onboard sim``
-# (and ``make demo``) flies on the estimate unless told otherwise, seeded so that a run can be
-# flown again.
+# 4.46 m/s, on its estimate (seed 1) 0.41 m / 0.62 m / 0.47 px at 4.73 m/s, and 0.47 m /
+# 0.64 m / 0.46 px at 4.65 m/s once PX4's hover-thrust estimator was modelled too. So
+# ``onboard sim`` (and ``make demo``) flies on the estimate unless told otherwise, seeded so
+# that a run can be flown again.
 DEFAULT_SENSOR_NOISE_SEED = 1
 
 
