@@ -89,9 +89,12 @@ def test_mpc_use_hte_0_flies_on_mpc_thr_hover() -> None:
 def test_disarming_resets_the_estimate_to_mpc_thr_hover() -> None:
     mc = hovering((0.0, 0.0, -5.0), PX4_DEFAULTS)
     mc.hover_thrust_estimator.ekf.hover_thrust = 0.6
+    mc.position_control.hover_thrust = 0.6
     mc.step(None, 0.0, PHYSICS_DT, False)
     assert mc.hover_thrust_estimator.hover_thrust == pytest.approx(0.5)
     assert not mc.hover_thrust_estimator.valid
+    # and the next takeoff starts from it, as mc_pos_control does while not flying
+    assert mc.position_control.hover_thrust == pytest.approx(0.5)
 
 
 def test_a_new_estimate_moves_the_integrator_so_the_thrust_does_not_jump() -> None:

@@ -126,13 +126,17 @@ class HoverThrustEstimator:
     def _p(self, name: str) -> float:
         return float(self.params.get(name, HTE_PARAMETERS.get(name, math.nan)))
 
-    def _fresh_ekf(self) -> HoverThrustEkf:
+    @property
+    def configured(self) -> float:
+        """``MPC_THR_HOVER``: what the controller flies on while not flying yet."""
         hover = self._p("MPC_THR_HOVER")
-        if not math.isfinite(hover):
-            hover = 0.5
+        return min(max(hover, 0.1), 0.9) if math.isfinite(hover) else 0.5
+
+    def _fresh_ekf(self) -> HoverThrustEkf:
+        hover = self.configured
         spread = self._p("HTE_THR_RANGE")
         return HoverThrustEkf(
-            hover_thrust=min(max(hover, 0.1), 0.9),
+            hover_thrust=hover,
             state_var=self._p("HTE_HT_ERR_INIT") ** 2,
             process_var=self._p("HTE_HT_NOISE") ** 2,
             gate_size=self._p("HTE_ACC_GATE"),

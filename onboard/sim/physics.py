@@ -152,6 +152,9 @@ class Multicopter:
         """mc_hover_thrust_estimator on this step: vertical acceleration against the
         allocated thrust turned into the local frame, in the air only."""
         hte, b = self.hover_thrust_estimator, self.body
+        if not armed or b.on_ground:
+            # not flying: mc_pos_control flies on MPC_THR_HOVER (setHoverThrust)
+            self.position_control.hover_thrust = hte.configured
         if not armed:
             hte.reset()
             self._in_air = False
