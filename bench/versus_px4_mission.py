@@ -65,6 +65,7 @@ from onboard.testing.px4_sitl import (
     private_netns_problem,
     px4_build_from_env,
 )
+from onboard.vehicle.trigger_rules import STOP_SPEED_M_S
 
 REPO = Path(__file__).resolve().parent.parent
 DEMO_REQUEST = REPO / "examples" / "survey_demo.json"
@@ -505,7 +506,7 @@ def prediction_line(recording: Path) -> str:
     from onboard.analysis import analyze_recording
 
     pictures = [
-        (v.speed_m_s, v.predicted_speed_m_s, v.planned_speed_m_s < 0.5)
+        (v.speed_m_s, v.predicted_speed_m_s, v.planned_speed_m_s < STOP_SPEED_M_S)
         for v in analyze_recording(recording)[0].viewpoints
         if math.isfinite(v.speed_m_s + v.predicted_speed_m_s)
     ]

@@ -27,11 +27,10 @@ from onboard.planning.problem import MERGE_TOLERANCE_M, FloatArray, PlanningProb
 from onboard.planning.trajectory import SampledTrajectory
 from onboard.sim.predict import predict_flight
 from onboard.vehicle.trigger_geometry import MIN_CLOSING_SPEED_M_S
-from onboard.vehicle.trigger_rules import PASSED_STOP_FACTOR, TriggerRules
+from onboard.vehicle.trigger_rules import PASSED_STOP_FACTOR, STOP_SPEED_M_S, TriggerRules
 
 SETPOINT_RATE_HZ = 50.0
 HOLD_AFTER_S = 3.0  # the streamer holds the last setpoint; the vehicle settles onto it
-STOP_SPEED_M_S = 0.5  # below this planned speed a viewpoint is a stop: closest approach
 #: The camera fires a stop at the vehicle's first closest approach within this of the
 #: viewpoint (``camera._decide_stop``: within ``miss_tolerance_m``, or up to
 #: ``PASSED_STOP_FACTOR`` of it when moving away; 2 x 0.5 m by default), not after PX4's

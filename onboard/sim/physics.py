@@ -109,15 +109,18 @@ class Multicopter:
         """New SIH parameters in flight; the hover-thrust estimate follows at once (PX4's
         estimator takes a few seconds, which a PARAM_SET in a test does not care about)."""
         self.airframe = airframe
-        self.position_control.hover_thrust = airframe.hover_thrust
-        self.hover_thrust_estimator.converged_at(airframe.hover_thrust)
+        self._hover_thrust_converged()
 
     def start_in_air(self) -> None:
         """As after a long hover: motors at the hover thrust, PX4's estimate converged."""
-        hover = self.airframe.hover_thrust
         self.body.on_ground = False
-        self.body.motors = [hover] * 4
+        self.body.motors = [self.airframe.hover_thrust] * 4
         self._in_air = True
+        self._hover_thrust_converged()
+
+    def _hover_thrust_converged(self) -> None:
+        """PX4's estimate, and the controller with it, at the airframe's true hover thrust."""
+        hover = self.airframe.hover_thrust
         self.hover_thrust_estimator.converged_at(hover)
         self.position_control.hover_thrust = hover
 

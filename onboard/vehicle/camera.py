@@ -52,7 +52,7 @@ from onboard.vehicle import trigger_geometry as geo
 from onboard.vehicle.clock import MonotonicClock
 from onboard.vehicle.listeners import notify
 from onboard.vehicle.protocol import Clock, TelemetrySnapshot, Vector3, Vehicle, VehicleError
-from onboard.vehicle.trigger_rules import PASSED_STOP_FACTOR, TriggerRules
+from onboard.vehicle.trigger_rules import PASSED_STOP_FACTOR, STOP_SPEED_M_S, TriggerRules
 
 log = logging.getLogger(__name__)
 
@@ -60,8 +60,6 @@ MAV_CMD_DO_DIGICAM_CONTROL = 203
 MAV_CMD_IMAGE_START_CAPTURE = 2000
 MAV_COMP_ID_AUTOPILOT1 = 1
 
-STOP_SPEED_M_S = 0.5
-"""A viewpoint planned slower than this is a stop: fired at the closest approach."""
 MAX_LATE_S = 0.1
 """A time-based fire (the fallback) more than this after its instant is a miss, not a
 picture: at survey speed that is already ``miss_tolerance_m`` off."""

@@ -13,6 +13,9 @@ import msgspec
 
 from onboard.vehicle.checks import require_range
 
+#: A viewpoint planned slower than this is a stop: fired at the closest approach, not at a
+#: plane crossing (the camera, and the flight prediction reading its pictures).
+STOP_SPEED_M_S = 0.5
 #: A stop passed within this many ``miss_tolerance_m`` while moving away is fired at once
 #: (the closest approach is behind it); further off, the vehicle may still come back to it.
 #: The flight prediction (``onboard.prediction``) reads a stop's picture by the same rule.
