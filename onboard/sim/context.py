@@ -33,7 +33,6 @@ class Flight:
     ground_contact_since_s: float | None = None
     landed_at_s: float | None = None
     takeoff_target_z: float = -2.5
-    takeoff_started_s: float = 0.0
     hold_target: Vec3 = ZERO
     land_target_xy: tuple[float, float] = (0.0, 0.0)
     rtl_phase: str = "climb"

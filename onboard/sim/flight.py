@@ -16,9 +16,12 @@ from onboard.sim.context import SimContext
 from onboard.sim.events import Event, offboard_loss_event
 from onboard.sim.offboard import OffboardInput
 from onboard.sim.physics import AutoGenerator, Setpoint, Vec3
+from onboard.sim.takeoff import TakeoffState
 
 #: navigator's braking delay in preproject_stop_point: 0.6 MPC_JERK_AUTO / MPC_JERK_AUTO
 STOP_ACCEL_DELAY_S = 0.6
+#: FlightTaskAuto::reActivate on the ground: the trajectory restarts at 0.7 m/s down
+TAKEOFF_RESET_VZ_M_S = 0.7
 
 
 class FlightLogic:
@@ -62,8 +65,6 @@ class FlightLogic:
         elif name == "RTL":
             f.rtl_phase = "climb"
             f.rtl_alt_z = -self._rtl_return_altitude()
-        elif name == "TAKEOFF":
-            f.takeoff_started_s = ctx.t
         elif name == "OFFBOARD":
             self._offboard.applied = None
 
@@ -159,8 +160,34 @@ class FlightLogic:
         sp = self._mode_setpoint() if f.armed else None
         if sp is None:
             self._gen.reset(ctx.vehicle.position, ctx.vehicle.velocity)
-        ctx.vehicle.step(sp, f.yaw, dt, f.armed, ctx.faults.wind.at(ctx.t))
+        ctx.vehicle.step(
+            sp,
+            f.yaw,
+            dt,
+            f.armed,
+            ctx.faults.wind.at(ctx.t),
+            landed=f.landed,
+            want_takeoff=self._want_takeoff(sp),
+        )
         self._update_landed(ctx.t)
+
+    def _want_takeoff(self, sp: Setpoint | None) -> bool:
+        """``vehicle_constraints.want_takeoff``: in TAKEOFF the navigator's target above;
+        otherwise (mc_pos_control's offboard rule) a fresh setpoint that asks to climb: a
+        position above the vehicle, an upward velocity or acceleration."""
+        ctx, f = self._ctx, self._ctx.flight
+        if sp is None:
+            return False
+        if f.mode == "TAKEOFF":
+            return f.takeoff_target_z < ctx.vehicle.position[2]
+        if f.mode == "OFFBOARD" and ctx.t - self._offboard.last_rx_s >= 1.0:
+            return False
+        z, vz, az = sp.position[2], sp.velocity[2], sp.acceleration[2]
+        return (
+            (z is not None and z < ctx.vehicle.position[2])
+            or (vz is not None and vz < 0.0)
+            or (az is not None and az < 0.0)
+        )
 
     def _update_battery(self, dt: float) -> None:
         ctx = self._ctx
@@ -228,7 +255,11 @@ class FlightLogic:
     # ------------------------------------------------------------------ mode setpoints
 
     def _auto_setpoint(
-        self, target: Vec3, max_up: float | None = None, max_dn: float | None = None
+        self,
+        target: Vec3,
+        max_up: float | None = None,
+        max_dn: float | None = None,
+        acc_z: float | None = None,
     ) -> Setpoint:
         p = self._ctx.p
         return self._gen.step(
@@ -237,7 +268,7 @@ class FlightLogic:
             max_up=p("MPC_Z_VEL_MAX_UP") if max_up is None else max_up,
             max_dn=p("MPC_Z_VEL_MAX_DN") if max_dn is None else max_dn,
             acc_xy=p("MPC_ACC_HOR"),
-            acc_z=p("MPC_ACC_DOWN_MAX"),
+            acc_z=p("MPC_ACC_DOWN_MAX") if acc_z is None else acc_z,
             approach_gain=self._ctx.params.auto_approach_gain,
             dt=self.dt,
         )
@@ -287,15 +318,26 @@ class FlightLogic:
         return sp
 
     def _takeoff_setpoint(self) -> Setpoint | None:
+        """FlightTaskAuto's takeoff: until the controller's ramp starts, the trajectory is
+        reset each step to rest at 0.7 m/s *down* (``reActivate``), and from there climbs
+        at MPC_TKO_SPEED, accelerating at MPC_TKO_SPEED / MPC_TKO_RAMP_T, with its altitude
+        held on the vehicle's, below MPC_LAND_ALT1; above, at MPC_Z_V_AUTO_UP and
+        MPC_ACC_UP_MAX (measured on PX4 v1.16 SITL: 1.5 m/s to 10 m, then 2.9 m/s)."""
         ctx, f, st = self._ctx, self._ctx.flight, self._ctx.vehicle
-        spool_s = ctx.params.takeoff_spool_s
-        if f.landed and (ctx.faults.stall_takeoff or ctx.t - f.takeoff_started_s < spool_s):
+        if f.landed and ctx.faults.stall_takeoff:
             return None
-        ramp_t = ctx.p("MPC_TKO_RAMP_T")
-        elapsed = ctx.t - f.takeoff_started_s - spool_s
-        up = ctx.p("MPC_TKO_SPEED") * (min(1.0, elapsed / ramp_t) if ramp_t > 0 else 1.0)
+        p = ctx.p
+        if st.takeoff.state < TakeoffState.RAMPUP:
+            self._gen.reset(st.position, (0.0, 0.0, TAKEOFF_RESET_VZ_M_S))
         target = (self._gen.position[0], self._gen.position[1], f.takeoff_target_z)
-        sp = self._auto_setpoint(target, max_up=max(up, 0.05))
+        if -st.position[2] < p("MPC_LAND_ALT1"):
+            tko_speed, ramp_t = p("MPC_TKO_SPEED"), p("MPC_TKO_RAMP_T")
+            acc_up = min(p("MPC_ACC_UP_MAX"), tko_speed / ramp_t) if ramp_t > 0 else tko_speed
+            g = self._gen.position
+            self._gen.position = (g[0], g[1], st.position[2])  # forceSetPosition
+            sp = self._auto_setpoint(target, max_up=tko_speed, acc_z=acc_up)
+        else:
+            sp = self._auto_setpoint(target, max_up=p("MPC_Z_V_AUTO_UP"), acc_z=p("MPC_ACC_UP_MAX"))
         if abs(st.position[2] - f.takeoff_target_z) < 0.5:
             reference = (self._gen.position, self._gen.velocity)
             self.set_mode("HOLD", user=False)

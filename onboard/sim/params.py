@@ -37,8 +37,6 @@ class SimParams:
     home_alt_m: float = 488.0
     local_position_after_s: float = 1.0
     global_position_after_s: float = 4.0
-    takeoff_spool_s: float = 1.5
-    takeoff_ramp_s: float = 3.0
     auto_approach_gain: float = 0.5
     land_detect_s: float = 4.5
     offboard_loss_detect_s: float = 0.06  # beyond COM_OF_LOSS_T: PX4's failsafe cadence
@@ -70,8 +68,6 @@ class SimParams:
         non_negative = (
             "local_position_after_s",
             "global_position_after_s",
-            "takeoff_spool_s",
-            "takeoff_ramp_s",
             "land_detect_s",
             "offboard_loss_detect_s",
             "posctl_no_rc_descent_m_s",
@@ -118,6 +114,7 @@ PX4_PARAMETERS: dict[str, tuple[int, float]] = {
     "MPC_LAND_ALT2": (MAV_PARAM_TYPE_REAL32, 5.0),
     "MPC_ACC_HOR": (MAV_PARAM_TYPE_REAL32, 3.0),
     "MPC_ACC_UP_MAX": (MAV_PARAM_TYPE_REAL32, 4.0),
+    "MPC_Z_V_AUTO_UP": (MAV_PARAM_TYPE_REAL32, 3.0),
     "MPC_ACC_DOWN_MAX": (MAV_PARAM_TYPE_REAL32, 3.0),
     "MPC_TILTMAX_AIR": (MAV_PARAM_TYPE_REAL32, 45.0),
     "MPC_THR_HOVER": (MAV_PARAM_TYPE_REAL32, 0.5),
@@ -131,6 +128,7 @@ PX4_PARAMETERS: dict[str, tuple[int, float]] = {
     "COM_OF_LOSS_T": (MAV_PARAM_TYPE_REAL32, 1.0),
     "COM_OBL_RC_ACT": (MAV_PARAM_TYPE_INT32, 0),
     "COM_DISARM_LAND": (MAV_PARAM_TYPE_REAL32, 2.0),
+    "COM_SPOOLUP_TIME": (MAV_PARAM_TYPE_REAL32, 1.0),
     "COM_DISARM_PRFLT": (MAV_PARAM_TYPE_REAL32, 10.0),
     "COM_RC_IN_MODE": (MAV_PARAM_TYPE_INT32, 3),
     "COM_RCL_EXCEPT": (MAV_PARAM_TYPE_INT32, 0),

@@ -23,6 +23,7 @@ from onboard.sim.att_rate_control import RateControl, allocate, attitude_control
 from onboard.sim.estimator import GnssInsEstimator
 from onboard.sim.hover_thrust import HoverThrustEstimator
 from onboard.sim.px4_control import PositionControl, attitude_setpoint
+from onboard.sim.takeoff import TakeoffHandling, TakeoffState
 
 Vec3 = tuple[float, float, float]
 
@@ -72,6 +73,8 @@ class Multicopter:
         self.hover_thrust_estimator = HoverThrustEstimator(params)
         self.position_control = PositionControl(params, self.hover_thrust_estimator.hover_thrust)
         self._in_air = False  # the estimator's: latched above 1 m, cleared on the ground
+        self.takeoff = TakeoffHandling()
+        self._collective = 0.0  # the last commanded collective thrust (0..1)
         self.rate_control = RateControl(params)
         # With an estimator the controllers and ``position``/``velocity`` are EKF2's
         # estimate, as in PX4 SITL; without, they are the true state (a perfect estimate).
@@ -96,6 +99,11 @@ class Multicopter:
         return est if est is not None and est.ready and not self.body.on_ground else None
 
     @property
+    def collective_thrust(self) -> float:
+        """The last commanded collective thrust (0..1 of the rotors' maximum)."""
+        return self._collective
+
+    @property
     def acceleration(self) -> Vec3:
         return self.body.acceleration
 
@@ -116,6 +124,7 @@ class Multicopter:
         self.body.on_ground = False
         self.body.motors = [self.airframe.hover_thrust] * 4
         self._in_air = True
+        self.takeoff.skip_to_flight()
         self._hover_thrust_converged()
 
     def _hover_thrust_converged(self) -> None:
@@ -135,18 +144,28 @@ class Multicopter:
         dt: float,
         armed: bool,
         wind: Vec3 = ZERO,
+        *,
+        landed: bool | None = None,
+        want_takeoff: bool = False,
     ) -> None:
         """Advance ``dt``: disarmed motors stop; armed without a setpoint they idle at
-        MPC_THR_MIN (PX4 spinning on the ground); otherwise the cascade flies ``sp``."""
+        MPC_THR_MIN (PX4 spinning on the ground); otherwise the cascade flies ``sp``.
+
+        ``landed`` (the land detector's) and ``want_takeoff`` drive PX4's smooth takeoff
+        (:mod:`onboard.sim.takeoff`); ``landed`` None flies without it, as from the air.
+        """
+        self._update_takeoff(armed, landed, want_takeoff, dt)
         if not armed:
             u: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+            self._collective = 0.0
             self.reset_controllers()
         elif sp is None:
             idle = float(self.params.get("MPC_THR_MIN", 0.12))
             u = (idle, idle, idle, idle)
+            self._collective = idle
             self.reset_controllers()
         else:
-            u = self._control(sp, yaw_sp, dt)
+            u = self._control(*self._takeoff_limits(sp, dt), yaw_sp, dt)
         step_airframe(self.body, self.airframe, u, dt, wind if not self.body.on_ground else ZERO)
         self._estimate(armed, dt)
         self._estimate_hover_thrust(armed, u, dt)
@@ -192,10 +211,53 @@ class Multicopter:
         else:
             est.step(b.position, b.velocity, b.acceleration, b.q, dt)
 
-    def _control(self, sp: Setpoint, yaw_sp: float, dt: float) -> tuple[float, ...]:
+    def _update_takeoff(
+        self, armed: bool, landed: bool | None, want_takeoff: bool, dt: float
+    ) -> None:
+        tk = self.takeoff
+        tk.spoolup_time_s = float(self.params.get("COM_SPOOLUP_TIME", 1.0))
+        tk.ramp_time_s = float(self.params.get("MPC_TKO_RAMP_T", 3.0))
+        tk.velocity_p_gain = float(self.params.get("MPC_Z_VEL_P_ACC", 4.0))
+        if landed is None:
+            if armed:
+                tk.skip_to_flight()
+            else:
+                tk.update_state(False, True, False, dt)
+            return
+        # PX4's land detector says "landed" only at low thrust (maybe_landed: 10 % of the
+        # range from MPC_THR_MIN to hover): the ramp's thrust clears it before lift-off
+        thr_min = float(self.params.get("MPC_THR_MIN", 0.12))
+        low_thrust = thr_min + (self.position_control.hover_thrust - thr_min) * 0.1
+        tk.update_state(armed, landed and self._collective <= low_thrust, want_takeoff, dt)
+
+    def _takeoff_limits(self, sp: Setpoint, dt: float) -> tuple[Setpoint, float, float | None]:
+        """mc_pos_control around a takeoff: before the ramp no thrust at all (100 m/s^2
+        down, integrators reset), in the ramp no vertical acceleration feed-forward; the
+        upward velocity limit of the ramp and, until flying, no minimum thrust."""
+        tk = self.takeoff
+        max_up = float(self.params.get("MPC_Z_VEL_MAX_UP", 3.0))
+        if tk.state < TakeoffState.RAMPUP:
+            self.position_control.reset()
+            sp = Setpoint(acceleration=(0.0, 0.0, 100.0), yaw=sp.yaw)
+        elif tk.state == TakeoffState.RAMPUP and sp.velocity[2] is not None:
+            sp = Setpoint(sp.position, sp.velocity, (sp.acceleration[0], sp.acceleration[1], None))
+        limit_up = min(tk.update_ramp(dt, max_up), max_up)
+        flying = tk.state >= TakeoffState.FLIGHT
+        return sp, limit_up, None if flying else 0.0
+
+    def _control(
+        self, sp: Setpoint, vel_limit_up: float, thr_min: float | None, yaw_sp: float, dt: float
+    ) -> tuple[float, ...]:
         b = self.body
         thr = self.position_control.update(
-            sp.position, sp.velocity, sp.acceleration, self.position, self.velocity, dt
+            sp.position,
+            sp.velocity,
+            sp.acceleration,
+            self.position,
+            self.velocity,
+            dt,
+            vel_limit_up=vel_limit_up,
+            thr_min=thr_min,
         )
         est = self._estimate_in_use()
         if est is not None:
@@ -203,6 +265,7 @@ class Multicopter:
             # commanded one turned by minus the estimate's attitude error.
             thr = est.true_thrust(thr)
         qd, collective = attitude_setpoint(thr, yaw_sp)
+        self._collective = collective
         rate_sp = attitude_control(b.q, qd, self.params)
         torque = self.rate_control.update(b.rates, rate_sp, b.angular_accel, dt, b.on_ground)
         return allocate(collective, torque)

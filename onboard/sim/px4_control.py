@@ -155,7 +155,9 @@ class PositionControl:
             self.vel_dot = (vx + a * (raw[0] - vx), vy + a * (raw[1] - vy), vz + a * (raw[2] - vz))
         self._vel_prev = vel
 
-    def _velocity_setpoint(self, pos_sp: OptVec3, vel_ff: OptVec3, pos: Vec3) -> list[float | None]:
+    def _velocity_setpoint(
+        self, pos_sp: OptVec3, vel_ff: OptVec3, pos: Vec3, lim_up: float
+    ) -> list[float | None]:
         kp = (self._p("MPC_XY_P"), self._p("MPC_XY_P"), self._p("MPC_Z_P"))
         vp = [0.0, 0.0, 0.0]
         vsp: list[float | None] = list(vel_ff)
@@ -168,27 +170,45 @@ class PositionControl:
             ff = (vsp[0] - vp[0], vsp[1] - vp[1])
             vsp[0], vsp[1] = _constrain_xy((vp[0], vp[1]), ff, self._p("MPC_XY_VEL_MAX"))
         if vsp[2] is not None:
-            vsp[2] = min(max(vsp[2], -self._p("MPC_Z_VEL_MAX_UP")), self._p("MPC_Z_VEL_MAX_DN"))
+            # math::constrain(v, -up, down): the lower bound wins where they cross, as at
+            # the start of the takeoff ramp (a downward "up" limit, no thrust)
+            low, high = -lim_up, self._p("MPC_Z_VEL_MAX_DN")
+            vsp[2] = low if vsp[2] < low else min(vsp[2], high)
         return vsp
 
-    def _thrust_from_acc(self, acc: list[float]) -> list[float]:
+    def _thrust_from_acc(self, acc: list[float], thr_min: float) -> list[float]:
         """``_accelerationControl`` with MPC_ACC_DECOUPLE = 1."""
         n = math.sqrt(acc[0] ** 2 + acc[1] ** 2 + G * G)
         bz = _limit_tilt(
             (-acc[0] / n, -acc[1] / n, G / n), math.radians(self._p("MPC_TILTMAX_AIR"))
         )
         thr_z = acc[2] * (self.hover_thrust / G) - self.hover_thrust
-        thr_min = max(self._p("MPC_THR_MIN"), 1e-3)
         collective = min(thr_z / bz[2], -thr_min)
         return [bz[0] * collective, bz[1] * collective, bz[2] * collective]
 
     def update(
-        self, pos_sp: OptVec3, vel_ff: OptVec3, acc_ff: OptVec3, pos: Vec3, vel: Vec3, dt: float
+        self,
+        pos_sp: OptVec3,
+        vel_ff: OptVec3,
+        acc_ff: OptVec3,
+        pos: Vec3,
+        vel: Vec3,
+        dt: float,
+        *,
+        vel_limit_up: float | None = None,
+        thr_min: float | None = None,
     ) -> Vec3:
-        """One control step: the normalised thrust vector (NED) for the attitude loop."""
+        """One control step: the normalised thrust vector (NED) for the attitude loop.
+
+        ``vel_limit_up`` (m/s, positive up; MPC_Z_VEL_MAX_UP when None) and ``thr_min``
+        (MPC_THR_MIN when None) are ``setVelocityLimits`` / ``setThrustLimits``: the
+        takeoff ramp (:mod:`onboard.sim.takeoff`) moves both before the vehicle flies.
+        """
         self._update_vel_dot(vel, dt)
         self.vel_int[2] = min(max(self.vel_int[2], -G), G)
-        vsp = self._velocity_setpoint(pos_sp, vel_ff, pos)
+        lim_up = self._p("MPC_Z_VEL_MAX_UP") if vel_limit_up is None else vel_limit_up
+        lim_thr_min = max(self._p("MPC_THR_MIN") if thr_min is None else thr_min, 1e-3)
+        vsp = self._velocity_setpoint(pos_sp, vel_ff, pos, lim_up)
         kvp = (self._p("MPC_XY_VEL_P_ACC"), self._p("MPC_XY_VEL_P_ACC"), self._p("MPC_Z_VEL_P_ACC"))
         kvi = (self._p("MPC_XY_VEL_I_ACC"), self._p("MPC_XY_VEL_I_ACC"), self._p("MPC_Z_VEL_I_ACC"))
         kvd = (self._p("MPC_XY_VEL_D_ACC"), self._p("MPC_XY_VEL_D_ACC"), self._p("MPC_Z_VEL_D_ACC"))
@@ -200,8 +220,8 @@ class PositionControl:
                 err[i] = wanted - vel[i]
                 acc[i] += kvp[i] * err[i] + self.vel_int[i] - kvd[i] * self.vel_dot[i]
         self._acc_sp_z = acc[2]
-        thr = self._thrust_from_acc(acc)
-        self._saturate_and_integrate(thr, acc, err, kvi, kvp[0], dt)
+        thr = self._thrust_from_acc(acc, lim_thr_min)
+        self._saturate_and_integrate(thr, acc, err, kvi, kvp[0], dt, lim_thr_min)
         return (thr[0], thr[1], thr[2])
 
     def _saturate_and_integrate(
@@ -212,8 +232,9 @@ class PositionControl:
         kvi: Vec3,
         kvp_xy: float,
         dt: float,
+        thr_min: float,
     ) -> None:
-        thr_min, thr_max = max(self._p("MPC_THR_MIN"), 1e-3), self._p("MPC_THR_MAX")
+        thr_max = self._p("MPC_THR_MAX")
         if (thr[2] >= -thr_min and err[2] >= 0.0) or (thr[2] <= -thr_max and err[2] <= 0.0):
             err[2] = 0.0
         xy = math.hypot(thr[0], thr[1])
