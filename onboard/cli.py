@@ -20,6 +20,7 @@ import importlib.util
 import os
 import sys
 from collections.abc import Iterator, Sequence
+from typing import NoReturn
 
 # name -> one-line help; the module onboard.commands.<name> implements it.
 SUBCOMMANDS: dict[str, str] = {
@@ -39,6 +40,14 @@ SUBCOMMANDS: dict[str, str] = {
 SINGLE_BLAS_THREAD = frozenset({"plan"})
 # What OpenBLAS reads for its thread count, in its order; a user's own setting wins.
 _OPENBLAS_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Bad arguments are one line on stderr and exit code 2, like every other bad input
+    (argparse's own error prints the whole usage first)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
 
 
 def _module_name(name: str) -> str:
@@ -88,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     with _blas_threads(name):
         module = importlib.import_module(_module_name(name))
-        parser = argparse.ArgumentParser(prog=f"onboard {name}", description=SUBCOMMANDS[name])
+        parser = OneLineParser(prog=f"onboard {name}", description=SUBCOMMANDS[name])
         module.add_arguments(parser)
         args = parser.parse_args(rest)
         return int(module.run(args) or 0)

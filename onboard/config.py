@@ -459,6 +459,10 @@ def read_toml(path: Path | Traversable, what: str = "config file") -> dict[str, 
         raise ConfigError(f"{path}: no such {what}") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML ({error})") from None
+    except UnicodeDecodeError as error:  # tomllib decodes UTF-8 itself: a binary file
+        raise ConfigError(f"{path}: not valid TOML (not UTF-8 at byte {error.start})") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: a directory, not a {what}") from None
     return data
 
 

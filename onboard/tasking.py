@@ -230,17 +230,37 @@ def _check_endurance(grid: SurveyGrid, v_max: float, config: Config, field: str)
     limit allows (the diagonal) is a lower bound on any plan's time."""
     battery = config.battery
     usable_s = battery.endurance_s * (1.0 - battery.reserve_percent / 100.0)
-    path_m = float(np.sum(np.hypot(*np.diff(grid.viewpoints[:, :2], axis=0).T)))
+    legs_m = np.hypot(*np.diff(grid.viewpoints[:, :2], axis=0).T)
+    path_m = float(np.sum(legs_m))
     fastest = math.hypot(v_max, v_max)
     least_s = path_m / fastest
+    limit = (
+        f"({usable_s:.0f} s: battery.endurance_s less battery.reserve_percent)"
+        ": split the area, or fly higher (coarser gsd_m)"
+    )
     if least_s > usable_s:
         raise SurveyError(
             field,
             f"needs at least {least_s:.0f} s of flight ({path_m / 1000:.1f} km between "
             f"{grid.n_viewpoints} viewpoints at {fastest:.1f} m/s at most), more than a full "
-            f"battery gives ({usable_s:.0f} s: battery.endurance_s less battery.reserve_percent)"
-            ": split the area, or fly higher (coarser gsd_m)",
+            f"battery gives {limit}",
         )
+    # With planner.speed_cap the lanes are flown at passage_speed_target x v_blur: a tiny
+    # max_blur_px (v_blur 0.01 m/s) planned a 29 728 s flight of the demo survey, and its
+    # flight prediction ran past the worker's time limit, before any refusal said why.
+    lane = np.asarray(grid.lane_index)
+    if config.planner.speed_cap and grid.v_blur is not None and lane.size > 1:
+        lane_speed = min(config.planner.passage_speed_target * grid.v_blur, fastest)
+        lane_m = float(np.sum(legs_m[lane[1:] == lane[:-1]]))
+        least_s = lane_m / lane_speed + (path_m - lane_m) / fastest
+        if least_s > usable_s:
+            raise SurveyError(
+                field,
+                f"needs at least {least_s:.0f} s of flight: {lane_m / 1000:.2f} km of lanes at "
+                f"{lane_speed:.3g} m/s (planner.passage_speed_target x v_blur {grid.v_blur:.3g}"
+                f" m/s), more than a full battery gives {limit}, or allow more blur "
+                "(max_blur_px) or a shorter shutter",
+            )
 
 
 class _PatternOptions(TypedDict):

@@ -471,3 +471,54 @@ def test_grid_reads_an_area_from_stdin(capsys: pytest.CaptureFixture[str]) -> No
     from_stdin = json.loads(result.stdout)
     assert from_stdin["source"]["file"] == "-" and from_stdin["source"]["format"] == "GeoJSON"
     _same_survey(from_stdin, _grid(capsys, str(DATA / "field.geojson"), *SETTINGS, "--home", HOME))
+
+
+# ---- what fuzzing the survey files found ------------------------------------------------
+
+
+def test_a_qgc_plan_with_a_gsd_of_zero_or_less_is_refused_not_replaced(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """``ValueSetIsDistance: false`` with ``ImageDensity`` 0 or -1 silently flew the plan's
+    DistanceToSurface instead of the GSD it asked for."""
+    for density in (0, -1):
+        plan = _plan()
+        _calc(plan).update(ValueSetIsDistance=False, ImageDensity=density)
+        line = _refused(capsys, str(_write_plan(tmp_path, plan)))
+        assert "CameraCalc.ImageDensity: must be > 0 cm/px" in line, line
+
+
+def test_a_nan_vertex_is_one_line_without_shapelys_warning(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    plan = _plan()
+    plan["mission"]["items"][1]["polygon"][0][1] = float("nan")
+    line = _refused(capsys, str(_write_plan(tmp_path, plan)))  # one line: no RuntimeWarning
+    assert "polygon: no usable polygon: vertex (nan," in line, line
+
+
+def test_kml_with_bad_coordinates_is_one_short_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """fastkml logged the whole <coordinates> element (namespaces, newlines) to stderr and
+    put it twice into the message."""
+    text = (DATA / "field.kml").read_text()
+    start = text.index("<coordinates>") + len("<coordinates>")
+    bad = tmp_path / "bad.kml"
+    bad.write_text(text[:start] + "abc,def " + text[start:])
+    line = _refused(capsys, str(bad), "--gsd", "1")
+    assert "not a readable KML document (Invalid coordinates in <coordinates>" in line, line
+    assert len(line) < 300 and "xmlns" not in line
+
+
+def test_json_nested_too_deeply_and_a_binary_toml_are_refused_without_a_traceback(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    assert "JSON nested too deeply" in _refused(capsys, str(deep))
+    binary = tmp_path / "cameras.toml"
+    binary.write_bytes(b"\x80\x81\xfe" * 100)
+    request = _request_file(tmp_path, area=[[0, 0], [0, 50], [50, 50], [50, 0]], gsd_m=0.01)
+    line = _refused(capsys, str(request), "--cameras", str(binary))
+    assert f"{binary}: not valid TOML (not UTF-8 at byte 0)" in line, line

@@ -245,3 +245,25 @@ def test_zenohs_source_location_is_dropped_from_its_errors() -> None:
     )
     assert zenoh_reason(RuntimeError(raw)) == "Unable to connect to any of [tcp/10.0.0.2:7447]"
     assert zenoh_reason(RuntimeError("")) == "RuntimeError"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["status", "--timeout", "-1"], "argument --timeout: must be a finite number of seconds"),
+        (["submit", "x.plan", "--max-wait", "nan"], "argument --max-wait: must be a finite"),
+        (["status", "--connect", "garbage"], "argument --connect: 'garbage' is not a Zenoh"),
+        (["abort", "--connect", "tcp/127.0.0.1:7447", "--timeout", "abc"], "is not a number"),
+    ],
+)
+def test_bad_ground_options_are_one_line_not_a_traceback(capsys, argv, message):
+    """``--timeout -1`` was zenoh's ValueError traceback ("negative timeout"), ``--connect
+    garbage`` its Json5Err; argparse's own errors printed the whole usage first."""
+    from onboard.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"onboard {argv[0]}: error: "), err
+    assert message in err[0], err

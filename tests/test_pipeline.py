@@ -176,6 +176,41 @@ def test_stop_and_go_when_the_socp_fails(monkeypatch):
     assert result.verification.ok
 
 
+def _nlp_always_fails(monkeypatch):
+    real = pipeline.solve_nlp
+
+    def failing(problem, layout, warm, **kwargs):
+        honest = real(problem, layout, warm, **kwargs)
+        return dataclasses.replace(honest, success=False, return_status="Restoration_Failed")
+
+    monkeypatch.setattr(pipeline, "solve_nlp", failing)
+
+
+def test_fallback_is_the_faster_of_the_socp_and_stop_and_go(monkeypatch):
+    _nlp_always_fails(monkeypatch)
+    # moving fast away from the first viewpoint: the SOCP's fixed-step time scale flies
+    # ~150 s where stop-and-go flies ~19 s (found by fuzzing onboard plan --time-limit)
+    away = make_problem(
+        np.array([[0, 0, -30], [20, 0, -30], [40, 0, -30], [40, 15, -30], [20, 15, -30]]),
+        u_max=12.0,
+        v_max=10.0,
+        v_blur=3.0,
+        v_max_up=3.0,
+        v_max_down=1.5,
+        start_position=[-0.5, 0.0, -30.0],
+        start_velocity=[-5.0, 0.0, 0.0],
+    )
+    socp = plan(away, method="socp")
+    result = plan(away)
+    assert result.method == "stop-and-go" and result.status == "fallback"
+    assert result.verification.ok
+    assert result.duration_s < 0.5 * socp.duration_s
+    assert any("faster than the SOCP" in note for note in result.notes)
+    # where the SOCP is the faster, it stays the fallback
+    grid = plan(paper_grid())
+    assert grid.method == "socp" and grid.duration_s < pipeline.stop_and_go(paper_grid()).duration
+
+
 def test_planning_failed_only_when_nothing_verifies(monkeypatch):
     def broken(*args, **kwargs):
         raise SocpFailed("Clarabel: NumericalError")

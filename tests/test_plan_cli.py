@@ -338,6 +338,9 @@ def test_bad_drag_in_a_plan_json_is_refused():
         # another overflow traceback, and a 300-digit "u_max: must be > 1000000...0.00"
         ({"gravity_ned": [0, 0, 1e200], "u_max": 1e201}, "gravity_ned: must point down"),
         ({"gravity_ned": [0, 0, 1e300]}, "gravity_ned: must point down"),
+        # the NLP's Jacobian overflowed to inf (CasADi warnings on stderr, exit 0)
+        ({"v_blur": 1e-300}, "v_blur: must be >= 0.001 m/s"),
+        ({"v_blur": [1.0] * 5 + [1e-6] + [1.0] * 6}, "v_blur[5]: must be >= 0.001 m/s"),
     ],
 )
 def test_implausible_magnitudes_are_refused_before_the_solvers(tmp_path, capsys, changes, message):
@@ -350,9 +353,25 @@ def test_implausible_magnitudes_are_refused_before_the_solvers(tmp_path, capsys,
     assert not out.exists()
 
 
+def test_a_problem_of_more_waypoints_than_the_cap_is_refused(tmp_path, capsys):
+    from onboard.planning.planfile import MAX_PROBLEM_WAYPOINTS
+
+    points = [[float(i), 0.0, -10.0] for i in range(MAX_PROBLEM_WAYPOINTS + 1)]
+    out = tmp_path / "plan.json"
+    problem = {"waypoints_ned": points, "u_max": 12.0, "v_max": 8.0}
+    assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"onboard plan: error: waypoints_ned: {MAX_PROBLEM_WAYPOINTS + 1} waypoints, "
+        f"more than {MAX_PROBLEM_WAYPOINTS}: split the survey"
+    ]
+    assert not out.exists()
+
+
 def test_the_plausible_extremes_still_plan():
     """The ends of the ranges plan and verify: a 1 km/s, 1000 N/kg vehicle, a 1 mm/s climb,
-    Mars' gravity; v_blur has no upper end (a short shutter makes it huge and harmless)."""
+    Mars' gravity; v_blur has no upper end (a short shutter makes it huge and harmless:
+    above V_BLUR_CAP_M_S it is taken as that, where Clarabel failed on 1e12 and fell back)."""
     from onboard.planning.pipeline import plan
 
     points = [[0.0, 0.0, -10.0], [20.0, 0.0, -12.0], [20.0, 10.0, -10.0]]
@@ -363,6 +382,11 @@ def test_the_plausible_extremes_still_plan():
     ):
         result = plan(problem_from_json({"waypoints_ned": points, **changes}))
         assert result.verification.ok, changes
+    huge = problem_from_json({"waypoints_ned": points, "u_max": 12.0, "v_max": 8.0, "v_blur": 1e12})
+    assert huge.v_blur == 1e4 and any("cannot bind" in note for note in huge.notes)
+    unbound = plan(problem_from_json({"waypoints_ned": points, "u_max": 12.0, "v_max": 8.0}))
+    assert plan(huge).method == unbound.method == "nlp-ball"
+    assert plan(huge).duration_s == pytest.approx(unbound.duration_s, rel=1e-4)
 
 
 @pytest.mark.parametrize("where", ["missing-parent", "a-directory", "read-only"])
@@ -408,6 +432,43 @@ def test_an_unwritable_plot_is_one_line_and_no_plan(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "error: --plot: cannot write" in err[0], err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("plot", ["p.xyz", "noext", "", "a-directory"])
+def test_a_plot_name_matplotlib_cannot_write_is_refused_before_planning(tmp_path, capsys, plot):
+    """``--plot p.xyz`` was a 21-line ValueError traceback from savefig after the solve; a
+    directory or a name without a suffix silently became ``NAME.png`` beside it."""
+    (tmp_path / "a-directory").mkdir()
+    out = tmp_path / "plan.json"
+    target = str(tmp_path / plot) if plot else ""
+    args = ["plan", str(_write(tmp_path, GRID)), "--out", str(out), "--plot", target]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("onboard plan: error: --plot: cannot write"), err
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-directory", "problem.json"]
+
+
+def test_out_keeps_its_mode_writes_through_a_symlink_and_refuses_a_fifo(tmp_path, capsys):
+    problem = str(_write(tmp_path, GRID))
+    existing = tmp_path / "plan.json"
+    existing.write_text("{}")
+    existing.chmod(0o644)
+    assert main(["plan", problem, "--out", str(existing)]) == 0
+    assert existing.stat().st_mode & 0o777 == 0o644  # mkstemp's 0600 was kept before
+    assert json.loads(existing.read_text())["verification"]["ok"] is True
+    link = tmp_path / "latest.json"
+    link.symlink_to(existing)
+    existing.write_text("{}")
+    assert main(["plan", problem, "--out", str(link)]) == 0
+    assert link.is_symlink() and "verification" in json.loads(existing.read_text())
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    capsys.readouterr()
+    assert main(["plan", problem, "--out", str(fifo)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"onboard plan: error: --out: cannot write {fifo}: it is not a regular file"]
+    assert fifo.exists() and not fifo.is_file()
 
 
 def test_no_verified_trajectory_is_said_once(tmp_path, capsys):

@@ -268,3 +268,19 @@ def test_a_survey_no_full_battery_can_fly_is_refused_at_once() -> None:
     # a request's lower speed limit lengthens the least time: refused on the long battery too
     slow = msgspec.structs.replace(request, limits=RequestLimits(v_max=4.0))
     _refused(slow, "area_ned", "at 5.7 m/s at most", config=long_battery)
+
+
+def test_lanes_no_full_battery_can_fly_at_the_blur_speed_are_refused_at_once() -> None:
+    """With planner.speed_cap the lanes fly at passage_speed_target x v_blur: the demo's
+    area at max_blur_px 0.001 (v_blur 0.01 m/s) was accepted, planned as a 29 728 s flight
+    whose prediction ran past the worker's 60 s, and failed as "planner exceeded its time
+    limit" without a word of why."""
+    tiny = _request(max_blur_px=0.001, shutter_s=0.001)
+    task = task_for_request(_request(shutter_s=0.001), CONFIG, CAMERAS)
+    assert task.grid.v_blur is not None
+    error = _refused(tiny, "area_ned", "km of lanes at")
+    assert "planner.passage_speed_target x v_blur" in error.message
+    assert "allow more blur (max_blur_px)" in error.message
+    # without the cap the lanes are not held at v_blur: only the path bound applies
+    uncapped = config_from_dict({"planner": {"speed_cap": False}})
+    assert task_for_request(tiny, uncapped, CAMERAS).grid.n_viewpoints == task.grid.n_viewpoints

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -18,15 +20,39 @@ if TYPE_CHECKING:
 FINAL_STATES = frozenset({"IDLE"})
 
 
+def zenoh_endpoint(text: str) -> str:
+    """``--connect``'s type: Zenoh's ``<protocol>/<address>`` (zenoh itself raised a
+    ValueError traceback on ``garbage``)."""
+    if not re.fullmatch(r"[a-z][a-z0-9-]*/\S+", text):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a Zenoh endpoint <protocol>/<address>, e.g. tcp/192.168.1.20:7447"
+        )
+    return text
+
+
+def positive_seconds(text: str) -> float:
+    """``--timeout``'s type: finite and > 0 (a negative one was a traceback)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
+    return value
+
+
 def add_ground_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", default="drone1", help="vehicle id (default drone1)")
     parser.add_argument(
         "--connect",
         action="append",
         default=None,
+        type=zenoh_endpoint,
         help="Zenoh endpoint of the drone or a router (repeatable; default tcp/127.0.0.1:7447)",
     )
-    parser.add_argument("--timeout", type=float, default=5.0, help="query timeout, seconds")
+    parser.add_argument(
+        "--timeout", type=positive_seconds, default=5.0, help="query timeout, seconds"
+    )
     parser.add_argument(
         "--credentials",
         default=os.environ.get("ONBOARD_CREDENTIALS"),

@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import secrets
+import stat
 import sys
-import tempfile
 from pathlib import Path
 
 from onboard.commands._files import read_input
@@ -21,14 +22,15 @@ from onboard.planning.trajectory import SampledTrajectory
 
 PROBLEM_HELP = """\
 PROBLEM.json fields (SI units, PX4 local NED: north, east, down):
-  waypoints_ned       [[n, e, d], ...], flown in order (required)
+  waypoints_ned       [[n, e, d], ...], flown in order (required, at most 20000)
   u_max               specific thrust bound, N/kg (required, > |g|, <= 1000)
   v_max               north and east speed bound, m/s (required); also vertical by default
   v_max_up            climb-rate bound (-v_d), m/s; null or absent: v_max
                       (PX4 MPC_Z_VEL_MAX_UP, 3 m/s by default)
   v_max_down          descent-rate bound (+v_d), m/s; null or absent: v_max
                       (PX4 MPC_Z_VEL_MAX_DN, 1.5 m/s by default)
-  v_blur              speed bound at every viewpoint, m/s, or a list of one per waypoint;
+  v_blur              speed bound at every viewpoint, m/s (>= 0.001; above 10000 it
+                      cannot bind and is taken as 10000), or a list of one per waypoint;
                       null: none
   drag_per_s          linear drag per unit mass k in v' = u + g - k v, 1/s (default 0;
                       PX4 SIH: SIH_KDV / SIH_MASS = 1.0)
@@ -87,15 +89,43 @@ def _fail(message: str) -> int:
     return 2
 
 
+# What ``--plot`` can write (matplotlib's savefig by suffix); checked before planning, so a
+# typo costs no solve and never a traceback.
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def _plot_path_problem(path: Path) -> str | None:
+    if path.name in ("", ".", "..") or path.is_dir():
+        return f"--plot: cannot write {path}: it is a directory, not an image file"
+    if path.suffix.lower() not in PLOT_SUFFIXES:
+        return f"--plot: cannot write {path}: the name must end in {', '.join(PLOT_SUFFIXES)}"
+    return None
+
+
+def _out_path_problem(path: Path) -> str | None:
+    """An existing ``--out`` that is not a regular file (a device, a FIFO, a socket) is
+    refused: the atomic replace would put a regular file in its place."""
+    if path.exists() and not path.is_file():
+        kind = "a directory" if path.is_dir() else "not a regular file"
+        return f"--out: cannot write {path}: it is {kind}"
+    return None
+
+
 def _write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` all at once: a reader never sees half a PLAN.json. A
+    symlink is written through; the file keeps its mode, a new one gets the umask's."""
+    path = path.resolve() if path.is_symlink() else path
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             handle.write(text)
+        if path.exists():
+            os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
@@ -154,6 +184,12 @@ def _plot(result: Plan, path: Path, smoothed: SampledTrajectory | None) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.time_limit is not None and not args.time_limit > 0.0:
         return _fail("--time-limit: must be > 0 seconds")
+    for problem_with_path in (
+        _out_path_problem(args.out),
+        None if args.plot is None else _plot_path_problem(args.plot),
+    ):
+        if problem_with_path is not None:
+            return _fail(problem_with_path)
     try:
         raw = read_input(args.problem)
     except OSError as exc:
@@ -184,6 +220,8 @@ def run(args: argparse.Namespace) -> int:
             _plot(result, args.plot, smoothed)
         except OSError as exc:
             return _fail(f"--plot: cannot write {args.plot}: {exc.strerror}")
+        except ValueError as exc:  # what matplotlib says of a format it cannot write
+            return _fail(f"--plot: cannot write {args.plot}: {exc}")
     try:
         _write_atomic(args.out, json.dumps(document, indent=1, allow_nan=False) + "\n")
     except OSError as exc:  # a read-only or missing place, a directory: nothing is written

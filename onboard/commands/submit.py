@@ -11,7 +11,13 @@ import sys
 from pathlib import Path
 
 from onboard.commands._files import read_input
-from onboard.commands._ground import add_ground_arguments, follow, open_client, status_view
+from onboard.commands._ground import (
+    add_ground_arguments,
+    follow,
+    open_client,
+    positive_seconds,
+    status_view,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--wait", action="store_true", help="follow progress until the mission ends"
     )
     parser.add_argument("--start", action="store_true", help="fly as soon as planned (start: true)")
-    parser.add_argument("--max-wait", type=float, default=3600.0, help="give up following after, s")
+    parser.add_argument(
+        "--max-wait", type=positive_seconds, default=3600.0, help="give up following after, s"
+    )
 
 
 class BadRequestFile(Exception):

@@ -37,6 +37,8 @@ def read_geojson(text: str, source: str = "GeoJSON") -> AreaFile:
         obj = geojson.loads(text)
     except (ValueError, TypeError) as error:
         raise AreaFileError(source, f"not readable GeoJSON ({error})") from None
+    except RecursionError:  # a valid polygon under properties nested thousands deep
+        raise AreaFileError(source, "not readable GeoJSON (nested too deeply)") from None
     if not getattr(obj, "is_valid", False):
         errors = obj.errors() if hasattr(obj, "errors") else "unknown"
         raise AreaFileError(source, f"no usable polygon: not valid GeoJSON ({errors})")

@@ -8,6 +8,8 @@ Every Placemark's Polygon or MultiGeometry is a candidate (holes are its
 from __future__ import annotations
 
 import io
+import logging
+import re
 import zipfile
 from typing import Any
 
@@ -52,13 +54,18 @@ def read_kml(data: bytes, source: str = "KML") -> AreaFile:
             source, f"not a KML document (its root element is <{name.localname}>, not <kml>)"
         )
     ns = f"{{{name.namespace}}}" if name.namespace else ""
+    fastkml_log = logging.getLogger("fastkml")
+    level = fastkml_log.level
+    fastkml_log.setLevel(logging.CRITICAL)  # it logs what it raises, element and all
     try:
         # the root already parsed without entities or network: fastkml reads that tree
         document = kml.KML.class_from_element(
             ns=ns, name_spaces={**fastkml_config.NAME_SPACES, "kml": ns}, element=root, strict=True
         )
     except Exception as error:  # fastkml raises several types for a malformed document
-        raise AreaFileError(source, f"not a readable KML document ({error})") from None
+        raise AreaFileError(source, f"not a readable KML document ({_one_line(error)})") from None
+    finally:
+        fastkml_log.setLevel(level)
     result = AreaFile(format=source, request={})
     candidates, skipped = labelled_polygons(
         (f"placemark {label!r}", _geo_interface(placemark))
@@ -99,3 +106,11 @@ def read_kmz(data: bytes, source: str = "KMZ") -> AreaFile:
     if others:
         result.ignored.append(f"other KML documents in the KMZ: {', '.join(others)}")
     return result
+
+
+def _one_line(error: Exception, limit: int = 200) -> str:
+    """fastkml's message on one line: it quotes the offending element whole (namespaces,
+    newlines, every coordinate), which is shortened here to its tag."""
+    text = re.sub(r"'<([\w:]+)[^']*'", r"<\1>", str(error))
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -56,6 +56,8 @@ def read_area_file(
         raise AreaFileError(
             "file", f"not JSON, KML, KMZ or a QGC plan (JSON error: {error})"
         ) from None
+    except RecursionError:  # Python's json recurses once per nesting level
+        raise AreaFileError("file", "JSON nested too deeply to be a survey file") from None
     if is_qgc_plan(doc):
         return read_qgc_plan(doc, cameras, aliases)
     if is_geojson(doc):

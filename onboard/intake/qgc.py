@@ -21,6 +21,7 @@ flown: the drone computes its own viewpoints and minimum-time trajectory.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -166,7 +167,13 @@ def _altitude(
             f"{DISTANCE_MODES.get(mode, mode)}): onboard flies a constant altitude above "
             "take-off; check the terrain clearance yourself"
         )
-    if not value_is_distance and density is not None and density > 0.0:
+    if not value_is_distance and density is not None and not density > 0.0:
+        raise AreaFileError(
+            f"{where}.ImageDensity",
+            f"must be > 0 cm/px, got {density:g} (ValueSetIsDistance is false: the plan "
+            "gives its GSD, not DistanceToSurface)",
+        )
+    if not value_is_distance and density is not None:
         result.request["gsd_m"] = density / 100.0
         result.took.append(f"GSD: ImageDensity {density:g} cm/px (altitude follows from it)")
         return
@@ -215,6 +222,12 @@ def _survey_polygon(item: Mapping[str, Any], where: str, result: AreaFile) -> No
         raise AreaFileError(
             f"{where}.polygon", "no usable polygon: must be [[lat, lon], ...]"
         ) from None
+    for lon, lat in ring:  # before shapely, which warns on stderr of a NaN it is given
+        if not (math.isfinite(lon) and math.isfinite(lat)):
+            raise AreaFileError(
+                f"{where}.polygon",
+                f"no usable polygon: vertex ({lon}, {lat}) is not a longitude, latitude pair",
+            )
     shape = Polygon(ring) if len(ring) >= 3 else Polygon()
     choose_polygon([(f"{where}.polygon", shape)], f"{where}.polygon", result)
 

@@ -245,22 +245,35 @@ def _fallback(
     socp: _SocpFallback | None,
     notes: list[str],
 ) -> tuple[str, PiecewiseThrustTrajectory, VerificationReport]:
+    """The faster verified one of the SOCP's trajectory and stop-and-go.
+
+    The SOCP is not always the faster: from a start moving fast away from the first
+    viewpoint its fixed-step time scale came out at 153 s where stop-and-go flies 18.6 s
+    (the NLP 14.7 s), and a fallback must not be the worse of two verified answers.
+    """
     socp_traj = None if socp is None else socp.get()
-    if socp_traj is not None:
-        return "socp", socp_traj[0], socp_traj[1]
+    why: list[str] = []
+    stopgo: _Verified | None = None
     try:
         trajectory = stop_and_go(problem)
     except ValueError as exc:
-        raise PlanningFailed(
-            "no verified trajectory: " + "; ".join([*attempts.failures, f"stop-and-go: {exc}"])
-        ) from None
-    report = verify(problem, trajectory)
-    if not report.ok:
-        raise PlanningFailed(
-            "no verified trajectory: "
-            + "; ".join([*attempts.failures, *("stop-and-go: " + f for f in report.failures)])
+        why.append(f"stop-and-go: {exc}")
+    else:
+        report = verify(problem, trajectory)
+        if report.ok:
+            stopgo = (trajectory, report)
+        else:
+            why.extend("stop-and-go: " + f for f in report.failures)
+    if socp_traj is not None and (stopgo is None or socp_traj[0].duration <= stopgo[0].duration):
+        return "socp", socp_traj[0], socp_traj[1]
+    if stopgo is None:
+        raise PlanningFailed("no verified trajectory: " + "; ".join([*attempts.failures, *why]))
+    if socp_traj is not None:
+        notes.append(
+            f"stop-and-go ({stopgo[0].duration:.3f} s) is faster than the SOCP's "
+            f"{socp_traj[0].duration:.3f} s"
         )
-    return "stop-and-go", trajectory, report
+    return "stop-and-go", stopgo[0], stopgo[1]
 
 
 _Verified = tuple[PiecewiseThrustTrajectory, VerificationReport]

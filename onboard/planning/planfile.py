@@ -109,6 +109,13 @@ def _leg_bounds_json(bounds: np.ndarray | None) -> list[float | None] | None:
     return None if bounds is None else [None if math.isinf(b) else float(b) for b in bounds]
 
 
+# The most waypoints a PROBLEM.json may hold. Unbounded, 100 000 scattered 3-D viewpoints
+# grew past 8 GB of memory within a minute (a lawnmower of as many planned in 15 s in
+# 0.9 GB, but a scattered set has no lanes to cut it at). A cap of the file contract only:
+# the daemon's surveys are bounded by survey.max_area_m2 and the battery check instead.
+MAX_PROBLEM_WAYPOINTS = 20_000
+
+
 def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
     """Decode and validate PROBLEM.json."""
     obj = _load(data, "problem")
@@ -121,6 +128,11 @@ def problem_from_json(data: bytes | str | dict[str, Any]) -> PlanningProblem:
     waypoints = obj["waypoints_ned"]
     if not isinstance(waypoints, list):
         raise ProblemError("waypoints_ned", "must be a list of [n, e, d] triples")
+    if len(waypoints) > MAX_PROBLEM_WAYPOINTS:
+        raise ProblemError(
+            "waypoints_ned",
+            f"{len(waypoints)} waypoints, more than {MAX_PROBLEM_WAYPOINTS}: split the survey",
+        )
     points = [_triple(w, f"waypoints_ned[{i}]") for i, w in enumerate(waypoints)]
     if not points:
         raise ProblemError("waypoints_ned", "needs at least 1 waypoint")

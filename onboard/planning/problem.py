@@ -29,6 +29,11 @@ MAX_THRUST_N_PER_KG = 1000.0
 # "missed by 22 m"), below 1e-200 the durations overflow to NaN; a few in between fall back
 # to stop-and-go.
 MAX_SPEED_M_S = 1000.0
+# m/s: a v_blur above this cannot bind (the speed box's diagonal is at most sqrt(3) x
+# MAX_SPEED_M_S) and is taken as this; unbounded, 1e12 broke the SOCP (Clarabel
+# NumericalError, a stop-and-go fallback 45 % slower), and below MIN_SPEED_M_S (refused)
+# the NLP's Jacobian overflowed to inf.
+V_BLUR_CAP_M_S = 10.0 * MAX_SPEED_M_S
 
 FloatArray = NDArray[np.float64]
 
@@ -216,20 +221,23 @@ def _speed(value: object, name: str, message: str) -> float:
     return number
 
 
-def _v_blur(v_blur: object, n: int) -> float | FloatArray | None:
-    """One bound for every waypoint, or one per waypoint (N,)."""
+def _v_blur(v_blur: object, n: int) -> tuple[float | FloatArray | None, bool]:
+    """One bound for every waypoint, or one per waypoint (N,); and whether a bound above
+    :data:`V_BLUR_CAP_M_S` was taken as that (it cannot bind: no speed limit reaches it)."""
     if v_blur is None:
-        return None
+        return None, False
     if np.ndim(v_blur) == 0:  # type: ignore[arg-type]  # any object: np.ndim says 0 for a scalar
         v_blur_f = _scalar(v_blur, "v_blur")
         if v_blur_f <= 0.0:
             raise ProblemError("v_blur", "must be > 0 (or null for no bound)")
-        return v_blur_f
+        if v_blur_f < MIN_SPEED_M_S:
+            raise ProblemError("v_blur", f"must be >= {MIN_SPEED_M_S:g} m/s (or null for no bound)")
+        return min(v_blur_f, V_BLUR_CAP_M_S), v_blur_f > V_BLUR_CAP_M_S
     v_blur_each = _vector(v_blur, "v_blur", n)
-    if np.any(v_blur_each <= 0.0):
-        bad = int(np.flatnonzero(v_blur_each <= 0.0)[0])
-        raise ProblemError(f"v_blur[{bad}]", "must be > 0")
-    return v_blur_each
+    if np.any(v_blur_each < MIN_SPEED_M_S):
+        bad = int(np.flatnonzero(v_blur_each < MIN_SPEED_M_S)[0])
+        raise ProblemError(f"v_blur[{bad}]", f"must be >= {MIN_SPEED_M_S:g} m/s")
+    return np.minimum(v_blur_each, V_BLUR_CAP_M_S), bool(np.any(v_blur_each > V_BLUR_CAP_M_S))
 
 
 def _u_max(value: object, g: float) -> float:
@@ -373,10 +381,14 @@ def make_problem(
     u_max_f = _u_max(u_max, g)
     v_max_f = _speed(v_max, "v_max", "must be > 0")
     up_bound, down_bound, v_xy = _speed_bounds(v_max_up, v_max_down, v_max_horizontal)
-    blur = _v_blur(v_blur, points.shape[0])
+    blur, blur_capped = _v_blur(v_blur, points.shape[0])
     drag, tilt = _airframe(drag_per_s, tilt_max_deg, u_max_f, g)
     n_given = points.shape[0]
     points, blur, notes, keep = _merge_duplicates(points, blur)
+    if blur_capped:
+        notes.append(
+            f"v_blur above {V_BLUR_CAP_M_S:g} m/s cannot bind: taken as {V_BLUR_CAP_M_S:g}"
+        )
     legs_xy, legs_z = _per_leg_bounds(v_max_horizontal_legs, v_max_vertical_legs, n_given, keep)
     r0, v0, v_end = _boundary_states(points[0], start_position, start_velocity, end_velocity)
     _level_where_bound_zero(legs_z, np.vstack([r0, points]))
