@@ -223,7 +223,19 @@ def test_options_override_the_plan(capsys: pytest.CaptureFixture[str]) -> None:
     assert summary["overlap_side"] == pytest.approx(0.6)
     assert summary["shutter_s"] == pytest.approx(0.0005)
     took = " | ".join(summary["source"]["took"])
-    assert "from --altitude (replaces the file's 0.0063)" in took
+    # the file's value in the option's units (it said "0.0063", and an overlap "0.6")
+    assert "from --altitude (replaces the file's 0.63 cm/px)" in took
+    assert "overlap_side: 60 % from --overlap-side (replaces the file's 70 %)" in took
+
+
+def test_an_overlap_typed_as_a_fraction_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--overlap-front 0.8`` (a request file's fraction) flew 0.8 % front overlap: a
+    trigger spacing of 33 m instead of 8 m, pictures that do not overlap."""
+    line = _refused(capsys, str(DATA / "field_survey.plan"), "--overlap-front", "0.8")
+    assert line == (
+        "--overlap-front: is a percentage: 0.8 % overlaps nothing (for 80 % give "
+        "--overlap-front 80)"
+    )
 
 
 # ---- KML / KMZ --------------------------------------------------------------------------

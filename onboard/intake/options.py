@@ -104,6 +104,12 @@ def overrides_from_args(args: argparse.Namespace) -> Overrides:
             percent = _number(text, option)
             if not 0.0 <= percent <= 95.0:
                 raise AreaFileError(option, f"must be a percentage in [0, 95], got {text}")
+            if 0.0 < percent < 1.0:  # 0.8 meant 80 %: a request file's fraction, typed here
+                raise AreaFileError(
+                    option,
+                    f"is a percentage: {text} % overlaps nothing (for {percent * 100:g} % "
+                    f"give {option} {percent * 100:g})",
+                )
             values[key] = percent / 100.0
     if (text := get("sweep_angle")) is not None:
         values["sweep_angle_deg"] = _number(text, "--sweep-angle")
@@ -140,11 +146,18 @@ def apply_overrides(area: AreaFile, overrides: Overrides) -> None:
         if value is None:
             continue
         option = OPTION_OF[f.name]
+        replaced_key = f.name
         replaced = request.get(f.name)
-        if f.name == "gsd_m":
-            replaced = request.pop("altitude_m", None) if replaced is None else replaced
-        if f.name == "altitude_m":
-            replaced = request.pop("gsd_m", None) if replaced is None else replaced
+        other = {"gsd_m": "altitude_m", "altitude_m": "gsd_m"}.get(f.name)
+        if other is not None and replaced is None:
+            replaced_key, replaced = other, request.pop(other, None)
         request[f.name] = value
-        note = f" (replaces the file's {replaced!r})" if replaced is not None else ""
+        # the file's value in the option's units (a request file's overlap is a fraction)
+        note = (
+            f" (replaces the file's {_describe(replaced_key, replaced)})"
+            if isinstance(replaced, (int, float)) and not isinstance(replaced, bool)
+            else f" (replaces the file's {replaced!r})"
+            if replaced is not None
+            else ""
+        )
         area.took.append(f"{f.name}: {_describe(f.name, value)} from {option}{note}")

@@ -274,10 +274,16 @@ class FlightLogic:
         )
 
     def _land_speed(self, altitude: float) -> float:
-        """PX4's landing descent speed: fast above MPC_LAND_ALT1, MPC_LAND_SPEED below ALT2."""
+        """PX4's landing descent speed (FlightTaskAuto::_prepareLandSetpoints): fast above
+        MPC_LAND_ALT1, MPC_LAND_SPEED below ALT2, and MPC_LAND_CRWL within MPC_LAND_ALT3
+        of the ground by the range finder (SIH's, on by default: on PX4 v1.16 SITL the last
+        metre took 3.3 s at 0.3 m/s)."""
         p = self._ctx.p
         alt1, alt2 = p("MPC_LAND_ALT1"), p("MPC_LAND_ALT2")
         v_land, v_max = p("MPC_LAND_SPEED"), p("MPC_Z_VEL_MAX_DN")
+        range_m = -self._ctx.vehicle.body.position[2]  # flat ground at the take-off height
+        if range_m <= p("MPC_LAND_ALT3") and range_m <= p("SIH_DISTSNSR_MAX"):
+            return p("MPC_LAND_CRWL")
         if altitude >= alt1:
             return v_max
         if altitude <= alt2 or alt1 <= alt2:

@@ -1,10 +1,13 @@
-"""PX4 v1.16's smooth takeoff in the simulator (onboard.sim.takeoff and TAKEOFF mode).
+"""PX4 v1.16's smooth takeoff (onboard.sim.takeoff and TAKEOFF mode) and the last metre of
+its landing in the simulator.
 
 Reference: PX4 v1.16 SITL (SIH quad-X, defaults), arm then TAKEOFF to 20 m, its own log:
 ``takeoff_status`` spoolup at arming, rampup 1.0 s later, flight 4.0 s after arming; the
 ground truth leaves the ground 4.0 s after arming; the trajectory climbs at MPC_TKO_SPEED
 1.5 m/s to MPC_LAND_ALT1 (10 m) and then at up to 2.9 m/s (MPC_Z_V_AUTO_UP 3). The flights
-here are stepped in-process, faster than real time, on the true state.
+here are stepped in-process, faster than real time, on the true state. The landing: LAND
+from 20 m on the same PX4, 0.7 m/s (MPC_LAND_SPEED) below MPC_LAND_ALT2, then 0.3 m/s
+(MPC_LAND_CRWL) from 1 m (MPC_LAND_ALT3, by SIH's range finder) to touchdown.
 """
 
 from __future__ import annotations
@@ -111,3 +114,26 @@ def test_climbs_at_takeoff_speed_below_land_alt1_then_at_auto_up() -> None:
     slower = _takeoff(30.0, 25.0, MPC_Z_V_AUTO_UP=2.0)
     assert max(vz for _, h, vz, _ in slower if h > 11.0) < 2.0 + 0.1
     assert math.isclose(_liftoff_s(slower), _liftoff_s(samples), abs_tol=0.02)
+
+
+def test_landing_crawls_the_last_metre_by_the_range_finder() -> None:
+    values = _boot_param_values({})
+    ctx = SimContext(SimParams(), values, Multicopter(values), tx=lambda *_: None)
+    flight = FlightLogic(ctx, OffboardInput(ctx), send_event=lambda _: None)
+    ctx.vehicle.body.position = (0.0, 0.0, -4.0)
+    ctx.vehicle.start_in_air()
+    flight.set_armed(True)
+    ctx.flight.landed = False
+    flight.set_mode("LAND", user=True)
+    descent: list[tuple[float, float]] = []
+    while ctx.flight.armed and ctx.t < 60.0:
+        flight.step()
+        body = ctx.vehicle.body
+        if not body.on_ground:
+            descent.append((-body.position[2], body.velocity[2]))
+    assert not ctx.flight.armed  # landed and disarmed
+    mid = [vz for h, vz in descent if 2.0 < h < 3.0]
+    low = [vz for h, vz in descent if 0.05 < h < 0.3]
+    assert max(mid) == pytest.approx(0.7, abs=0.08)  # MPC_LAND_SPEED
+    # MPC_LAND_CRWL (PX4 v1.16 SITL's ground truth there: 0.28-0.34 m/s)
+    assert min(low) > 0.25 and max(low) < 0.36, (min(low), max(low))
