@@ -64,7 +64,7 @@ def test_plan_json_contract(tmp_path, capsys):
     assert "nlp-ball" in capsys.readouterr().out
 
 
-def test_plot_smooth_and_method(tmp_path):
+def test_plot_smooth_and_method(tmp_path, capsys):
     out = tmp_path / "plan.json"
     png = tmp_path / "plan.png"
     rc = main(
@@ -85,6 +85,14 @@ def test_plot_smooth_and_method(tmp_path):
     data = json.loads(out.read_text())
     assert data["method"] == "socp"
     assert data["smoothing"]["thrust_needed_ratio"] > 0.5
+    # what the smoothing needs is said, not only buried in PLAN.json
+    smoothed = [line for line in capsys.readouterr().out.splitlines() if "smoothed:" in line]
+    ratio = data["smoothing"]["thrust_needed_ratio"]
+    within = "within" if data["smoothing"]["verification"]["ok"] else "NOT within"
+    assert smoothed == [
+        f"smoothed: {within} the limits, thrust {ratio:.2f} x u_max (the pieces, not the "
+        "polynomials, are the plan)"
+    ]
 
 
 def test_optional_fields_and_merged_duplicates(tmp_path, capsys):

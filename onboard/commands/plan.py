@@ -75,7 +75,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="SECONDS",
-        help="wall-clock limit; the best verified fallback is returned",
+        help="wall-clock limit, checked between the planner's steps; the best verified "
+        "fallback is returned",
     )
     parser.add_argument(
         "--smooth",
@@ -207,10 +208,12 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--method: {args.method} unavailable ({exc})")
     document = plan_to_json(result)
     smoothed = None
+    smoothing_report = None
     if args.smooth:
         from onboard.planning.smoothing import smooth_and_verify
 
         smoothed, report = smooth_and_verify(problem, result.trajectory)
+        smoothing_report = report
         document["smoothing"] = {
             "verification": report.to_json(),
             "thrust_needed_ratio": report.max_thrust_ratio,
@@ -233,4 +236,10 @@ def run(args: argparse.Namespace) -> int:
     )
     for note in problem.notes:
         print(f"note: {note}")
+    if smoothing_report is not None:
+        verdict = "within" if smoothing_report.ok else "NOT within"
+        print(
+            f"smoothed: {verdict} the limits, thrust {smoothing_report.max_thrust_ratio:.2f} x "
+            "u_max (the pieces, not the polynomials, are the plan)"
+        )
     return 0
