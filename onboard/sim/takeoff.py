@@ -1,7 +1,8 @@
 """PX4 v1.16's smooth takeoff (``mc_pos_control/Takeoff``), pure.
 
-Why the simulator needs it: on PX4 SITL the demo's take-off left the ground 4.0 s after
-arming (ground truth), the simulator's earlier fixed spool-and-ramp 2.9 s. PX4's sequence:
+Why the simulator needs it: PX4 SITL left the ground 4.0 s after arming (its ground truth;
+0.3 m by MAVSDK's altitude at 4.8 s), the simulator's earlier fixed spool-and-ramp at 1.9 s
+(2.9 s). PX4's sequence:
 
 - ``spoolup``: for ``COM_SPOOLUP_TIME`` after arming the controller commands no thrust
   (a setpoint of 100 m/s^2 down, integrators reset);
