@@ -152,12 +152,13 @@ def apply_overrides(area: AreaFile, overrides: Overrides) -> None:
         if other is not None and replaced is None:
             replaced_key, replaced = other, request.pop(other, None)
         request[f.name] = value
-        # the file's value in the option's units (a request file's overlap is a fraction)
-        note = (
-            f" (replaces the file's {_describe(replaced_key, replaced)})"
-            if isinstance(replaced, (int, float)) and not isinstance(replaced, bool)
-            else f" (replaces the file's {replaced!r})"
-            if replaced is not None
-            else ""
-        )
+        note = "" if replaced is None else f" (replaces the file's {_was(replaced_key, replaced)})"
         area.took.append(f"{f.name}: {_describe(f.name, value)} from {option}{note}")
+
+
+def _was(key: str, value: Any) -> str:
+    """The file's value in the option's units (a request file's overlap is a fraction, the
+    option's a percentage): "0.6" beside "60 %" read as a typo."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return _describe(key, value)
+    return repr(value)
