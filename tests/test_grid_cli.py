@@ -197,3 +197,18 @@ def test_entry_point_subprocess(tmp_path: Path) -> None:
     )
     assert result.returncode == 0, result.stderr
     assert "viewpoints:      15" in result.stdout
+
+
+@pytest.mark.parametrize("name", ["missing-dir/x.png", "grid.xyz", "a-directory"])
+def test_a_plot_it_cannot_write_is_refused_before_the_grid(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str
+) -> None:
+    """A missing directory printed the whole grid and exited 1; ``grid.xyz`` was
+    matplotlib's traceback."""
+    (tmp_path / "a-directory").mkdir()
+    target = tmp_path / name
+    assert main(["grid", str(EXAMPLES / "survey_demo.json"), "--plot", str(target)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"--plot: cannot write {target}: "), err

@@ -479,10 +479,34 @@ def test_out_keeps_its_mode_writes_through_a_symlink_and_refuses_a_fifo(tmp_path
     assert fifo.exists() and not fifo.is_file()
 
 
+def test_an_end_velocity_drag_forbids_is_refused_before_planning(tmp_path, capsys):
+    """From a start the thrust can hold, an end velocity it cannot hold against drag is
+    never reached (the velocity only moves towards holdable ones): it was planned, and
+    failed with exit 1 after the SOCP had searched its whole time scale."""
+    out = tmp_path / "plan.json"
+    problem = {**GRID, "drag_per_s": 5.0, "end_velocity_ned": [8.0, 0.0, 0.0]}
+    assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "onboard plan: error: end_velocity_ned: unreachable from the start against drag 5 /s:"
+        " it needs 41.2 N/kg of thrust to hold, more than u_max = 12"
+    ]
+    tilted = {**GRID, "drag_per_s": 1.0, "tilt_max_deg": 30.0, "end_velocity_ned": [6, 0, 0]}
+    assert main(["plan", str(_write(tmp_path, tilted)), "--out", str(out)]) == 2
+    assert "needs more tilt than tilt_max_deg = 30 to hold" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_no_verified_trajectory_is_said_once(tmp_path, capsys):
     """Exit 1, one line, the reason said once (it was "no verified trajectory: no verified
-    trajectory: ..."): an end speed the thrust cannot hold against this much drag."""
-    problem = {**GRID, "drag_per_s": 5.0, "end_velocity_ned": [8.0, 0.0, 0.0]}
+    trajectory: ..."): an end speed the thrust cannot hold against this much drag, from a
+    start that it cannot hold either (which the refusal above cannot judge)."""
+    problem = {
+        **GRID,
+        "drag_per_s": 5.0,
+        "start": {"velocity_ned": [8.0, 0.0, 0.0]},
+        "end_velocity_ned": [8.0, 0.0, 0.0],
+    }
     out = tmp_path / "plan.json"
     assert main(["plan", str(_write(tmp_path, problem)), "--out", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()

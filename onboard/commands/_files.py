@@ -26,3 +26,21 @@ def read_input(source: str | Path, limit: int = MAX_INPUT_BYTES) -> bytes:
     if len(data) > limit:
         raise OSError(errno.EFBIG, f"more than {limit} bytes ({limit / 2**20:g} MiB)")
     return data
+
+
+# What a ``--plot`` can write (matplotlib's savefig by suffix).
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def plot_path_problem(path: Path, option: str = "--plot") -> str | None:
+    """Why ``path`` cannot take a plot, checked before the work it would show: ``p.xyz``
+    was a traceback from savefig after a whole solve, a directory or a name without a
+    suffix silently became ``NAME.png`` beside it, a missing directory exit 1 after the
+    grid had been printed."""
+    if path.name in ("", ".", "..") or path.is_dir():
+        return f"{option}: cannot write {path}: it is a directory, not an image file"
+    if path.suffix.lower() not in PLOT_SUFFIXES:
+        return f"{option}: cannot write {path}: the name must end in {', '.join(PLOT_SUFFIXES)}"
+    if not path.parent.is_dir():
+        return f"{option}: cannot write {path}: {path.parent} is not a directory"
+    return None

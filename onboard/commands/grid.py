@@ -17,7 +17,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from onboard.commands._files import read_input
+from onboard.commands._files import plot_path_problem, read_input
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -387,6 +387,9 @@ def run(args: argparse.Namespace) -> int:
     from onboard.cameras import load_camera_library
     from onboard.config import ConfigError, load_config
 
+    if args.plot is not None and (problem := plot_path_problem(args.plot)) is not None:
+        print(problem, file=sys.stderr)
+        return EXIT_BAD_INPUT
     data = _read(args)
     if data is None:
         return EXIT_BAD_INPUT

@@ -14,7 +14,7 @@ import stat
 import sys
 from pathlib import Path
 
-from onboard.commands._files import read_input
+from onboard.commands._files import plot_path_problem, read_input
 from onboard.planning.pipeline import METHODS, Plan, PlanningFailed, plan
 from onboard.planning.planfile import plan_to_json, problem_from_json
 from onboard.planning.problem import ProblemError
@@ -88,19 +88,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _fail(message: str) -> int:
     print(f"onboard plan: error: {message}", file=sys.stderr)
     return 2
-
-
-# What ``--plot`` can write (matplotlib's savefig by suffix); checked before planning, so a
-# typo costs no solve and never a traceback.
-PLOT_SUFFIXES = (".png", ".pdf", ".svg")
-
-
-def _plot_path_problem(path: Path) -> str | None:
-    if path.name in ("", ".", "..") or path.is_dir():
-        return f"--plot: cannot write {path}: it is a directory, not an image file"
-    if path.suffix.lower() not in PLOT_SUFFIXES:
-        return f"--plot: cannot write {path}: the name must end in {', '.join(PLOT_SUFFIXES)}"
-    return None
 
 
 def _out_path_problem(path: Path) -> str | None:
@@ -187,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail("--time-limit: must be > 0 seconds")
     for problem_with_path in (
         _out_path_problem(args.out),
-        None if args.plot is None else _plot_path_problem(args.plot),
+        None if args.plot is None else plot_path_problem(args.plot),
     ):
         if problem_with_path is not None:
             return _fail(problem_with_path)

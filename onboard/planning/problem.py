@@ -316,6 +316,38 @@ def _check_something_to_fly(points: FloatArray, start: FloatArray) -> None:
         )
 
 
+def _holding_thrust_excess(problem: PlanningProblem, velocity: FloatArray) -> str | None:
+    """Why the thrust set cannot hold ``velocity`` against drag (``u = k v - g`` outside
+    the ball, the tilt cone or the upward minimum), or None if it can."""
+    u = problem.drag_per_s * velocity - problem.gravity
+    slack = 1.0 + 1e-9
+    if _norm(u) > problem.u_max * slack:
+        return f"needs {_norm(u):.3g} N/kg of thrust to hold, more than u_max = {problem.u_max:g}"
+    if problem.tilt_max_deg is not None:
+        cone = math.tan(math.radians(problem.tilt_max_deg)) * max(-float(u[2]), 0.0)
+        if math.hypot(u[0], u[1]) > cone * slack + 1e-12:
+            return f"needs more tilt than tilt_max_deg = {problem.tilt_max_deg:g} to hold"
+    if -float(u[2]) < problem.min_thrust_up / slack - 1e-12:
+        return f"needs less upward thrust than min_thrust_up = {problem.min_thrust_up:g} to hold"
+    return None
+
+
+def _check_end_velocity_reachable(problem: PlanningProblem) -> None:
+    """Under drag ``v' = k (h - v)`` with ``h = (u + g) / k`` in the convex set H of the
+    velocities the thrust can hold: the velocity moves towards a point of H, so from a
+    start in H it never leaves H, and an end velocity outside H is never reached. It was
+    planned and failed as "no verified trajectory" (exit 1) after the SOCP had searched its
+    whole time scale."""
+    if problem.drag_per_s <= 0.0 or _holding_thrust_excess(problem, problem.v0) is not None:
+        return
+    why = _holding_thrust_excess(problem, problem.v_end)
+    if why is not None:
+        raise ProblemError(
+            "end_velocity_ned",
+            f"unreachable from the start against drag {problem.drag_per_s:g} /s: it {why}",
+        )
+
+
 def _checked_end_states(problem: PlanningProblem) -> PlanningProblem:
     """``problem``, once it has a leg to fly and its start and end velocities are inside the
     speed bounds (each refused by its own field otherwise)."""
@@ -332,6 +364,7 @@ def _checked_end_states(problem: PlanningProblem) -> PlanningProblem:
             raise ProblemError(name, f"climbs faster than {up_name} = {problem.v_up} m/s")
         if v_xy is not None and math.hypot(vel[0], vel[1]) > v_xy + 1e-9:
             raise ProblemError(name, f"horizontal speed exceeds v_max_horizontal = {v_xy} m/s")
+    _check_end_velocity_reachable(problem)
     blur = problem.waypoint_v_blur
     if blur is None:
         return problem
