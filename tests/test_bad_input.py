@@ -537,6 +537,14 @@ COMMAND_CASES = [
         "mission_id",
         "not the current mission",
     ),
+    # an empty id read "mission  is not the current mission"
+    Bad(
+        "empty-mission-id",
+        b'{"command": "abort", "mission_id": ""}',
+        "not_ready",
+        "mission_id",
+        "mission '' is not the current mission",
+    ),
 ]
 
 

@@ -372,7 +372,8 @@ def answer_command(daemon: Daemon, command: Command) -> CommandReply:
         return CommandReply.refused(
             name,
             "not_ready",
-            f"mission {command.mission_id} is not the current mission",
+            f"mission {command.mission_id!r} is not the current mission"
+            + ("" if mission is None else f" ({mission.mission_id})"),
             "mission_id",
         )
     mission_id = mission.mission_id if mission else None
