@@ -495,6 +495,12 @@ def test_an_end_velocity_drag_forbids_is_refused_before_planning(tmp_path, capsy
     assert main(["plan", str(_write(tmp_path, tilted)), "--out", str(out)]) == 2
     assert "needs more tilt than tilt_max_deg = 30 to hold" in capsys.readouterr().err
     assert not out.exists()
+    # the planner's set without a tilt cone has downward thrust too: a descent drag holds
+    # with it is not refused (it was, as "needs less upward thrust than min_thrust_up = 0";
+    # whether the solvers then find it is theirs to say: here exit 1, no verified trajectory)
+    sinking = {**GRID, "drag_per_s": 10.0, "end_velocity_ned": [0.0, 0.0, 1.0]}
+    assert main(["plan", str(_write(tmp_path, sinking)), "--out", str(out)]) != 2
+    assert "end_velocity_ned: unreachable" not in capsys.readouterr().err
 
 
 def test_no_verified_trajectory_is_said_once(tmp_path, capsys):

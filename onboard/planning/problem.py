@@ -318,18 +318,21 @@ def _check_something_to_fly(points: FloatArray, start: FloatArray) -> None:
 
 def _holding_thrust_excess(problem: PlanningProblem, velocity: FloatArray) -> str | None:
     """Why the thrust set cannot hold ``velocity`` against drag (``u = k v - g`` outside
-    the ball, the tilt cone or the upward minimum), or None if it can."""
+    :func:`~onboard.planning.dynamics.in_thrust_set`, the planner's own set), or None if it
+    can; the reason names the first of the ball, the tilt cone and the upward minimum that
+    ``u`` leaves."""
+    from onboard.planning.dynamics import in_thrust_set  # dynamics imports this module
+
     u = problem.drag_per_s * velocity - problem.gravity
-    slack = 1.0 + 1e-9
-    if _norm(u) > problem.u_max * slack:
+    if bool(in_thrust_set(problem, u, rtol=1e-9)[0]):
+        return None
+    if _norm(u) > problem.u_max:
         return f"needs {_norm(u):.3g} N/kg of thrust to hold, more than u_max = {problem.u_max:g}"
-    if problem.tilt_max_deg is not None:
-        cone = math.tan(math.radians(problem.tilt_max_deg)) * max(-float(u[2]), 0.0)
-        if math.hypot(u[0], u[1]) > cone * slack + 1e-12:
-            return f"needs more tilt than tilt_max_deg = {problem.tilt_max_deg:g} to hold"
-    if -float(u[2]) < problem.min_thrust_up / slack - 1e-12:
-        return f"needs less upward thrust than min_thrust_up = {problem.min_thrust_up:g} to hold"
-    return None
+    if problem.tilt_max_deg is not None and math.hypot(u[0], u[1]) > math.tan(
+        math.radians(problem.tilt_max_deg)
+    ) * -float(u[2]):
+        return f"needs more tilt than tilt_max_deg = {problem.tilt_max_deg:g} to hold"
+    return f"needs less upward thrust than min_thrust_up = {problem.min_thrust_up:g} to hold"
 
 
 def _check_end_velocity_reachable(problem: PlanningProblem) -> None:
